@@ -1,0 +1,509 @@
+"""Catheter configuration: a TOML file read into frozen, validated dataclasses.
+
+All values are SI. Derived section properties (second moment of area, E I, G, G J, E A, the
+Timoshenko shear coefficient) are computed from the geometry and the material, never typed in.
+The embedded default (``data/default.toml``) is the catheter of Table I of the seed paper.
+
+Named points: ``"tip"`` and every coil name (``"coil1"``, ``"coil2"`` by default) are accepted
+wherever an arc length is, see :meth:`CatheterConfig.arc_length`.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+ROD_MODELS = ("kirchhoff", "cosserat")
+
+
+# ----------------------------------------------------------------------------------------------
+# field checks: each names the field, the value and what was expected
+# ----------------------------------------------------------------------------------------------
+
+
+def _number(name: str, value: object, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{name} = {value!r}: expected a number [{unit}]")
+    result = float(value)
+    if not math.isfinite(result):
+        raise ConfigError(f"{name} = {value!r}: expected a finite number [{unit}]")
+    return result
+
+
+def _positive(name: str, value: object, unit: str) -> float:
+    result = _number(name, value, unit)
+    if result <= 0.0:
+        raise ConfigError(f"{name} = {value!r}: expected a positive number [{unit}]")
+    return result
+
+
+def _non_negative(name: str, value: object, unit: str) -> float:
+    result = _number(name, value, unit)
+    if result < 0.0:
+        raise ConfigError(f"{name} = {value!r}: expected a number >= 0 [{unit}]")
+    return result
+
+
+def _integer(name: str, value: object, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name} = {value!r}: expected an integer >= {minimum}")
+    if value < minimum:
+        raise ConfigError(f"{name} = {value!r}: expected an integer >= {minimum}")
+    return value
+
+
+def _boolean(name: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{name} = {value!r}: expected true or false")
+    return value
+
+
+def _vector3(name: str, value: object, unit: str) -> tuple[float, float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise ConfigError(f"{name} = {value!r}: expected a list of 3 numbers [{unit}]")
+    x, y, z = (_number(f"{name}[{i}]", v, unit) for i, v in enumerate(value))
+    return (x, y, z)
+
+
+def _table(name: str, value: object) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ConfigError(f"{name} = {value!r}: expected a table")
+    return value
+
+
+def _no_unknown_keys(name: str, table: dict[str, Any], allowed: tuple[str, ...]) -> None:
+    for key in table:
+        if key not in allowed:
+            prefix = f"{name}." if name else ""
+            raise ConfigError(f"{prefix}{key}: unknown key; expected one of {', '.join(allowed)}")
+
+
+# ----------------------------------------------------------------------------------------------
+# dataclasses
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TubeSpec:
+    """Geometry and material of the tube: a straight, homogeneous, isotropic circular tube.
+
+    Parameters
+    ----------
+    youngs_modulus : float
+        Young's modulus E [Pa], > 0.
+    poissons_ratio : float
+        Poisson's ratio nu [unitless], in (-1, 0.5).
+    inner_radius : float
+        Inner radius [m], >= 0 and below ``outer_radius``.
+    outer_radius : float
+        Outer radius [m], > 0.
+    length : float
+        Length L from the clamped base to the free tip [m], > 0.
+    shear_coefficient : float or None
+        Timoshenko shear coefficient kappa [unitless] used by the Cosserat model; ``None``
+        computes Cowper's (1966) value for a hollow circular section.
+    """
+
+    youngs_modulus: float
+    poissons_ratio: float
+    inner_radius: float
+    outer_radius: float
+    length: float
+    shear_coefficient: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive("tube.youngs_modulus", self.youngs_modulus, "Pa")
+        nu = _number("tube.poissons_ratio", self.poissons_ratio, "unitless")
+        if not -1.0 < nu < 0.5:
+            raise ConfigError(
+                f"tube.poissons_ratio = {self.poissons_ratio!r}: expected a number in (-1, 0.5)"
+            )
+        _non_negative("tube.inner_radius", self.inner_radius, "m")
+        _positive("tube.outer_radius", self.outer_radius, "m")
+        if self.inner_radius >= self.outer_radius:
+            raise ConfigError(
+                f"tube.inner_radius = {self.inner_radius!r}: expected less than "
+                f"tube.outer_radius = {self.outer_radius!r} [m]"
+            )
+        _positive("tube.length", self.length, "m")
+        if self.shear_coefficient is not None:
+            _positive("tube.shear_coefficient", self.shear_coefficient, "unitless")
+
+    @property
+    def area(self) -> float:
+        """Cross-section area A [m^2]."""
+        return math.pi * (self.outer_radius**2 - self.inner_radius**2)
+
+    @property
+    def second_moment(self) -> float:
+        """Second moment of area I about a diameter [m^4]."""
+        return math.pi / 4.0 * (self.outer_radius**4 - self.inner_radius**4)
+
+    @property
+    def polar_moment(self) -> float:
+        """Polar second moment J = 2 I (torsion constant of a circular tube) [m^4]."""
+        return 2.0 * self.second_moment
+
+    @property
+    def shear_modulus(self) -> float:
+        """Shear modulus G = E / (2 (1 + nu)) [Pa]."""
+        return self.youngs_modulus / (2.0 * (1.0 + self.poissons_ratio))
+
+    @property
+    def bending_stiffness(self) -> float:
+        """Bending stiffness E I, the same about both axes [N m^2]."""
+        return self.youngs_modulus * self.second_moment
+
+    @property
+    def torsional_stiffness(self) -> float:
+        """Torsional stiffness G J [N m^2]."""
+        return self.shear_modulus * self.polar_moment
+
+    @property
+    def axial_stiffness(self) -> float:
+        """Axial stiffness E A [N]."""
+        return self.youngs_modulus * self.area
+
+    @property
+    def timoshenko_coefficient(self) -> float:
+        """Shear coefficient kappa [unitless].
+
+        The configured value, else Cowper's (1966, J. Appl. Mech. 33, 335, Table 1) value for a
+        hollow circular section with radius ratio m = r_i / r_o:
+        ``6 (1 + nu) (1 + m^2)^2 / ((7 + 6 nu) (1 + m^2)^2 + (20 + 12 nu) m^2)``.
+        """
+        if self.shear_coefficient is not None:
+            return self.shear_coefficient
+        nu = self.poissons_ratio
+        m2 = (self.inner_radius / self.outer_radius) ** 2
+        return (
+            6.0
+            * (1.0 + nu)
+            * (1.0 + m2) ** 2
+            / ((7.0 + 6.0 * nu) * (1.0 + m2) ** 2 + (20.0 + 12.0 * nu) * m2)
+        )
+
+    @property
+    def shear_stiffness(self) -> float:
+        """Shear stiffness kappa G A [N]."""
+        return self.timoshenko_coefficient * self.shear_modulus * self.area
+
+    @property
+    def euler_load(self) -> float:
+        """Euler buckling load of the clamped-free tube, pi^2 E I / (4 L^2) [N]."""
+        return math.pi**2 * self.bending_stiffness / (4.0 * self.length**2)
+
+
+@dataclass(frozen=True)
+class CoilSpec:
+    """A coil set on the tube.
+
+    Parameters
+    ----------
+    name : str
+        Name of the coil set, usable wherever an arc length is (e.g. ``"coil1"``).
+    position : float
+        Arc length of the coil centre from the clamped base [m], in (0, L].
+    mass : float
+        Mass of the coil set [kg], >= 0.
+    """
+
+    name: str
+    position: float
+    mass: float
+
+    def __post_init__(self) -> None:
+        if not self.name.isidentifier() or self.name == "tip":
+            raise ConfigError(
+                f"coils.{self.name!r}: expected a coil name made of letters, digits and _ "
+                "(not 'tip')"
+            )
+        _positive(f"coils.{self.name}.position", self.position, "m")
+        _non_negative(f"coils.{self.name}.mass", self.mass, "kg")
+
+
+@dataclass(frozen=True)
+class GravitySpec:
+    """Weight of the coil masses, applied as world-fixed point forces when enabled.
+
+    Parameters
+    ----------
+    enabled : bool
+        Whether the coil weights are applied.
+    magnitude : float
+        Gravitational acceleration [m/s^2], >= 0.
+    direction : tuple of 3 float
+        Direction of gravity in the world frame [unitless]; normalised, must not be zero.
+    """
+
+    enabled: bool = False
+    magnitude: float = 9.81
+    direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
+
+    def __post_init__(self) -> None:
+        _boolean("gravity.enabled", self.enabled)
+        _non_negative("gravity.magnitude", self.magnitude, "m/s^2")
+        x, y, z = _vector3("gravity.direction", self.direction, "unitless")
+        norm = math.sqrt(x * x + y * y + z * z)
+        if norm == 0.0:
+            raise ConfigError(
+                f"gravity.direction = {list(self.direction)!r}: expected a nonzero vector"
+            )
+        object.__setattr__(self, "direction", (x / norm, y / norm, z / norm))
+
+    @property
+    def acceleration(self) -> tuple[float, float, float]:
+        """Gravitational acceleration vector in the world frame [m/s^2]."""
+        x, y, z = self.direction
+        return (self.magnitude * x, self.magnitude * y, self.magnitude * z)
+
+
+@dataclass(frozen=True)
+class RodSolverSpec:
+    """Settings of the continuum rod reference (:mod:`catheter_prbm.rod`).
+
+    Parameters
+    ----------
+    model : {"kirchhoff", "cosserat"}
+        Kirchhoff: inextensible and unshearable. Cosserat: adds extension (E A) and shear
+        (kappa G A).
+    steps : int
+        Number of fixed RK4 steps over the whole length, >= 8 [unitless]. Each segment between
+        load points gets its share, at least one step. The error falls as steps^-4.
+    tolerance : float
+        Convergence threshold on the shooting residual scaled by L^2 / (E I) (forces) and
+        L / (E I) (moments) [unitless], > 0.
+    max_iterations : int
+        Newton iterations allowed per continuation step, >= 1.
+    max_continuation_steps : int
+        Load steps allowed from the unloaded state to the full load, >= 1.
+    """
+
+    model: str = "kirchhoff"
+    steps: int = 96
+    tolerance: float = 1e-11
+    max_iterations: int = 16
+    max_continuation_steps: int = 400
+
+    def __post_init__(self) -> None:
+        if self.model not in ROD_MODELS:
+            raise ConfigError(
+                f"rod.model = {self.model!r}: expected one of {', '.join(ROD_MODELS)}"
+            )
+        _integer("rod.steps", self.steps, 8)
+        _positive("rod.tolerance", self.tolerance, "unitless")
+        _integer("rod.max_iterations", self.max_iterations, 1)
+        _integer("rod.max_continuation_steps", self.max_continuation_steps, 1)
+
+
+@dataclass(frozen=True)
+class CatheterConfig:
+    """A whole catheter description: tube, coil sets, gravity and rod-solver settings.
+
+    Parameters
+    ----------
+    tube : TubeSpec
+        Geometry and material.
+    coils : tuple of CoilSpec
+        Coil sets, in increasing arc length, each within (0, L].
+    gravity : GravitySpec
+        Coil weights.
+    rod : RodSolverSpec
+        Rod reference settings.
+    """
+
+    tube: TubeSpec
+    coils: tuple[CoilSpec, ...] = ()
+    gravity: GravitySpec = field(default_factory=GravitySpec)
+    rod: RodSolverSpec = field(default_factory=RodSolverSpec)
+
+    def __post_init__(self) -> None:
+        names = [coil.name for coil in self.coils]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"coils: names {names!r}: expected distinct names")
+        for coil in self.coils:
+            if coil.position > self.tube.length:
+                raise ConfigError(
+                    f"coils.{coil.name}.position = {coil.position!r}: expected at most "
+                    f"tube.length = {self.tube.length!r} [m] (the coil is beyond the tip)"
+                )
+        object.__setattr__(self, "coils", tuple(sorted(self.coils, key=lambda coil: coil.position)))
+
+    @property
+    def length(self) -> float:
+        """Tube length L [m]."""
+        return self.tube.length
+
+    @property
+    def named_points(self) -> dict[str, float]:
+        """Named arc lengths: every coil and ``"tip"`` [m]."""
+        points = {coil.name: coil.position for coil in self.coils}
+        points["tip"] = self.tube.length
+        return points
+
+    def coil(self, name: str) -> CoilSpec:
+        """The coil set called ``name``."""
+        for coil in self.coils:
+            if coil.name == name:
+                return coil
+        raise ConfigError(
+            f"coil {name!r}: unknown; expected one of {', '.join(c.name for c in self.coils)}"
+        )
+
+    def arc_length(self, at: str | float, name: str = "arc length") -> float:
+        """Resolve a named point or a number to an arc length.
+
+        Parameters
+        ----------
+        at : str or float
+            ``"tip"``, a coil name, or an arc length [m] (a number or a numeric string) in
+            [0, L].
+        name : str
+            What the value is, for the error message.
+
+        Returns
+        -------
+        float
+            Arc length from the base [m].
+        """
+        points = self.named_points
+        if isinstance(at, str):
+            if at in points:
+                return points[at]
+            try:
+                value = float(at)
+            except ValueError:
+                raise ConfigError(
+                    f"{name} {at!r}: expected a number in [0, {self.length:g}] m or one of "
+                    f"{', '.join(points)}"
+                ) from None
+        elif isinstance(at, bool) or not isinstance(at, (int, float)):
+            raise ConfigError(f"{name} {at!r}: expected a number [m] or a named point")
+        else:
+            value = float(at)
+        if not (math.isfinite(value) and 0.0 <= value <= self.length):
+            raise ConfigError(
+                f"{name} {at!r}: expected an arc length in [0, {self.length:g}] m or one of "
+                f"{', '.join(points)}"
+            )
+        return value
+
+    def point_name(self, s: float) -> str | None:
+        """The name of the named point at arc length ``s`` [m], if any."""
+        for point, value in self.named_points.items():
+            if abs(value - s) <= 1e-12 * self.length:
+                return point
+        return None
+
+
+# ----------------------------------------------------------------------------------------------
+# reading
+# ----------------------------------------------------------------------------------------------
+
+_TUBE_KEYS = (
+    "youngs_modulus",
+    "poissons_ratio",
+    "inner_radius",
+    "outer_radius",
+    "length",
+    "shear_coefficient",
+)
+_COIL_KEYS = ("position", "mass")
+_GRAVITY_KEYS = ("enabled", "magnitude", "direction")
+_ROD_KEYS = ("model", "steps", "tolerance", "max_iterations", "max_continuation_steps")
+_TOP_KEYS = ("tube", "coils", "gravity", "rod")
+
+
+def config_from_dict(data: dict[str, Any]) -> CatheterConfig:
+    """Build a validated :class:`CatheterConfig` from a parsed TOML document.
+
+    Parameters
+    ----------
+    data : dict
+        The document, with tables ``tube`` (required), ``coils``, ``gravity``, ``rod``.
+
+    Raises
+    ------
+    ConfigError
+        For a missing or unknown key, a wrong type or a value out of range.
+    """
+    _no_unknown_keys("", data, _TOP_KEYS)
+    if "tube" not in data:
+        raise ConfigError("tube: missing table; expected [tube] with the tube's geometry")
+    tube_table = _table("tube", data["tube"])
+    _no_unknown_keys("tube", tube_table, _TUBE_KEYS)
+    for key in _TUBE_KEYS[:-1]:
+        if key not in tube_table:
+            raise ConfigError(f"tube.{key}: missing; expected a number")
+    tube = TubeSpec(**tube_table)
+
+    coils = []
+    for coil_name, coil_value in _table("coils", data.get("coils", {})).items():
+        coil_table = _table(f"coils.{coil_name}", coil_value)
+        _no_unknown_keys(f"coils.{coil_name}", coil_table, _COIL_KEYS)
+        if "position" not in coil_table:
+            raise ConfigError(f"coils.{coil_name}.position: missing; expected a number [m]")
+        coils.append(
+            CoilSpec(
+                name=coil_name,
+                position=coil_table["position"],
+                mass=coil_table.get("mass", 0.0),
+            )
+        )
+
+    gravity_table = _table("gravity", data.get("gravity", {}))
+    _no_unknown_keys("gravity", gravity_table, _GRAVITY_KEYS)
+    gravity = GravitySpec(**gravity_table)
+
+    rod_table = _table("rod", data.get("rod", {}))
+    _no_unknown_keys("rod", rod_table, _ROD_KEYS)
+    rod = RodSolverSpec(**rod_table)
+
+    return CatheterConfig(tube=tube, coils=tuple(coils), gravity=gravity, rod=rod)
+
+
+def load_config(path: str | Path | None = None) -> CatheterConfig:
+    """Read a catheter configuration from a TOML file, or the embedded default.
+
+    Parameters
+    ----------
+    path : str or Path or None
+        TOML file; ``None`` reads the embedded default catheter (Table I of the seed paper).
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read or parsed, or a field is invalid.
+    """
+    if path is None:
+        text = resources.files("catheter_prbm").joinpath("data/default.toml").read_text("utf-8")
+        source = "embedded default"
+    else:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as error:
+            raise ConfigError(
+                f"config file {str(path)!r}: cannot be read ({error.strerror})"
+            ) from None
+        source = str(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"config file {source!r}: not valid TOML ({error})") from None
+    return config_from_dict(data)
+
+
+def default_config() -> CatheterConfig:
+    """The embedded default catheter (Table I of the seed paper)."""
+    return load_config(None)

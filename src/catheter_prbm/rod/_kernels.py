@@ -1,0 +1,426 @@
+"""Compiled numerical kernels of the rod reference (numba, no I/O, no global state).
+
+State vector ``y`` (18,), all in the world frame:
+
+    y[0:3]   p   position of the centreline [m]
+    y[3:12]  R   rotation of the cross-section frame, row-major, R[i, j] = y[3 + 3 i + j]
+    y[12:15] n   internal force: exerted by the distal part (s+) on the proximal part [N]
+    y[15:18] m   internal moment, same convention [N m]
+
+Equilibrium (Antman, *Nonlinear Problems of Elasticity*, 2nd ed., ch. 8; Rucker & Webster,
+IEEE T-RO 27(6), 2011, eq. (1)-(4)) with no distributed load:
+
+    p' = R v,  R' = R u^,  n' = 0,  m' = -p' x n
+    u = B^-1 R^T m,  B = diag(E I, E I, G J)
+    v = e3 (Kirchhoff)  or  v = e3 + C^-1 R^T n,  C = diag(k G A, k G A, E A) (Cosserat)
+
+A point load (F, M) at s_i (world components, plus body components turned by R(s_i)) makes the
+internal wrench jump: n(s_i+) = n(s_i-) - F, m(s_i+) = m(s_i-) - M.
+
+Tangents ``T`` (18, nd) are carried through the same RK4 steps, so that they are the exact
+derivatives of the discrete flow (explicit RK commutes with linearisation).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# Kernels are compiled with cache=True (on disk, next to the module) and without fastmath: the
+# solver relies on IEEE behaviour for its residual checks.
+
+
+@njit(cache=True, nogil=True)
+def _rhs(y, T, nd, binv, cinv, cosserat, dy, dT):  # type: ignore[no-untyped-def]
+    """Right-hand side of the state and of ``nd`` tangent directions."""
+    # u = B^-1 R^T m ;  v = e3 (+ C^-1 R^T n)
+    u0 = (y[3] * y[15] + y[6] * y[16] + y[9] * y[17]) * binv[0]
+    u1 = (y[4] * y[15] + y[7] * y[16] + y[10] * y[17]) * binv[1]
+    u2 = (y[5] * y[15] + y[8] * y[16] + y[11] * y[17]) * binv[2]
+    v0 = 0.0
+    v1 = 0.0
+    v2 = 1.0
+    if cosserat:
+        v0 = (y[3] * y[12] + y[6] * y[13] + y[9] * y[14]) * cinv[0]
+        v1 = (y[4] * y[12] + y[7] * y[13] + y[10] * y[14]) * cinv[1]
+        v2 = 1.0 + (y[5] * y[12] + y[8] * y[13] + y[11] * y[14]) * cinv[2]
+    # p' = R v
+    for i in range(3):
+        r0 = y[3 + 3 * i]
+        r1 = y[4 + 3 * i]
+        r2 = y[5 + 3 * i]
+        dy[i] = r0 * v0 + r1 * v1 + r2 * v2
+        # R' = R u^  (row i of R times u^)
+        dy[3 + 3 * i] = r1 * u2 - r2 * u1
+        dy[4 + 3 * i] = r2 * u0 - r0 * u2
+        dy[5 + 3 * i] = r0 * u1 - r1 * u0
+    dy[12] = 0.0
+    dy[13] = 0.0
+    dy[14] = 0.0
+    # m' = -p' x n
+    dy[15] = -(dy[1] * y[14] - dy[2] * y[13])
+    dy[16] = -(dy[2] * y[12] - dy[0] * y[14])
+    dy[17] = -(dy[0] * y[13] - dy[1] * y[12])
+
+    for d in range(nd):
+        # du = B^-1 (dR^T m + R^T dm)
+        du0 = (
+            T[3, d] * y[15]
+            + T[6, d] * y[16]
+            + T[9, d] * y[17]
+            + y[3] * T[15, d]
+            + y[6] * T[16, d]
+            + y[9] * T[17, d]
+        ) * binv[0]
+        du1 = (
+            T[4, d] * y[15]
+            + T[7, d] * y[16]
+            + T[10, d] * y[17]
+            + y[4] * T[15, d]
+            + y[7] * T[16, d]
+            + y[10] * T[17, d]
+        ) * binv[1]
+        du2 = (
+            T[5, d] * y[15]
+            + T[8, d] * y[16]
+            + T[11, d] * y[17]
+            + y[5] * T[15, d]
+            + y[8] * T[16, d]
+            + y[11] * T[17, d]
+        ) * binv[2]
+        dv0 = 0.0
+        dv1 = 0.0
+        dv2 = 0.0
+        if cosserat:
+            dv0 = (
+                T[3, d] * y[12]
+                + T[6, d] * y[13]
+                + T[9, d] * y[14]
+                + y[3] * T[12, d]
+                + y[6] * T[13, d]
+                + y[9] * T[14, d]
+            ) * cinv[0]
+            dv1 = (
+                T[4, d] * y[12]
+                + T[7, d] * y[13]
+                + T[10, d] * y[14]
+                + y[4] * T[12, d]
+                + y[7] * T[13, d]
+                + y[10] * T[14, d]
+            ) * cinv[1]
+            dv2 = (
+                T[5, d] * y[12]
+                + T[8, d] * y[13]
+                + T[11, d] * y[14]
+                + y[5] * T[12, d]
+                + y[8] * T[13, d]
+                + y[11] * T[14, d]
+            ) * cinv[2]
+        for i in range(3):
+            r0 = y[3 + 3 * i]
+            r1 = y[4 + 3 * i]
+            r2 = y[5 + 3 * i]
+            t0 = T[3 + 3 * i, d]
+            t1 = T[4 + 3 * i, d]
+            t2 = T[5 + 3 * i, d]
+            # d(p') = dR v + R dv
+            dT[i, d] = t0 * v0 + t1 * v1 + t2 * v2 + r0 * dv0 + r1 * dv1 + r2 * dv2
+            # d(R') = dR u^ + R du^
+            dT[3 + 3 * i, d] = (t1 * u2 - t2 * u1) + (r1 * du2 - r2 * du1)
+            dT[4 + 3 * i, d] = (t2 * u0 - t0 * u2) + (r2 * du0 - r0 * du2)
+            dT[5 + 3 * i, d] = (t0 * u1 - t1 * u0) + (r0 * du1 - r1 * du0)
+        dT[12, d] = 0.0
+        dT[13, d] = 0.0
+        dT[14, d] = 0.0
+        # d(m') = -(d(p') x n + p' x dn)
+        a0 = dT[0, d]
+        a1 = dT[1, d]
+        a2 = dT[2, d]
+        dT[15, d] = -((a1 * y[14] - a2 * y[13]) + (dy[1] * T[14, d] - dy[2] * T[13, d]))
+        dT[16, d] = -((a2 * y[12] - a0 * y[14]) + (dy[2] * T[12, d] - dy[0] * T[14, d]))
+        dT[17, d] = -((a0 * y[13] - a1 * y[12]) + (dy[0] * T[13, d] - dy[1] * T[12, d]))
+
+
+@njit(cache=True, nogil=True)
+def _rk4(y, T, nd, h, binv, cinv, cosserat, work, workT):  # type: ignore[no-untyped-def]
+    """One classical RK4 step of size ``h`` [m] (negative: towards the base), in place."""
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    yt = work[4]
+    K1 = workT[0]
+    K2 = workT[1]
+    K3 = workT[2]
+    K4 = workT[3]
+    Tt = workT[4]
+    _rhs(y, T, nd, binv, cinv, cosserat, k1, K1)
+    half = 0.5 * h
+    for i in range(18):
+        yt[i] = y[i] + half * k1[i]
+        for d in range(nd):
+            Tt[i, d] = T[i, d] + half * K1[i, d]
+    _rhs(yt, Tt, nd, binv, cinv, cosserat, k2, K2)
+    for i in range(18):
+        yt[i] = y[i] + half * k2[i]
+        for d in range(nd):
+            Tt[i, d] = T[i, d] + half * K2[i, d]
+    _rhs(yt, Tt, nd, binv, cinv, cosserat, k3, K3)
+    for i in range(18):
+        yt[i] = y[i] + h * k3[i]
+        for d in range(nd):
+            Tt[i, d] = T[i, d] + h * K3[i, d]
+    _rhs(yt, Tt, nd, binv, cinv, cosserat, k4, K4)
+    sixth = h / 6.0
+    for i in range(18):
+        y[i] += sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        for d in range(nd):
+            T[i, d] += sixth * (K1[i, d] + 2.0 * K2[i, d] + 2.0 * K3[i, d] + K4[i, d])
+
+
+@njit(cache=True, nogil=True)
+def _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, F, M, dF, dM):  # type: ignore[no-untyped-def]
+    """World components of load ``idx`` at the current state, and their tangents."""
+    for i in range(3):
+        F[i] = Fw[idx, i]
+        M[i] = Mw[idx, i]
+        for j in range(3):
+            F[i] += y[3 + 3 * i + j] * Fb[idx, j]
+            M[i] += y[3 + 3 * i + j] * Mb[idx, j]
+        for d in range(nd):
+            a = 0.0
+            b = 0.0
+            for j in range(3):
+                a += T[3 + 3 * i + j, d] * Fb[idx, j]
+                b += T[3 + 3 * i + j, d] * Mb[idx, j]
+            dF[i, d] = a
+            dM[i, d] = b
+
+
+@njit(cache=True, nogil=True)
+def _jump(y, T, nd, idx, sign, Fw, Mw, Fb, Mb, F, M, dF, dM):  # type: ignore[no-untyped-def]
+    """Cross load ``idx``: towards the tip (sign=+1) n -= F, m -= M; towards the base, +=."""
+    _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, F, M, dF, dM)
+    for i in range(3):
+        y[12 + i] -= sign * F[i]
+        y[15 + i] -= sign * M[i]
+        for d in range(nd):
+            T[12 + i, d] -= sign * dF[i, d]
+            T[15 + i, d] -= sign * dM[i, d]
+
+
+@njit(cache=True, nogil=True)
+def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, res, jac, traj):  # type: ignore[no-untyped-def]
+    """Integrate from the clamped base with base wrench ``w`` = (n(0), m(0)) to the tip.
+
+    Parameters
+    ----------
+    w : ndarray, shape (6,)
+        Internal force [N] and moment [N m] at s = 0 (world frame).
+    nodes : ndarray, shape (N+1,)
+        Step nodes, increasing from 0 to L [m]; every load point is a node.
+    load_index : ndarray of int64, shape (N+1,)
+        Row of the load arrays acting at each node, -1 for none. The last node is the tip.
+    Fw, Mw, Fb, Mb : ndarray, shape (n_loads, 3)
+        World force [N], world moment [N m], body force [N], body moment [N m] of each load.
+    binv, cinv : ndarray, shape (3,)
+        Inverse bending/torsion stiffnesses [1/(N m^2)] and inverse shear/axial stiffnesses [1/N].
+    cosserat : bool
+        Include extension and shear.
+    res : ndarray, shape (6,)
+        Out: tip residual n(L-) - F_tip, m(L-) - M_tip [N, N m].
+    jac : ndarray, shape (6, 6)
+        Out: d res / d w.
+    traj : ndarray, shape (N+1, 18) or (0, 18)
+        Out, if not empty: the state at each node, after the jump of a load there.
+    """
+    nd = 6
+    y = np.zeros(18)
+    T = np.zeros((18, nd))
+    y[3] = 1.0
+    y[7] = 1.0
+    y[11] = 1.0
+    for i in range(6):
+        y[12 + i] = w[i]
+        T[12 + i, i] = 1.0
+    work = np.empty((5, 18))
+    workT = np.empty((5, 18, nd))
+    F = np.empty(3)
+    M = np.empty(3)
+    dF = np.empty((3, nd))
+    dM = np.empty((3, nd))
+    store = traj.shape[0] > 0
+    last = nodes.shape[0] - 1
+    if store:
+        traj[0, :] = y
+    for k in range(last):
+        _rk4(y, T, nd, nodes[k + 1] - nodes[k], binv, cinv, cosserat, work, workT)
+        idx = load_index[k + 1]
+        if k + 1 < last and idx >= 0:
+            _jump(y, T, nd, idx, 1.0, Fw, Mw, Fb, Mb, F, M, dF, dM)
+        if store:
+            traj[k + 1, :] = y
+    idx = load_index[last]
+    if idx >= 0:
+        _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, F, M, dF, dM)
+    else:
+        F[:] = 0.0
+        M[:] = 0.0
+        dF[:, :] = 0.0
+        dM[:, :] = 0.0
+    for i in range(3):
+        res[i] = y[12 + i] - F[i]
+        res[3 + i] = y[15 + i] - M[i]
+        for d in range(nd):
+            jac[i, d] = T[12 + i, d] - dF[i, d]
+            jac[3 + i, d] = T[15 + i, d] - dM[i, d]
+
+
+@njit(cache=True, nogil=True)
+def newton(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, scale, tol, max_iter):  # type: ignore[no-untyped-def]
+    """Undamped Newton iterations on the base wrench ``w`` (updated in place).
+
+    The residual is scaled component-wise by ``scale`` (6,) before its norm is taken.
+
+    Returns
+    -------
+    status : int
+        0 converged, 1 iteration limit, 2 singular Jacobian, 3 non-finite residual.
+    iterations : int
+    residual : float
+        Scaled residual norm at return.
+    """
+    res = np.empty(6)
+    jac = np.empty((6, 6))
+    traj = np.empty((0, 18))
+    norm = np.inf
+    for it in range(max_iter + 1):
+        shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, res, jac, traj)
+        norm = 0.0
+        for i in range(6):
+            norm += (res[i] * scale[i]) ** 2
+        norm = np.sqrt(norm)
+        if not np.isfinite(norm):
+            return 3, it, norm
+        if norm <= tol:
+            return 0, it, norm
+        if it == max_iter:
+            break
+        # Solve in scaled variables for conditioning: J_s = S J S^-1 with S = diag(scale).
+        js = np.empty((6, 6))
+        rs = np.empty(6)
+        for i in range(6):
+            rs[i] = -res[i] * scale[i]
+            for j in range(6):
+                js[i, j] = scale[i] * jac[i, j] / scale[j]
+        if abs(np.linalg.det(js)) < 1e-300:
+            return 2, it, norm
+        step = np.linalg.solve(js, rs)
+        for i in range(6):
+            w[i] += step[i] / scale[i]
+    return 1, max_iter, norm
+
+
+@njit(cache=True, nogil=True)
+def jacobi_fields(y_tip, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, ys, zs):  # type: ignore[no-untyped-def]
+    """Jacobi fields of the equilibrium, integrated from the free tip to the base.
+
+    Three fields start at the tip with a rotation variation dphi(L) = e_j (world frame) and the
+    natural boundary condition of the free end (the variation of the tip wrench equals the
+    variation of the applied tip load, zero for world-fixed loads); loads are linearised as they
+    act (world-fixed: no variation; body-fixed: turned with dR). Along the way each field's
+    rotation part y = vee(dR R^T) and its conjugate z = dm + m x y / 2 are recorded (see
+    ``docs/rod.md``, stability).
+
+    Parameters
+    ----------
+    y_tip : ndarray, shape (18,)
+        State at the tip (before the tip load is applied, i.e. n(L-), m(L-)).
+    ys, zs : ndarray, shape (N+1, 3, 3)
+        Out: y and z at each node (node index as in ``nodes``), column j for field j.
+    """
+    nd = 3
+    y = y_tip.copy()
+    T = np.zeros((18, nd))
+    for j in range(3):
+        # dR = e_j^ R
+        for c in range(3):
+            r0 = y[3 + c]
+            r1 = y[6 + c]
+            r2 = y[9 + c]
+            # (e_j x column c of R)
+            if j == 0:
+                T[3 + c, j] = 0.0
+                T[6 + c, j] = -r2
+                T[9 + c, j] = r1
+            elif j == 1:
+                T[3 + c, j] = r2
+                T[6 + c, j] = 0.0
+                T[9 + c, j] = -r0
+            else:
+                T[3 + c, j] = -r1
+                T[6 + c, j] = r0
+                T[9 + c, j] = 0.0
+    work = np.empty((5, 18))
+    workT = np.empty((5, 18, nd))
+    F = np.empty(3)
+    M = np.empty(3)
+    dF = np.empty((3, nd))
+    dM = np.empty((3, nd))
+    last = nodes.shape[0] - 1
+    idx = load_index[last]
+    if idx >= 0:
+        # natural boundary condition of the free end: the tip wrench varies as the tip load
+        _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, F, M, dF, dM)
+        for i in range(3):
+            for d in range(nd):
+                T[12 + i, d] = dF[i, d]
+                T[15 + i, d] = dM[i, d]
+    _record(y, T, ys, zs, last)
+    for k in range(last, 0, -1):
+        _rk4(y, T, nd, nodes[k - 1] - nodes[k], binv, cinv, cosserat, work, workT)
+        idx = load_index[k - 1]
+        if k - 1 > 0 and idx >= 0:
+            _jump(y, T, nd, idx, -1.0, Fw, Mw, Fb, Mb, F, M, dF, dM)
+        _record(y, T, ys, zs, k - 1)
+
+
+@njit(cache=True, nogil=True)
+def _rotation_variation(y, T, d):  # type: ignore[no-untyped-def]
+    """World-frame rotation variation dphi = vee(dR R^T) of tangent direction ``d``."""
+    a = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for c in range(3):
+                s += T[3 + 3 * i + c, d] * y[3 + 3 * j + c]
+            a[i, j] = s
+    # dR R^T is skew to first order; take its skew part
+    return 0.5 * (a[2, 1] - a[1, 2]), 0.5 * (a[0, 2] - a[2, 0]), 0.5 * (a[1, 0] - a[0, 1])
+
+
+@njit(cache=True, nogil=True)
+def _record(y, T, ys, zs, k):  # type: ignore[no-untyped-def]
+    for d in range(3):
+        p0, p1, p2 = _rotation_variation(y, T, d)
+        ys[k, 0, d] = p0
+        ys[k, 1, d] = p1
+        ys[k, 2, d] = p2
+        # z = dm + (m x y) / 2
+        m0 = y[15]
+        m1 = y[16]
+        m2 = y[17]
+        zs[k, 0, d] = T[15, d] + 0.5 * (m1 * p2 - m2 * p1)
+        zs[k, 1, d] = T[16, d] + 0.5 * (m2 * p0 - m0 * p2)
+        zs[k, 2, d] = T[17, d] + 0.5 * (m0 * p1 - m1 * p0)
+
+
+@njit(cache=True, nogil=True)
+def advance(y0, h, binv, cinv, cosserat):  # type: ignore[no-untyped-def]
+    """The state after one RK4 step of size ``h`` [m] from ``y0`` (18,), without tangents."""
+    y = y0.copy()
+    T = np.zeros((18, 0))
+    work = np.empty((5, 18))
+    workT = np.empty((5, 18, 0))
+    _rk4(y, T, 0, h, binv, cinv, cosserat, work, workT)
+    return y

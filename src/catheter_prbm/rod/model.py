@@ -1,0 +1,527 @@
+"""Static rod reference: Kirchhoff or Cosserat rod of the tube, clamped at the base, free tip.
+
+Solved by shooting on the base wrench with fixed-step RK4 and jump conditions at the load points
+(kernels in :mod:`catheter_prbm.rod._kernels`), Newton's method with the exact Jacobian of the
+discrete flow, continuation in load from the unloaded state, and a conjugate-point stability
+check so that only stable equilibria are returned. See ``docs/rod.md`` for the equations.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import CatheterConfig
+from ..errors import ConfigError, ConvergenceError
+from ..loads import PointLoad, gravity_loads, merge_loads
+from . import _kernels
+
+_NEWTON_STATUS = {
+    0: "converged",
+    1: "iteration limit",
+    2: "singular Jacobian",
+    3: "non-finite residual",
+}
+
+# A conjugate point closer than this to a node (|eigenvalue + 1| of the Cayley matrix) counts as
+# one: the equilibrium is then critical, not strictly stable.
+_CRITICAL_MARGIN = 1e-12
+# Largest change of arg det(Omega) between two nodes that the crossing count trusts [rad].
+_MAX_PHASE_STEP = 2.0
+
+
+@dataclass(frozen=True)
+class Stability:
+    """Result of the conjugate-point test of an equilibrium.
+
+    Attributes
+    ----------
+    stable : bool
+        No conjugate point on [0, L].
+    conjugate_points : int
+        Number of conjugate points counted (with multiplicity) on [0, L].
+    first_conjugate_point : float or None
+        Largest arc length at which one was found [m], if any.
+    margin : float
+        Energy criterion: smallest distance of an eigenvalue of the Cayley matrix to -1 over
+        all nodes. Divergence criterion: det Y(0). [unitless]; small means close to critical.
+    criterion : {"energy", "divergence"}
+        ``"energy"`` for conservative loads (world-fixed forces only): the second variation of
+        the energy is positive definite (Jacobi's test with conjugate points). ``"divergence"``
+        otherwise (moments, body-fixed loads): no adjacent equilibrium, det Y(0) > 0, the sign
+        it has in the unloaded state.
+    """
+
+    stable: bool
+    conjugate_points: int
+    first_conjugate_point: float | None
+    margin: float
+    criterion: str = "energy"
+
+
+@dataclass(frozen=True)
+class _Layout:
+    nodes: np.ndarray  # (N+1,) [m]
+    load_index: np.ndarray  # (N+1,) int64
+    Fw: np.ndarray  # (n_loads, 3) [N]
+    Mw: np.ndarray  # (n_loads, 3) [N m]
+    Fb: np.ndarray
+    Mb: np.ndarray
+
+
+@dataclass(frozen=True)
+class RodSolution:
+    """A stable static equilibrium of the rod.
+
+    Attributes
+    ----------
+    config : CatheterConfig
+        The catheter.
+    loads : tuple of PointLoad
+        All loads applied (including coil weights when gravity was on).
+    nodes : ndarray, shape (N+1,)
+        Integration nodes [m].
+    states : ndarray, shape (N+1, 18)
+        State at each node (position, rotation row-major, internal force, internal moment;
+        world frame, SI), after the jump of a load at that node.
+    stability : Stability
+        The conjugate-point test of this equilibrium.
+    diagnostics : dict
+        Continuation steps, Newton iterations, final scaled residual.
+    """
+
+    config: CatheterConfig
+    loads: tuple[PointLoad, ...]
+    nodes: np.ndarray
+    states: np.ndarray
+    stability: Stability
+    diagnostics: dict[str, object] = field(default_factory=dict)
+    _model: str = "kirchhoff"
+    _binv: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    _cinv: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def state(self, at: str | float) -> np.ndarray:
+        """Full state at a named point or arc length (see ``states``), shape (18,)."""
+        s = self.config.arc_length(at)
+        k = int(np.searchsorted(self.nodes, s, side="right")) - 1
+        k = min(max(k, 0), len(self.nodes) - 1)
+        if s == self.nodes[k]:
+            return self.states[k].copy()
+        return _kernels.advance(
+            self.states[k], s - self.nodes[k], self._binv, self._cinv, self._model == "cosserat"
+        )
+
+    def position(self, at: str | float) -> np.ndarray:
+        """Centreline position at a named point or arc length [m], shape (3,)."""
+        return self.state(at)[0:3]
+
+    def rotation(self, at: str | float) -> np.ndarray:
+        """Rotation of the cross-section frame (columns: d1, d2, tangent d3), shape (3, 3).
+
+        The integrated matrix is orthonormal to the integrator's accuracy; it is returned as its
+        nearest rotation (polar decomposition).
+        """
+        return _nearest_rotation(self.state(at)[3:12].reshape(3, 3))
+
+    def tangent(self, at: str | float) -> np.ndarray:
+        """Unit tangent d3 (third column of the rotation) [unitless], shape (3,)."""
+        return self.rotation(at)[:, 2]
+
+    def internal_wrench(self, at: str | float) -> np.ndarray:
+        """Internal force [N] and moment [N m] that the distal part exerts on the proximal
+        part at ``at`` (just distal of a load there), world frame, shape (6,)."""
+        return self.state(at)[12:18]
+
+    @property
+    def base_wrench(self) -> np.ndarray:
+        """Reaction of the clamp on the tube: force [N] and moment about the base [N m],
+        world frame, shape (6,). It balances the applied loads."""
+        return -self.states[0, 12:18].copy()
+
+    def positions(self, s: np.ndarray | Sequence[float]) -> np.ndarray:
+        """Centreline positions at many arc lengths [m], shape (len(s), 3)."""
+        return np.array([self.position(float(value)) for value in s])
+
+
+def _nearest_rotation(matrix: np.ndarray) -> np.ndarray:
+    u, _, vt = np.linalg.svd(matrix)
+    rotation = u @ vt
+    if np.linalg.det(rotation) < 0.0:  # pragma: no cover - impossible for an integrated frame
+        u[:, -1] *= -1.0
+        rotation = u @ vt
+    return rotation
+
+
+class RodModel:
+    """Static Kirchhoff or Cosserat rod of a catheter tube.
+
+    Parameters
+    ----------
+    config : CatheterConfig
+        Catheter (tube geometry and material, coils, gravity, solver settings ``config.rod``).
+    model : {"kirchhoff", "cosserat"} or None
+        Overrides ``config.rod.model``.
+    steps : int or None
+        Overrides ``config.rod.steps`` (RK4 steps over the length).
+
+    Examples
+    --------
+    >>> from catheter_prbm import default_config, PointLoad, RodModel
+    >>> config = default_config()
+    >>> rod = RodModel(config)
+    >>> sol = rod.solve([PointLoad.at(config, "tip", force=(5e-3, 0.0, 0.0))])
+    >>> sol.position("tip")  # doctest: +SKIP
+    """
+
+    def __init__(
+        self, config: CatheterConfig, model: str | None = None, steps: int | None = None
+    ) -> None:
+        self.config = config
+        self.model = config.rod.model if model is None else model
+        if self.model not in ("kirchhoff", "cosserat"):
+            raise ConfigError(f"rod model {self.model!r}: expected 'kirchhoff' or 'cosserat'")
+        self.steps = config.rod.steps if steps is None else steps
+        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
+            raise ConfigError(f"rod steps = {self.steps!r}: expected an integer >= 1")
+        tube = config.tube
+        self.length = tube.length
+        self.bending_stiffness = tube.bending_stiffness
+        self._binv = 1.0 / np.array(
+            [tube.bending_stiffness, tube.bending_stiffness, tube.torsional_stiffness]
+        )
+        if self.model == "cosserat":
+            self._cinv = 1.0 / np.array(
+                [tube.shear_stiffness, tube.shear_stiffness, tube.axial_stiffness]
+            )
+        else:
+            self._cinv = np.zeros(3)
+        L, EI = self.length, self.bending_stiffness
+        self._scale = np.array([L * L / EI] * 3 + [L / EI] * 3)
+        self._layouts: dict[tuple[object, ...], _Layout] = {}
+
+    # ------------------------------------------------------------------------------------------
+
+    def _layout(self, loads: Sequence[PointLoad]) -> _Layout:
+        merged = merge_loads(loads)
+        for s, _frame in merged:
+            if s > self.length * (1.0 + 1e-12):
+                raise ConfigError(
+                    f"load s = {s!r}: expected an arc length in (0, {self.length:g}] m"
+                )
+        load_points = sorted({min(s, self.length) for s, _ in merged})
+        key = tuple(load_points)
+        cached = self._layouts.get(key)
+        breaks = sorted({*load_points, *self.config.named_points.values(), self.length} - {0.0})
+        if cached is None:
+            nodes = [0.0]
+            for a, b in zip([0.0, *breaks[:-1]], breaks, strict=True):
+                count = max(1, math.ceil(self.steps * (b - a) / self.length - 1e-9))
+                nodes.extend(np.linspace(a, b, count + 1)[1:].tolist())
+                nodes[-1] = b
+            node_array = np.array(nodes)
+        else:
+            node_array = cached.nodes
+        index = {s: i for i, s in enumerate(load_points)}
+        load_index = np.full(len(node_array), -1, dtype=np.int64)
+        for s, i in index.items():
+            load_index[int(np.argmin(np.abs(node_array - s)))] = i
+        arrays = np.zeros((4, len(load_points), 3))
+        for (s, frame), wrench in merged.items():
+            i = index[min(s, self.length)]
+            offset = 0 if frame == "world" else 2
+            arrays[offset, i] += wrench[:3]
+            arrays[offset + 1, i] += wrench[3:]
+        if not load_points:
+            arrays = np.zeros((4, 1, 3))
+        layout = _Layout(node_array, load_index, arrays[0], arrays[1], arrays[2], arrays[3])
+        if cached is None:
+            self._layouts[key] = layout
+        return layout
+
+    def _newton(self, w: np.ndarray, layout: _Layout, factor: float) -> tuple[int, int, float]:
+        spec = self.config.rod
+        status, iterations, residual = _kernels.newton(
+            w,
+            layout.nodes,
+            layout.load_index,
+            factor * layout.Fw,
+            factor * layout.Mw,
+            factor * layout.Fb,
+            factor * layout.Mb,
+            self._binv,
+            self._cinv,
+            self.model == "cosserat",
+            self._scale,
+            spec.tolerance,
+            spec.max_iterations,
+        )
+        return int(status), int(iterations), float(residual)
+
+    def _trajectory(self, w: np.ndarray, layout: _Layout, factor: float) -> np.ndarray:
+        states = np.empty((len(layout.nodes), 18))
+        res = np.empty(6)
+        jac = np.empty((6, 6))
+        _kernels.shoot(
+            w,
+            layout.nodes,
+            layout.load_index,
+            factor * layout.Fw,
+            factor * layout.Mw,
+            factor * layout.Fb,
+            factor * layout.Mb,
+            self._binv,
+            self._cinv,
+            self.model == "cosserat",
+            res,
+            jac,
+            states,
+        )
+        return states
+
+    def stability(self, states: np.ndarray, layout: _Layout, factor: float = 1.0) -> Stability:
+        """Conjugate-point test of the equilibrium whose node states are ``states``.
+
+        Three Jacobi fields start at the free tip with the natural boundary condition and are
+        integrated to the clamp. Under conservative loads (world-fixed forces) their rotation
+        parts Y and conjugates Z form a Lagrangian frame; a conjugate point (det Y = 0) is an
+        eigenvalue -1 of the unitary Cayley matrix Omega = (Y + iZ)(Y - iZ)^-1, and crossings
+        are counted from the winding of arg det Omega (exact also for the double crossings of
+        an isotropic tube). Other loads are not conservative: an equilibrium then counts as
+        stable while det Y(0) keeps the sign it has unloaded (no divergence).
+
+        Parameters
+        ----------
+        states : ndarray, shape (N+1, 18)
+            Node states of an equilibrium.
+        layout : _Layout
+            Its load layout.
+        factor : float
+            Load factor the equilibrium was solved for [unitless].
+        """
+        y_tip = states[-1].copy()  # n(L-), m(L-): no jump is applied at the tip node
+        ys = np.empty((len(layout.nodes), 3, 3))
+        zs = np.empty((len(layout.nodes), 3, 3))
+        _kernels.jacobi_fields(
+            y_tip,
+            layout.nodes,
+            layout.load_index,
+            factor * layout.Fw,
+            factor * layout.Mw,
+            factor * layout.Fb,
+            factor * layout.Mb,
+            self._binv,
+            self._cinv,
+            self.model == "cosserat",
+            ys,
+            zs,
+        )
+        conservative = not (np.any(layout.Mw) or np.any(layout.Mb) or np.any(layout.Fb))
+        if conservative:
+            return cayley_crossings(ys, zs * (self.length / self.bending_stiffness), layout.nodes)
+        det = float(np.linalg.det(ys[0]))
+        return Stability(det > _CRITICAL_MARGIN, 0 if det > 0.0 else 1, None, det, "divergence")
+
+    # ------------------------------------------------------------------------------------------
+
+    def solve(
+        self,
+        loads: Sequence[PointLoad],
+        gravity: bool | None = None,
+        warm_start: RodSolution | None = None,
+    ) -> RodSolution:
+        """Stable static equilibrium under point loads.
+
+        Parameters
+        ----------
+        loads : sequence of PointLoad
+            Applied point loads (world- or body-fixed), each at s in (0, L].
+        gravity : bool or None
+            Add the coil weights; ``None`` follows ``config.gravity.enabled``.
+        warm_start : RodSolution or None
+            A solution for nearby loads: its base wrench is tried first as the initial guess.
+
+        Returns
+        -------
+        RodSolution
+
+        Raises
+        ------
+        ConvergenceError
+            If continuation cannot reach the full load on a stable branch, with diagnostics.
+        """
+        with_gravity = self.config.gravity.enabled if gravity is None else gravity
+        all_loads = tuple(loads)
+        if with_gravity:
+            all_loads += gravity_loads(self.config, force_enabled=True)
+        for load in all_loads:
+            if load.s > self.length * (1.0 + 1e-12):
+                raise ConfigError(
+                    f"load s = {load.s!r}: expected an arc length in (0, {self.length:g}] m"
+                )
+        layout = self._layout(all_loads)
+        spec = self.config.rod
+
+        if warm_start is not None:
+            w = -warm_start.base_wrench
+            status, iterations, residual = self._newton(w, layout, 1.0)
+            if status == 0:
+                warm_states = self._trajectory(w, layout, 1.0)
+                warm_stability = self.stability(warm_states, layout)
+                if warm_stability.stable:
+                    return self._solution(
+                        all_loads,
+                        layout,
+                        warm_states,
+                        warm_stability,
+                        {
+                            "continuation_steps": 1,
+                            "newton_iterations": iterations,
+                            "residual": residual,
+                            "warm_start": True,
+                        },
+                    )
+
+        lam = 0.0
+        w = np.zeros(6)
+        previous: tuple[float, np.ndarray] | None = None
+        dlam = 1.0
+        steps = 0
+        total_iterations = 0
+        last_failure = "none"
+        last_residual = 0.0
+        stab: Stability | None = None
+        states = np.empty((0, 18))
+        while lam < 1.0:
+            if steps >= spec.max_continuation_steps:
+                raise ConvergenceError(
+                    "rod equilibrium: continuation step limit reached",
+                    {
+                        "load_fraction": lam,
+                        "steps": steps,
+                        "last_failure": last_failure,
+                        "residual": last_residual,
+                    },
+                )
+            steps += 1
+            target = min(1.0, lam + dlam)
+            guess = w.copy()
+            if previous is not None:
+                lam_prev, w_prev = previous
+                guess += (target - lam) / (lam - lam_prev) * (w - w_prev)
+            status, iterations, residual = self._newton(guess, layout, target)
+            total_iterations += iterations
+            accepted = False
+            if status == 0:
+                trial_states = self._trajectory(guess, layout, target)
+                trial_stab = self.stability(trial_states, layout, target)
+                if trial_stab.stable:
+                    accepted = True
+                    previous = (lam, w)
+                    lam, w = target, guess
+                    states, stab = trial_states, trial_stab
+                    dlam = min(2.0 * dlam, 1.0)
+                else:
+                    last_failure = (
+                        f"unstable equilibrium at load fraction {target:.6g} "
+                        f"({trial_stab.conjugate_points} conjugate point(s))"
+                    )
+            else:
+                last_failure = f"Newton {_NEWTON_STATUS[status]} at load fraction {target:.6g}"
+            last_residual = residual
+            if not accepted:
+                dlam *= 0.5
+                if dlam < 1e-9:
+                    raise ConvergenceError(
+                        "rod equilibrium: no stable solution reached by continuation",
+                        {
+                            "load_fraction": lam,
+                            "steps": steps,
+                            "last_failure": last_failure,
+                            "residual": last_residual,
+                        },
+                    )
+        if stab is None:  # no load at all: lam starts below 1, so this cannot happen
+            raise ConvergenceError("rod equilibrium: continuation made no step")
+        return self._solution(
+            all_loads,
+            layout,
+            states,
+            stab,
+            {
+                "continuation_steps": steps,
+                "newton_iterations": total_iterations,
+                "residual": last_residual,
+                "warm_start": False,
+            },
+        )
+
+    def _solution(
+        self,
+        loads: tuple[PointLoad, ...],
+        layout: _Layout,
+        states: np.ndarray,
+        stab: Stability,
+        diagnostics: dict[str, object],
+    ) -> RodSolution:
+        return RodSolution(
+            config=self.config,
+            loads=loads,
+            nodes=layout.nodes,
+            states=states,
+            stability=stab,
+            diagnostics=diagnostics,
+            _model=self.model,
+            _binv=self._binv,
+            _cinv=self._cinv,
+        )
+
+    def solve_many(self, cases: Sequence[Sequence[PointLoad]]) -> list[RodSolution]:
+        """Solve many load cases, each independently from the unloaded state.
+
+        Parameters
+        ----------
+        cases : sequence of sequences of PointLoad
+            Load cases.
+        """
+        return [self.solve(case) for case in cases]
+
+
+def cayley_crossings(ys: np.ndarray, zs: np.ndarray, nodes: np.ndarray) -> Stability:
+    """Count conjugate points of a Lagrangian frame (Y, Z) sampled at nodes.
+
+    Parameters
+    ----------
+    ys, zs : ndarray, shape (N+1, 3, 3)
+        Frame at each node, node index increasing with arc length; the frame is the identity
+        and zero at the last node (the free end).
+    nodes : ndarray, shape (N+1,)
+        Arc lengths of the nodes [m].
+
+    Returns
+    -------
+    Stability
+    """
+    a = ys + 1j * zs
+    b = ys - 1j * zs
+    # Omega = a b^-1 ; Omega^T = b^-T a^T
+    omega = np.linalg.solve(np.transpose(b, (0, 2, 1)), np.transpose(a, (0, 2, 1)))
+    eig = np.linalg.eigvals(omega)
+    wrapped = np.angle(eig).sum(axis=1)
+    det = np.prod(eig, axis=1)
+    # walk from the tip (last node) to the base, unwrapping arg det continuously
+    steps = np.angle(det[:-1] / det[1:])
+    unwrapped = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]]) + wrapped[-1]
+    counts = np.rint(np.abs(unwrapped - wrapped) / (2.0 * np.pi)).astype(int)
+    margin = float(np.min(np.abs(eig + 1.0)))
+    total = int(counts[0])
+    if np.max(np.abs(steps)) > _MAX_PHASE_STEP:
+        # too coarse to count reliably: report as not shown stable
+        return Stability(False, max(total, 1), None, margin)
+    first = None
+    if total > 0:
+        first = float(nodes[int(np.max(np.nonzero(counts > 0)[0]))])
+    critical = margin < _CRITICAL_MARGIN
+    return Stability(total == 0 and not critical, total, first, margin)
