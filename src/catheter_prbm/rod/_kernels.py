@@ -277,10 +277,11 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, res, jac, 
 
 
 @njit(cache=True, nogil=True)
-def newton(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, scale, tol, max_iter):  # type: ignore[no-untyped-def]
+def newton(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, scale, tol, max_iter, traj):  # type: ignore[no-untyped-def]
     """Undamped Newton iterations on the base wrench ``w`` (updated in place).
 
-    The residual is scaled component-wise by ``scale`` (6,) before its norm is taken.
+    The residual is scaled component-wise by ``scale`` (6,) before its norm is taken. ``traj``
+    ((N+1, 18) or empty) receives the node states of the last evaluation, the converged one.
 
     Returns
     -------
@@ -292,7 +293,6 @@ def newton(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, scale, to
     """
     res = np.empty(6)
     jac = np.empty((6, 6))
-    traj = np.empty((0, 18))
     norm = np.inf
     for it in range(max_iter + 1):
         shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, res, jac, traj)
@@ -424,3 +424,46 @@ def advance(y0, h, binv, cinv, cosserat):  # type: ignore[no-untyped-def]
     workT = np.empty((5, 18, 0))
     _rk4(y, T, 0, h, binv, cinv, cosserat, work, workT)
     return y
+
+
+@njit(cache=True, nogil=True)
+def cayley_phase(ys, zs, zscale):  # type: ignore[no-untyped-def]
+    """Winding of arg det Omega, Omega = (Y + iZ)(Y - iZ)^-1, from the tip to each node.
+
+    For real Y, Z, det Omega = d / conj(d) with d = det(Y + i zscale Z), so arg det Omega =
+    2 arg d; it is unwrapped node by node from the tip (last node, d = 1).
+
+    Parameters
+    ----------
+    ys, zs : ndarray, shape (N+1, 3, 3)
+        Lagrangian frame at the nodes.
+    zscale : float
+        Scale making Z dimensionless (L / (E I)) [1/(N m)].
+
+    Returns
+    -------
+    phase : ndarray, shape (N+1,)
+        Unwrapped arg det Omega at each node [rad], 0 at the tip.
+    max_step : float
+        Largest change of the phase between neighbouring nodes [rad].
+    """
+    count = ys.shape[0]
+    phase = np.zeros(count)
+    a = np.empty((3, 3), dtype=np.complex128)
+    previous = 1.0 + 0.0j
+    max_step = 0.0
+    for k in range(count - 1, -1, -1):
+        for i in range(3):
+            for j in range(3):
+                a[i, j] = ys[k, i, j] + 1j * zscale * zs[k, i, j]
+        d = (
+            a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
+            - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+            + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0])
+        )
+        step = 2.0 * np.angle(d / previous)
+        if k < count - 1:
+            phase[k] = phase[k + 1] + step
+            max_step = max(max_step, abs(step))
+        previous = d
+    return phase, max_step

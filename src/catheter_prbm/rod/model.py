@@ -241,8 +241,13 @@ class RodModel:
             self._layouts[key] = layout
         return layout
 
-    def _newton(self, w: np.ndarray, layout: _Layout, factor: float) -> tuple[int, int, float]:
+    def _newton(
+        self, w: np.ndarray, layout: _Layout, factor: float
+    ) -> tuple[int, int, float, np.ndarray]:
+        """Newton from ``w`` (updated in place); returns status, iterations, residual and the
+        node states of the last evaluation."""
         spec = self.config.rod
+        states = np.empty((len(layout.nodes), 18))
         status, iterations, residual = _kernels.newton(
             w,
             layout.nodes,
@@ -257,29 +262,9 @@ class RodModel:
             self._scale,
             spec.tolerance,
             spec.max_iterations,
-        )
-        return int(status), int(iterations), float(residual)
-
-    def _trajectory(self, w: np.ndarray, layout: _Layout, factor: float) -> np.ndarray:
-        states = np.empty((len(layout.nodes), 18))
-        res = np.empty(6)
-        jac = np.empty((6, 6))
-        _kernels.shoot(
-            w,
-            layout.nodes,
-            layout.load_index,
-            factor * layout.Fw,
-            factor * layout.Mw,
-            factor * layout.Fb,
-            factor * layout.Mb,
-            self._binv,
-            self._cinv,
-            self.model == "cosserat",
-            res,
-            jac,
             states,
         )
-        return states
+        return int(status), int(iterations), float(residual), states
 
     def stability(self, states: np.ndarray, layout: _Layout, factor: float = 1.0) -> Stability:
         """Conjugate-point test of the equilibrium whose node states are ``states``.
@@ -366,9 +351,8 @@ class RodModel:
 
         if warm_start is not None:
             w = -warm_start.base_wrench
-            status, iterations, residual = self._newton(w, layout, 1.0)
+            status, iterations, residual, warm_states = self._newton(w, layout, 1.0)
             if status == 0:
-                warm_states = self._trajectory(w, layout, 1.0)
                 warm_stability = self.stability(warm_states, layout)
                 if warm_stability.stable:
                     return self._solution(
@@ -411,11 +395,10 @@ class RodModel:
             if previous is not None:
                 lam_prev, w_prev = previous
                 guess += (target - lam) / (lam - lam_prev) * (w - w_prev)
-            status, iterations, residual = self._newton(guess, layout, target)
+            status, iterations, residual, trial_states = self._newton(guess, layout, target)
             total_iterations += iterations
             accepted = False
             if status == 0:
-                trial_states = self._trajectory(guess, layout, target)
                 trial_stab = self.stability(trial_states, layout, target)
                 if trial_stab.stable:
                     accepted = True
@@ -495,33 +478,35 @@ def cayley_crossings(ys: np.ndarray, zs: np.ndarray, nodes: np.ndarray) -> Stabi
     Parameters
     ----------
     ys, zs : ndarray, shape (N+1, 3, 3)
-        Frame at each node, node index increasing with arc length; the frame is the identity
-        and zero at the last node (the free end).
+        Frame at each node, node index increasing with arc length, Z dimensionless; the frame
+        is (I, 0) at the last node (the free end).
     nodes : ndarray, shape (N+1,)
         Arc lengths of the nodes [m].
 
     Returns
     -------
     Stability
+        Conjugate points are where an eigenvalue of Omega = (Y + iZ)(Y - iZ)^-1 passes -1.
+        Each such passage moves the wrapped sum of the eigenphases by 2 pi against the
+        continuous (unwrapped) arg det Omega, always in the same sense (Legendre condition
+        E I > 0), so their number is |unwrapped - wrapped| / (2 pi) at the base.
     """
-    a = ys + 1j * zs
-    b = ys - 1j * zs
-    # Omega = a b^-1 ; Omega^T = b^-T a^T
-    omega = np.linalg.solve(np.transpose(b, (0, 2, 1)), np.transpose(a, (0, 2, 1)))
-    eig = np.linalg.eigvals(omega)
-    wrapped = np.angle(eig).sum(axis=1)
-    det = np.prod(eig, axis=1)
-    # walk from the tip (last node) to the base, unwrapping arg det continuously
-    steps = np.angle(det[:-1] / det[1:])
-    unwrapped = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]]) + wrapped[-1]
-    counts = np.rint(np.abs(unwrapped - wrapped) / (2.0 * np.pi)).astype(int)
-    margin = float(np.min(np.abs(eig + 1.0)))
-    total = int(counts[0])
-    if np.max(np.abs(steps)) > _MAX_PHASE_STEP:
+    phase, max_step = _kernels.cayley_phase(ys, zs, 1.0)
+
+    def wrapped_at(k: int) -> tuple[float, float]:
+        omega = np.linalg.solve((ys[k] - 1j * zs[k]).T, (ys[k] + 1j * zs[k]).T).T
+        eig = np.linalg.eigvals(omega)
+        return float(np.angle(eig).sum()), float(np.min(np.abs(eig + 1.0)))
+
+    wrapped, margin = wrapped_at(0)
+    total = round(abs(phase[0] - wrapped) / (2.0 * np.pi))
+    if max_step > _MAX_PHASE_STEP:
         # too coarse to count reliably: report as not shown stable
         return Stability(False, max(total, 1), None, margin)
     first = None
     if total > 0:
-        first = float(nodes[int(np.max(np.nonzero(counts > 0)[0]))])
-    critical = margin < _CRITICAL_MARGIN
-    return Stability(total == 0 and not critical, total, first, margin)
+        for k in range(len(nodes) - 1, -1, -1):
+            if round(abs(phase[k] - wrapped_at(k)[0]) / (2.0 * np.pi)) > 0:
+                first = float(nodes[k])
+                break
+    return Stability(total == 0 and margin > _CRITICAL_MARGIN, total, first, margin)

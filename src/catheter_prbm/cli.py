@@ -1,0 +1,183 @@
+"""Command-line interface: ``catheter-prbm``.
+
+A thin layer: :func:`get_argument_parser` builds the parser, :func:`main` dispatches to plain
+functions. Every error a user can cause ends with one line on stderr and exit status 2; a solver
+that does not converge exits with status 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+from .config import CatheterConfig, load_config
+from .errors import CatheterPrbmError, ConvergenceError
+from .loads import PointLoad
+
+PROG = "catheter-prbm"
+
+
+class _Parser(argparse.ArgumentParser):
+    """Argument parser whose errors are one line, without the usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def get_argument_parser() -> argparse.ArgumentParser:
+    """The ``catheter-prbm`` argument parser."""
+    parser = _Parser(prog=PROG, description="Pseudo-Rigid-Body Models of MRI-actuated catheters.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    deflect = commands.add_parser(
+        "deflect",
+        help="static deflection of the catheter under point loads",
+        description="Static deflection under point loads (world frame, SI units).",
+    )
+    deflect.add_argument(
+        "--model", choices=("rod",), default="rod", help="model to solve (default: rod)"
+    )
+    deflect.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
+    deflect.add_argument(
+        "--force",
+        nargs=4,
+        action="append",
+        default=[],
+        metavar=("AT", "FX", "FY", "FZ"),
+        help="point force [N] at AT (arc length [m] or coil1, coil2, tip); repeatable",
+    )
+    deflect.add_argument(
+        "--moment",
+        nargs=4,
+        action="append",
+        default=[],
+        metavar=("AT", "MX", "MY", "MZ"),
+        help="point moment [N m] at AT; repeatable",
+    )
+    deflect.add_argument(
+        "--at",
+        action="append",
+        default=[],
+        metavar="AT",
+        help="report the pose here (arc length [m] or name); repeatable (default: named points)",
+    )
+    deflect.add_argument(
+        "--gravity",
+        action="store_true",
+        help="add the coil weights (direction and magnitude from the config)",
+    )
+    deflect.add_argument("--json", action="store_true", help="print JSON in SI units")
+    deflect.set_defaults(handler=_deflect)
+    return parser
+
+
+def _number(option: str, label: str, text: str, unit: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise CatheterPrbmError(
+            f"{option}: {label} {text!r} is not a number (expected {unit})"
+        ) from None
+    if not math.isfinite(value):
+        raise CatheterPrbmError(f"{option}: {label} {text!r} is not finite (expected {unit})")
+    return value
+
+
+def _parse_loads(config: CatheterConfig, args: argparse.Namespace) -> list[PointLoad]:
+    loads = []
+    for option, values, unit, labels in (
+        ("--force", args.force, "N", ("FX", "FY", "FZ")),
+        ("--moment", args.moment, "N m", ("MX", "MY", "MZ")),
+    ):
+        for at, *components in values:
+            s = config.arc_length(at, f"{option} AT")
+            if s == 0.0:
+                raise CatheterPrbmError(
+                    f"{option} AT {at!r}: expected an arc length > 0 (a load at the clamp "
+                    "does not deform the tube)"
+                )
+            vector = [
+                _number(option, label, text, unit)
+                for label, text in zip(labels, components, strict=True)
+            ]
+            if option == "--force":
+                loads.append(PointLoad.at(config, at, force=vector))
+            else:
+                loads.append(PointLoad.at(config, at, moment=vector))
+    return loads
+
+
+def _report_points(config: CatheterConfig, requested: Sequence[str]) -> list[tuple[float, str]]:
+    if not requested:
+        return [(s, name) for name, s in config.named_points.items()]
+    points = []
+    for at in requested:
+        s = config.arc_length(at, "--at")
+        points.append((s, at if at in config.named_points else (config.point_name(s) or "")))
+    return points
+
+
+def _deflect(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    loads = _parse_loads(config, args)
+    points = _report_points(config, args.at)
+    from .rod import RodModel
+
+    solution = RodModel(config).solve(loads, gravity=True if args.gravity else None)
+    entries: list[dict[str, Any]] = []
+    for s, name in points:
+        rotation = solution.rotation(s)
+        entries.append(
+            {
+                "s": s,
+                "name": name or None,
+                "position": solution.position(s).tolist(),
+                "tangent": rotation[:, 2].tolist(),
+                "rotation": rotation.tolist(),
+            }
+        )
+    if args.json:
+        print(json.dumps({"model": args.model, "points": entries}, indent=2))
+    else:
+        print(_table(args.model, entries))
+    return 0
+
+
+def _table(model: str, entries: list[dict[str, Any]]) -> str:
+    header = (
+        f"{'point':>8} {'s [mm]':>9} {'x [mm]':>10} {'y [mm]':>10} {'z [mm]':>10}"
+        f" {'bend [deg]':>11} {'azimuth [deg]':>14}"
+    )
+    lines = [f"model: {model}", header]
+    for entry in entries:
+        x, y, z = (1e3 * c for c in entry["position"])
+        tx, ty, tz = entry["tangent"]
+        bend = math.degrees(math.acos(max(-1.0, min(1.0, tz))))
+        azimuth = math.degrees(math.atan2(ty, tx)) if math.hypot(tx, ty) > 1e-12 else 0.0
+        lines.append(
+            f"{entry['name'] or '-':>8} {1e3 * entry['s']:9.3f} {x:10.4f} {y:10.4f} {z:10.4f}"
+            f" {bend:11.4f} {azimuth:14.4f}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    parser = get_argument_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args))
+    except ConvergenceError as error:
+        print(f"{PROG}: solver failed: {error}", file=sys.stderr)
+        return 3
+    except CatheterPrbmError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
