@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
@@ -22,7 +23,15 @@ PROG = "catheter-prbm"
 
 
 class _Parser(argparse.ArgumentParser):
-    """Argument parser whose errors are one line, without the usage block."""
+    """Argument parser whose errors are one line, without the usage block.
+
+    Negative numbers in scientific notation (``-8e-3``) are values, not options: argparse's
+    own pattern only knows ``-8`` and ``-0.008``, so it is widened here.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")

@@ -1,0 +1,120 @@
+"""End to end through the installed command."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def run(*args, check=True):
+    command = shutil.which("catheter-prbm")
+    argv = [command] if command else [sys.executable, "-m", "catheter_prbm.cli"]
+    result = subprocess.run([*argv, *args], capture_output=True, text=True, timeout=300)
+    if check:
+        assert result.returncode == 0, result.stderr
+    return result
+
+
+def test_console_script_is_installed():
+    assert shutil.which("catheter-prbm") is not None
+
+
+def test_deflect_json(config):
+    out = run(
+        "deflect",
+        "--model",
+        "rod",
+        "--force",
+        "tip",
+        "5e-3",
+        "0",
+        "0",
+        "--moment",
+        "coil1",
+        "0",
+        "1e-4",
+        "0",
+        "--at",
+        "tip",
+        "--at",
+        "0.03",
+        "--json",
+    )
+    data = json.loads(out.stdout)
+    assert data["model"] == "rod"
+    assert [p["s"] for p in data["points"]] == [0.06, 0.03]
+    tip = data["points"][0]
+    assert tip["name"] == "tip"
+    assert data["points"][1]["name"] is None
+    rotation = np.array(tip["rotation"])
+    np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(rotation[:, 2], tip["tangent"])
+    # same answer as the library
+    from catheter_prbm import PointLoad, RodModel
+
+    sol = RodModel(config).solve(
+        [
+            PointLoad.at(config, "tip", force=(5e-3, 0, 0)),
+            PointLoad.at(config, "coil1", moment=(0, 1e-4, 0)),
+        ]
+    )
+    np.testing.assert_allclose(tip["position"], sol.position("tip"), atol=1e-15)
+
+
+def test_deflect_table_defaults_to_named_points():
+    out = run("deflect", "--force", "coil2", "0", "4e-3", "0")
+    lines = out.stdout.strip().splitlines()
+    assert lines[0] == "model: rod"
+    assert "[mm]" in lines[1] and "[deg]" in lines[1]
+    assert [line.split()[0] for line in lines[2:]] == ["coil1", "coil2", "tip"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--force", "nose", "1", "0", "0"], "--force AT 'nose'"),
+        (["--force", "tip", "x", "0", "0"], "--force: FX 'x' is not a number"),
+        (["--moment", "tip", "0", "inf", "0"], "--moment: MY 'inf' is not finite"),
+        (["--force", "tip", "1", "0"], "argument --force: expected 4 arguments"),
+        (["--force", "0", "1", "0", "0"], "expected an arc length > 0"),
+        (["--at", "0.08"], "--at '0.08'"),
+        (["--model", "beam"], "invalid choice: 'beam'"),
+        (["--config", "/nonexistent/catheter.toml"], "cannot be read"),
+    ],
+)
+def test_bad_options_exit_nonzero_with_one_line(args, message):
+    result = run("deflect", *args, check=False)
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert message in lines[0]
+    assert "Traceback" not in result.stderr
+
+
+def test_bad_config_file(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(
+        "[tube]\nyoungs_modulus = -350e6\npoissons_ratio = 0.3\ninner_radius = 4.5e-4\n"
+        "outer_radius = 5e-4\nlength = 0.06\n"
+    )
+    result = run("deflect", "--config", str(path), check=False)
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        "catheter-prbm: error: tube.youngs_modulus = -350000000.0: expected a positive number [Pa]"
+    )
+
+
+def test_negative_numbers_in_scientific_notation_are_values():
+    out = run("deflect", "--force", "tip", "-2e-3", "0", "-1e-3", "--json")
+    assert json.loads(out.stdout)["points"][-1]["position"][0] < 0.0
+
+
+def test_solver_failure_exit_code():
+    # compression above the Euler load with no lateral seed: no stable solution exists nearby
+    result = run("deflect", "--force", "tip", "0", "0", "-8e-3", check=False)
+    assert result.returncode == 3
+    assert result.stderr.startswith("catheter-prbm: solver failed:")
+    assert len(result.stderr.strip().splitlines()) == 1

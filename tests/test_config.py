@@ -1,0 +1,150 @@
+"""Configuration: the embedded default, derived quantities and validation messages."""
+
+import math
+
+import pytest
+
+from catheter_prbm import ConfigError, default_config, load_config
+from catheter_prbm.config import config_from_dict
+
+VALID = {
+    "tube": {
+        "youngs_modulus": 350e6,
+        "poissons_ratio": 0.3,
+        "inner_radius": 0.45e-3,
+        "outer_radius": 0.50e-3,
+        "length": 0.06,
+    },
+    "coils": {"coil1": {"position": 0.0225, "mass": 1e-3}, "coil2": {"position": 0.0375}},
+}
+
+
+def _with(section, key, value):
+    data = {name: dict(table) for name, table in VALID.items()}
+    data["coils"] = {name: dict(table) for name, table in VALID["coils"].items()}
+    if section == "coils.coil1":
+        data["coils"]["coil1"][key] = value
+    else:
+        data.setdefault(section, {})[key] = value
+    return data
+
+
+def test_default_is_table_i(config):
+    tube = config.tube
+    assert (tube.youngs_modulus, tube.poissons_ratio) == (350e6, 0.3)
+    assert (tube.inner_radius, tube.outer_radius, tube.length) == (0.45e-3, 0.50e-3, 60e-3)
+    assert [(c.name, c.position, c.mass) for c in config.coils] == [
+        ("coil1", 22.5e-3, 1e-3),
+        ("coil2", 37.5e-3, 1e-3),
+    ]
+
+
+def test_derived_quantities_are_computed(config):
+    tube = config.tube
+    second_moment = math.pi / 4 * (0.5e-3**4 - 0.45e-3**4)
+    assert tube.second_moment == pytest.approx(second_moment, rel=1e-15)
+    assert tube.bending_stiffness == pytest.approx(350e6 * second_moment, rel=1e-15)
+    assert tube.shear_modulus == pytest.approx(350e6 / 2.6, rel=1e-15)
+    assert tube.torsional_stiffness == pytest.approx(350e6 / 2.6 * 2 * second_moment, rel=1e-15)
+    assert tube.axial_stiffness == pytest.approx(350e6 * math.pi * (0.5e-3**2 - 0.45e-3**2))
+    # Cowper's coefficient tends to 2 (1 + nu) / (4 + 3 nu) for a thin tube, 0.531 at nu = 0.3
+    assert 0.52 < tube.timoshenko_coefficient < 0.54
+    assert tube.euler_load == pytest.approx(4.05e-3, rel=1e-2)
+
+
+def test_named_points(config):
+    assert config.arc_length("coil1") == 22.5e-3
+    assert config.arc_length("tip") == 60e-3
+    assert config.arc_length("0.01") == 0.01
+    with pytest.raises(ConfigError, match=r"'nose'.*coil1, coil2, tip"):
+        config.arc_length("nose")
+    with pytest.raises(ConfigError, match=r"0\.07.*\[0, 0\.06\]"):
+        config.arc_length(0.07)
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value", "message"),
+    [
+        (
+            "tube",
+            "youngs_modulus",
+            -1.0,
+            r"tube\.youngs_modulus = -1\.0: expected a positive number \[Pa\]",
+        ),
+        (
+            "tube",
+            "inner_radius",
+            0.6e-3,
+            r"tube\.inner_radius = 0\.0006: expected less than tube\.outer_radius",
+        ),
+        ("tube", "length", "long", r"tube\.length = 'long': expected a number \[m\]"),
+        (
+            "tube",
+            "poissons_ratio",
+            0.7,
+            r"tube\.poissons_ratio = 0\.7: expected a number in \(-1, 0\.5\)",
+        ),
+        ("tube", "youngs_modulos", 1.0, r"tube\.youngs_modulos: unknown key; expected one of"),
+        (
+            "coils.coil1",
+            "position",
+            0.07,
+            r"coils\.coil1\.position = 0\.07: expected at most tube\.length",
+        ),
+        (
+            "coils.coil1",
+            "mass",
+            -1e-3,
+            r"coils\.coil1\.mass = -0\.001: expected a number >= 0 \[kg\]",
+        ),
+        (
+            "rod",
+            "model",
+            "timoshenko",
+            r"rod\.model = 'timoshenko': expected one of kirchhoff, cosserat",
+        ),
+        ("rod", "steps", 2.5, r"rod\.steps = 2\.5: expected an integer >= 8"),
+        (
+            "gravity",
+            "direction",
+            [0, 0, 0],
+            r"gravity\.direction = \[0, 0, 0\]: expected a nonzero",
+        ),
+        ("gravity", "enabled", "yes", r"gravity\.enabled = 'yes': expected true or false"),
+    ],
+)
+def test_bad_fields_give_one_clear_error(section, key, value, message):
+    with pytest.raises(ConfigError, match=message):
+        config_from_dict(_with(section, key, value))
+
+
+def test_unknown_top_level_table():
+    with pytest.raises(ConfigError, match=r"^prbm: unknown key"):
+        config_from_dict({**VALID, "prbm": {}})
+
+
+def test_toml_round_trip(tmp_path):
+    path = tmp_path / "catheter.toml"
+    path.write_text(
+        "[tube]\nyoungs_modulus = 2e8\npoissons_ratio = 0.4\ninner_radius = 0.0\n"
+        "outer_radius = 1e-3\nlength = 0.1\n[coils.magnet]\nposition = 0.05\nmass = 2e-3\n"
+    )
+    config = load_config(path)
+    assert config.tube.youngs_modulus == 2e8
+    assert config.named_points == {"magnet": 0.05, "tip": 0.1}
+    assert config == load_config(path)  # frozen dataclasses compare by value
+    with pytest.raises(AttributeError):
+        config.tube.length = 1.0  # type: ignore[misc]
+
+
+def test_unreadable_and_malformed_files(tmp_path):
+    with pytest.raises(ConfigError, match="cannot be read"):
+        load_config(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[tube\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(bad)
+
+
+def test_default_config_is_cached_equal():
+    assert default_config() == default_config()
