@@ -94,3 +94,10 @@ def test_warm_start_reproduces_the_cold_solution(config, rod):
     warm = rod.solve(loads, warm_start=nearby)
     assert warm.diagnostics["warm_start"] is True
     np.testing.assert_allclose(warm.states, cold.states, atol=1e-12)
+
+
+def test_load_beyond_the_tip_is_rejected(config, rod):
+    from catheter_prbm import ConfigError
+
+    with pytest.raises(ConfigError, match=r"load s = 0\.07: expected an arc length in \(0, 0\.06"):
+        rod.solve([PointLoad(s=0.07, force=(1e-3, 0.0, 0.0))])

@@ -200,7 +200,7 @@ class RodModel:
             self._cinv = np.zeros(3)
         L, EI = self.length, self.bending_stiffness
         self._scale = np.array([L * L / EI] * 3 + [L / EI] * 3)
-        self._layouts: dict[tuple[object, ...], _Layout] = {}
+        self._nodes: dict[tuple[float, ...], np.ndarray] = {}  # node grids by load points
 
     # ------------------------------------------------------------------------------------------
 
@@ -212,18 +212,17 @@ class RodModel:
                     f"load s = {s!r}: expected an arc length in (0, {self.length:g}] m"
                 )
         load_points = sorted({min(s, self.length) for s, _ in merged})
-        key = tuple(load_points)
-        cached = self._layouts.get(key)
-        breaks = sorted({*load_points, *self.config.named_points.values(), self.length} - {0.0})
-        if cached is None:
+        node_array = self._nodes.get(tuple(load_points))
+        if node_array is None:
+            # every load point and named point is a node; each segment gets its share of steps
+            breaks = sorted({*load_points, *self.config.named_points.values(), self.length} - {0.0})
             nodes = [0.0]
             for a, b in zip([0.0, *breaks[:-1]], breaks, strict=True):
                 count = max(1, math.ceil(self.steps * (b - a) / self.length - 1e-9))
                 nodes.extend(np.linspace(a, b, count + 1)[1:].tolist())
                 nodes[-1] = b
             node_array = np.array(nodes)
-        else:
-            node_array = cached.nodes
+            self._nodes[tuple(load_points)] = node_array
         index = {s: i for i, s in enumerate(load_points)}
         load_index = np.full(len(node_array), -1, dtype=np.int64)
         for s, i in index.items():
@@ -236,10 +235,7 @@ class RodModel:
             arrays[offset + 1, i] += wrench[3:]
         if not load_points:
             arrays = np.zeros((4, 1, 3))
-        layout = _Layout(node_array, load_index, arrays[0], arrays[1], arrays[2], arrays[3])
-        if cached is None:
-            self._layouts[key] = layout
-        return layout
+        return _Layout(node_array, load_index, arrays[0], arrays[1], arrays[2], arrays[3])
 
     def _newton(
         self, w: np.ndarray, layout: _Layout, factor: float
@@ -341,11 +337,6 @@ class RodModel:
         all_loads = tuple(loads)
         if with_gravity:
             all_loads += gravity_loads(self.config, force_enabled=True)
-        for load in all_loads:
-            if load.s > self.length * (1.0 + 1e-12):
-                raise ConfigError(
-                    f"load s = {load.s!r}: expected an arc length in (0, {self.length:g}] m"
-                )
         layout = self._layout(all_loads)
         spec = self.config.rod
 
