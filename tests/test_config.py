@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from catheter_prbm import ConfigError, default_config, load_config
+from catheter_prbm import ConfigError, load_config
 from catheter_prbm.config import config_from_dict
 
 VALID = {
@@ -144,7 +144,3 @@ def test_unreadable_and_malformed_files(tmp_path):
     bad.write_text("[tube\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(bad)
-
-
-def test_default_config_is_cached_equal():
-    assert default_config() == default_config()

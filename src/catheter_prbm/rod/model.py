@@ -26,8 +26,8 @@ _NEWTON_STATUS = {
     3: "non-finite residual",
 }
 
-# A conjugate point closer than this to a node (|eigenvalue + 1| of the Cayley matrix) counts as
-# one: the equilibrium is then critical, not strictly stable.
+# Critical margin: an eigenvalue of the Cayley matrix within this of -1 at the base (energy
+# criterion), or det Y(0) below it (divergence criterion), counts as critical, not stable.
 _CRITICAL_MARGIN = 1e-12
 # Largest change of arg det(Omega) between two nodes that the crossing count trusts [rad].
 _MAX_PHASE_STEP = 2.0
@@ -70,6 +70,10 @@ class _Layout:
     Mw: np.ndarray  # (n_loads, 3) [N m]
     Fb: np.ndarray
     Mb: np.ndarray
+
+    def loads(self, factor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The load arrays (Fw, Mw, Fb, Mb) scaled by the load factor [unitless]."""
+        return (factor * self.Fw, factor * self.Mw, factor * self.Fb, factor * self.Mb)
 
 
 @dataclass(frozen=True)
@@ -248,10 +252,7 @@ class RodModel:
             w,
             layout.nodes,
             layout.load_index,
-            factor * layout.Fw,
-            factor * layout.Mw,
-            factor * layout.Fb,
-            factor * layout.Mb,
+            *layout.loads(factor),
             self._binv,
             self._cinv,
             self.model == "cosserat",
@@ -289,10 +290,7 @@ class RodModel:
             y_tip,
             layout.nodes,
             layout.load_index,
-            factor * layout.Fw,
-            factor * layout.Mw,
-            factor * layout.Fb,
-            factor * layout.Mb,
+            *layout.loads(factor),
             self._binv,
             self._cinv,
             self.model == "cosserat",
