@@ -48,7 +48,17 @@ def get_argument_parser() -> argparse.ArgumentParser:
         description="Static deflection under point loads (world frame, SI units).",
     )
     deflect.add_argument(
-        "--model", choices=("rod",), default="rod", help="model to solve (default: rod)"
+        "--model", choices=("rod", "prbm"), default="rod", help="model to solve (default: rod)"
+    )
+    deflect.add_argument(
+        "--params",
+        metavar="FILE",
+        help="PRBM parameters params.json (--model prbm; default: the paper's Table III)",
+    )
+    deflect.add_argument(
+        "--spatial",
+        action="store_true",
+        help="--model prbm: two bending revolutes per joint (needed for out-of-plane loads)",
     )
     deflect.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
     deflect.add_argument(
@@ -81,6 +91,24 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     deflect.add_argument("--json", action="store_true", help="print JSON in SI units")
     deflect.set_defaults(handler=_deflect)
+
+    export = commands.add_parser(
+        "export-urdf",
+        help="write the PRBM as URDF",
+        description="Write the PRBM chain as URDF (joint stiffness as Gazebo springStiffness).",
+    )
+    export.add_argument("--params", metavar="FILE", help="params.json (default: Table III)")
+    export.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
+    axes = export.add_mutually_exclusive_group()
+    axes.add_argument("--planar", action="store_true", help="one revolute (y) per joint")
+    axes.add_argument(
+        "--spatial", action="store_true", help="revolutes x and y per joint (default)"
+    )
+    export.add_argument(
+        "--torsion", action="store_true", help="with --spatial: a torsion revolute (z) per joint"
+    )
+    export.add_argument("-o", "--output", metavar="FILE", required=True, help="URDF file to write")
+    export.set_defaults(handler=_export_urdf)
     return parser
 
 
@@ -134,9 +162,25 @@ def _deflect(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     loads = _parse_loads(config, args)
     points = _report_points(config, args.at)
-    from .rod import RodModel
+    gravity = True if args.gravity else None
+    if args.model == "prbm":
+        from .prbm import PrbmModel, PrbmParameters, load_params
 
-    solution = RodModel(config).solve(loads, gravity=True if args.gravity else None)
+        parameters, topology = load_params(args.params) if args.params else (None, {})
+        model = PrbmModel(
+            config,
+            parameters or PrbmParameters.table_iii(),
+            spatial=args.spatial,
+            topology=topology or None,
+            extra_points=[load.s for load in loads] + [s for s, _ in points],
+        )
+        solution: Any = model.solve(loads, gravity=gravity)
+    else:
+        if args.params or args.spatial:
+            raise CatheterPrbmError("--params and --spatial apply to --model prbm only")
+        from .rod import RodModel
+
+        solution = RodModel(config).solve(loads, gravity=gravity)
     entries: list[dict[str, Any]] = []
     for s, name in points:
         rotation = solution.rotation(s)
@@ -153,6 +197,25 @@ def _deflect(args: argparse.Namespace) -> int:
         print(json.dumps({"model": args.model, "points": entries}, indent=2))
     else:
         print(_table(args.model, entries))
+    return 0
+
+
+def _export_urdf(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    from .prbm import PrbmChain, PrbmParameters, load_params, urdf_from_chain, write_text_atomic
+
+    if args.torsion and args.planar:
+        raise CatheterPrbmError("--torsion needs --spatial (a planar chain has no twist)")
+    parameters, topology = load_params(args.params) if args.params else (None, {})
+    chain = PrbmChain.from_config(
+        config,
+        parameters or PrbmParameters.table_iii(),
+        spatial=not args.planar,
+        torsion=args.torsion,
+        topology=topology or None,
+    )
+    write_text_atomic(args.output, urdf_from_chain(chain))
+    print(f"wrote {args.output}: {chain.n_joints} joints, {chain.n_dofs} revolutes")
     return 0
 
 

@@ -1,0 +1,143 @@
+"""Compile CasADi functions to C and call them without copies.
+
+CasADi's virtual machine evaluates the PRBM equilibrium in ~15 us (planar) to ~140 us
+(spatial) per load case, and converting NumPy arrays to ``DM`` costs ~70 ns per number: both
+dwarf the arithmetic. So the hot functions are code-generated, compiled once with the system C
+compiler into a cache directory (keyed by a hash of the generated code), loaded with
+``casadi.external``, and evaluated through ``Function.buffer`` on NumPy arrays in place.
+
+Without a working C compiler, or with ``CATHETER_PRBM_COMPILE=0``, the same functions run in the
+virtual machine (same results, slower); a warning says so once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+logger = logging.getLogger("catheter_prbm")
+
+_FLAGS = ("-O2", "-fPIC", "-shared")
+_warned = False
+
+
+def cache_directory() -> Path:
+    """Where compiled functions are kept: ``$CATHETER_PRBM_CACHE`` or the user cache dir."""
+    explicit = os.environ.get("CATHETER_PRBM_CACHE")
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "catheter-prbm"
+
+
+def _compiler() -> str | None:
+    if os.environ.get("CATHETER_PRBM_COMPILE", "1") == "0":
+        return None
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+def _warn_once(message: str) -> None:
+    global _warned
+    if not _warned:
+        logger.warning(message)
+        _warned = True
+
+
+def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, ca.Function]:
+    """Compiled versions of ``functions`` (by name), or the functions themselves as fallback.
+
+    Parameters
+    ----------
+    name : str
+        Stem of the generated C file.
+    functions : sequence of casadi.Function
+        Code-generatable functions with distinct names.
+    """
+    compiler = _compiler()
+    if compiler is None:
+        _warn_once(
+            "no C compiler (or CATHETER_PRBM_COMPILE=0): PRBM statics run in CasADi's virtual "
+            "machine, ~10x slower"
+        )
+        return {f.name(): f for f in functions}
+    with tempfile.TemporaryDirectory() as scratch:
+        source = Path(scratch) / f"{name}.c"
+        generator = ca.CodeGenerator(source.name, {"with_header": False})
+        for function in functions:
+            generator.add(function)
+        generator.generate(scratch + os.sep)
+        code = source.read_text()
+        key = hashlib.sha256(
+            "\n".join([ca.CasadiMeta.version(), compiler, *_FLAGS, code]).encode()
+        ).hexdigest()[:20]
+        directory = cache_directory()
+        library = directory / f"{name}_{key}.so"
+        if not library.exists():
+            try:
+                directory.mkdir(parents=True, exist_ok=True)
+                partial = Path(scratch) / library.name
+                subprocess.run(
+                    [compiler, *_FLAGS, str(source), "-o", str(partial), "-lm"],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                )
+                # Whole or not at all: concurrent processes may race to the same file.
+                staged = directory / f".{library.name}.{os.getpid()}"
+                shutil.copyfile(partial, staged)
+                os.replace(staged, library)
+            except (OSError, subprocess.CalledProcessError) as error:
+                detail = getattr(error, "stderr", "") or str(error)
+                _warn_once(
+                    f"compiling PRBM statics with {compiler} failed ({detail.strip()[:200]}); "
+                    "running in CasADi's virtual machine"
+                )
+                return {f.name(): f for f in functions}
+    return {f.name(): ca.external(f.name(), str(library)) for f in functions}
+
+
+class BufferCall:
+    """Evaluate a CasADi function on preallocated NumPy arrays, without conversion.
+
+    Inputs and outputs are float64 arrays of the function's sizes in CasADi's column-major
+    order: a (rows, cols) argument is a C-contiguous NumPy array of shape (cols, rows).
+
+    Parameters
+    ----------
+    function : casadi.Function
+        The function (compiled or not).
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self.inputs = [
+            np.zeros(function.size2_in(i) * function.size1_in(i)) for i in range(function.n_in())
+        ]
+        self.outputs = [
+            np.zeros(function.size2_out(i) * function.size1_out(i)) for i in range(function.n_out())
+        ]
+        if any(not function.sparsity_in(i).is_dense() for i in range(function.n_in())) or any(
+            not function.sparsity_out(i).is_dense() for i in range(function.n_out())
+        ):
+            raise ValueError(f"{function.name()}: buffer calls need dense inputs and outputs")
+        self._buffer, self._evaluate = function.buffer()
+        for i, array in enumerate(self.inputs):
+            self._buffer.set_arg(i, memoryview(array))  # type: ignore[arg-type, call-arg]
+        for i, array in enumerate(self.outputs):
+            self._buffer.set_res(i, memoryview(array))  # type: ignore[arg-type, call-arg]
+
+    def __call__(self) -> None:
+        """Evaluate: reads :attr:`inputs`, writes :attr:`outputs` in place."""
+        self._evaluate()

@@ -1,0 +1,125 @@
+"""CasADi view of a PRBM chain: frame poses and frame Jacobians as SX expressions of the joint
+angles and the normalised link lengths.
+
+Built from the same :class:`~catheter_prbm.prbm.chain.PrbmChain` that generates the URDF (joint
+axes, topology, point arc lengths), walking the chain exactly as the URDF's kinematic tree does:
+translate along the current link's z by ``r_i L``, then apply the joint's revolutes in order.
+The test suite pins every placement and Jacobian to Pinocchio's, built from the URDF, to 1e-12.
+Pinocchio itself cannot be called in a CasADi graph (pip ``pin`` has no ``pinocchio.casadi``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from .chain import PrbmChain
+
+
+def rotation_about(axis: int, angle: ca.SX) -> ca.SX:
+    """Rotation matrix about coordinate axis ``axis`` (0 = x, 1 = y, 2 = z), shape (3, 3)."""
+    c, s = ca.cos(angle), ca.sin(angle)
+    if axis == 0:
+        rows = [[1, 0, 0], [0, c, -s], [0, s, c]]
+    elif axis == 1:
+        rows = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    else:
+        rows = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    return ca.vertcat(*[ca.horzcat(*row) for row in rows])  # type: ignore[misc,return-value]
+
+
+@dataclass(frozen=True)
+class Revolute:
+    """One revolute in the world frame: unit axis (3,) and a point on it (3,) [m], SX."""
+
+    axis: ca.SX
+    origin: ca.SX
+    joint: int  # PRBM joint index, 0-based
+
+
+@dataclass(frozen=True)
+class PointPose:
+    """Pose of a reference point: position (3,) [m] and rotation (3, 3) world <- point, SX."""
+
+    position: ca.SX
+    rotation: ca.SX
+    joints_before: int
+
+
+class ChainKinematics:
+    """Symbolic forward kinematics of a chain.
+
+    Parameters
+    ----------
+    chain : PrbmChain
+        The chain (axes, topology, points; its numerical parameters are not used: lengths are the
+        symbol ``r``).
+    q : casadi.SX, optional
+        Joint angles, shape (n_dofs,) [rad]; a new symbol if omitted.
+    r : casadi.SX, optional
+        Normalised link lengths, shape (n + 1,) [unitless]; a new symbol if omitted.
+
+    Attributes
+    ----------
+    revolutes : list of Revolute
+        In configuration order.
+    points : list of PointPose
+        In the chain's point order.
+    """
+
+    def __init__(self, chain: PrbmChain, q: ca.SX | None = None, r: ca.SX | None = None) -> None:
+        self.chain = chain
+        self.q = ca.SX.sym("q", chain.n_dofs) if q is None else q
+        self.r = ca.SX.sym("r", chain.n_joints + 1) if r is None else r
+        length = chain.length
+        rotation = ca.SX.eye(3)
+        position = ca.SX.zeros(3)
+        start = ca.SX(0)
+        # Pose at the start of each link (after its joint): index m = joints before.
+        link_frames = [(rotation, position, start)]
+        self.revolutes: list[Revolute] = []
+        dof = 0
+        for j in range(chain.n_joints):
+            position = position + rotation[:, 2] * (self.r[j] * length)
+            start = start + self.r[j] * length
+            for axis in chain.axes:
+                rotation = ca.mtimes(rotation, rotation_about(axis, self.q[dof]))
+                self.revolutes.append(Revolute(rotation[:, axis], position, j))
+                dof += 1
+            link_frames.append((rotation, position, start))
+        self.points: list[PointPose] = []
+        for point in chain.points:
+            rot, pos, begin = link_frames[point.joints_before]
+            self.points.append(
+                PointPose(pos + rot[:, 2] * (point.s - begin), rot, point.joints_before)
+            )
+
+    def jacobian(self, index: int) -> ca.SX:
+        """Frame Jacobian of point ``index``, LOCAL_WORLD_ALIGNED, shape (6, n_dofs).
+
+        Rows 0-2: velocity of the frame origin in world axes [m/rad]; rows 3-5: angular velocity
+        in world axes [1]. Revolute d contributes (a_d x (p - o_d), a_d) if it precedes the point.
+        """
+        point = self.points[index]
+        columns = []
+        for revolute in self.revolutes:
+            if revolute.joint < point.joints_before:
+                linear = ca.cross(revolute.axis, point.position - revolute.origin)
+                columns.append(ca.vertcat(linear, revolute.axis))
+            else:
+                columns.append(ca.SX.zeros(6))
+        return ca.horzcat(*columns)
+
+    def poses_function(self) -> ca.Function:
+        """``poses(q, r) -> (positions (3, n_points), rotations (3, 3 n_points))``."""
+        positions = ca.horzcat(*[p.position for p in self.points])
+        rotations = ca.horzcat(*[p.rotation for p in self.points])
+        return ca.Function(
+            "poses", [self.q, self.r], [positions, rotations], ["q", "r"], ["p", "R"]
+        )
+
+    def jacobians_function(self) -> ca.Function:
+        """``jacobians(q, r) -> J (6, n_dofs n_points)``: frame Jacobians side by side."""
+        jac = ca.horzcat(*[self.jacobian(i) for i in range(len(self.points))])
+        return ca.Function("jacobians", [self.q, self.r], [jac], ["q", "r"], ["J"])

@@ -1,0 +1,494 @@
+"""The PRBM chain: one description from which the URDF, the Pinocchio model and the CasADi view
+are all generated.
+
+A chain of ``n`` joints has ``n + 1`` rigid links along the undeflected tube (+z). Link ``i`` has
+normalised length ``r[i]`` (physical ``r[i] L``); joint ``j`` (1-based) sits at arc length
+``S_j = L (r[0] + ... + r[j-1])`` and has normalised stiffness ``k[j-1]`` (physical
+``k[j-1] E I / L`` for bending, ``k[j-1] G J / L`` for the optional torsion revolute). Reference
+points (coils, tip, any other arc length) are rigidly attached to the link that holds them; how
+many joints precede each point (the topology) is part of the description.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import CatheterConfig
+from ..errors import ConfigError
+
+# |sum(r) - 1| accepted for the normalised link lengths [unitless]. Loose enough for values that
+# went through a text file with 10 significant digits, tight enough that a rounded published
+# table (Table III sums to 1.00105) is caught rather than silently renormalised.
+LENGTH_SUM_TOLERANCE = 1e-9
+# A joint closer than this to a reference point it must precede (or follow) still counts as on
+# the right side: the point then lies on the joint axis, where both links give the same pose
+# [fraction of L].
+TOPOLOGY_TOLERANCE = 1e-12
+
+# Table III of the seed paper (normalised as in the issue: k_j E I / L [N m/rad]). The published
+# link lengths are rounded to four digits and sum to 1.00105; TABLE_III_LINK_LENGTHS divides them
+# by that sum so that (2d) holds (each value moves by 0.1 %).
+_TABLE_III_R = (0.01655, 0.2181, 0.2893, 0.2455, 0.2306)
+TABLE_III_LINK_LENGTHS = tuple(value / math.fsum(_TABLE_III_R) for value in _TABLE_III_R)
+TABLE_III_STIFFNESS = (8.884, 3.659, 3.996, 2.701)
+
+PARAMS_FORMAT = "catheter-prbm/params"
+
+
+@dataclass(frozen=True)
+class PrbmParameters:
+    """Normalised PRBM parameters.
+
+    Parameters
+    ----------
+    link_lengths : tuple of float
+        ``r``, shape (n + 1,): link lengths as fractions of the tube length L, each >= 0, summing
+        to 1 within :data:`LENGTH_SUM_TOLERANCE` [unitless].
+    stiffness : tuple of float
+        ``k``, shape (n,): joint stiffnesses in units of E I / L, each > 0 [unitless].
+    """
+
+    link_lengths: tuple[float, ...]
+    stiffness: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        r = _finite_tuple("link_lengths", self.link_lengths)
+        k = _finite_tuple("stiffness", self.stiffness)
+        if len(k) < 1:
+            raise ConfigError("stiffness = []: expected at least one joint")
+        if len(r) != len(k) + 1:
+            raise ConfigError(
+                f"link_lengths has {len(r)} values for {len(k)} joints: expected "
+                f"n_joints + 1 = {len(k) + 1}"
+            )
+        for i, value in enumerate(r):
+            if value < 0.0:
+                raise ConfigError(f"link_lengths[{i}] = {value!r}: expected >= 0 [unitless]")
+        total = math.fsum(r)
+        if abs(total - 1.0) > LENGTH_SUM_TOLERANCE:
+            raise ConfigError(
+                f"link_lengths sum to {total!r}: expected 1 within {LENGTH_SUM_TOLERANCE:g} "
+                "(they are fractions of the tube length; divide them by their sum)"
+            )
+        for j, value in enumerate(k):
+            if value <= 0.0:
+                raise ConfigError(f"stiffness[{j}] = {value!r}: expected > 0 [unitless, E I / L]")
+        object.__setattr__(self, "link_lengths", r)
+        object.__setattr__(self, "stiffness", k)
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints n."""
+        return len(self.stiffness)
+
+    @classmethod
+    def table_iii(cls) -> PrbmParameters:
+        """The seed paper's Table III parameters (4 joints), lengths divided by their sum."""
+        return cls(TABLE_III_LINK_LENGTHS, TABLE_III_STIFFNESS)
+
+    @classmethod
+    def hencky(cls, n_joints: int) -> PrbmParameters:
+        """Hencky's layout: half-length first and last links, equal links between, k_j = n.
+
+        Parameters
+        ----------
+        n_joints : int
+            Number of joints n >= 1.
+        """
+        if isinstance(n_joints, bool) or not isinstance(n_joints, int) or n_joints < 1:
+            raise ConfigError(f"n_joints = {n_joints!r}: expected an integer >= 1")
+        r = [1.0 / n_joints] * (n_joints + 1)
+        r[0] = r[-1] = 0.5 / n_joints
+        return cls(tuple(r), (float(n_joints),) * n_joints)
+
+    def joint_positions(self) -> np.ndarray:
+        """Joint arc lengths S_j / L, shape (n,) [unitless]."""
+        return np.cumsum(self.link_lengths)[:-1]
+
+    def to_vector(self) -> np.ndarray:
+        """``[r, k]``, shape (2 n + 1,) [unitless]."""
+        return np.array(self.link_lengths + self.stiffness)
+
+
+def _finite_tuple(name: str, values: object) -> tuple[float, ...]:
+    if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+        raise ConfigError(f"{name} = {values!r}: expected a list of numbers")
+    result = []
+    for i, value in enumerate(values):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            raise ConfigError(f"{name}[{i}] = {value!r}: expected a number")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{name}[{i}] = {value!r}: expected a finite number")
+        result.append(float(value))
+    return tuple(result)
+
+
+@dataclass(frozen=True)
+class ReferencePoint:
+    """A frame rigidly attached to the chain at an arc length.
+
+    Parameters
+    ----------
+    name : str
+        Frame name (``coil1``, ``coil2``, ``tip``, ...); a valid URDF link name.
+    s : float
+        Arc length from the base [m].
+    joints_before : int
+        How many joints precede the point (0..n): it is attached to ``link_<joints_before>``.
+    mass : float
+        Point mass carried at the frame [kg] (coil masses; 0 for none).
+    """
+
+    name: str
+    s: float
+    joints_before: int
+    mass: float = 0.0
+
+
+@dataclass(frozen=True)
+class PrbmChain:
+    """A PRBM of one catheter: parameters, tube constants, joint axes and reference points.
+
+    Parameters
+    ----------
+    parameters : PrbmParameters
+        Normalised link lengths and stiffnesses.
+    length : float
+        Tube length L [m].
+    bending_stiffness : float
+        E I [N m^2].
+    torsional_stiffness : float
+        G J [N m^2] (used by the torsion revolutes only).
+    spatial : bool
+        False: one revolute about y per joint (bending in the xz-plane). True: revolutes about x
+        then y at each joint, with the same stiffness.
+    torsion : bool
+        With ``spatial``: a third revolute about z per joint, stiffness ``k_j G J / L``.
+    points : tuple of ReferencePoint
+        Reference frames, in increasing arc length; names unique.
+    """
+
+    parameters: PrbmParameters
+    length: float
+    bending_stiffness: float
+    torsional_stiffness: float
+    spatial: bool = False
+    torsion: bool = False
+    points: tuple[ReferencePoint, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.torsion and not self.spatial:
+            raise ConfigError(
+                "torsion = True: expected spatial = True (a planar chain has no twist)"
+            )
+        names = [point.name for point in self.points]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"reference points {names!r}: expected distinct names")
+        object.__setattr__(self, "points", tuple(sorted(self.points, key=lambda p: p.s)))
+        check_topology(self.parameters, self.length, self.points)
+
+    # ------------------------------------------------------------------------------------------
+    # construction
+    # ------------------------------------------------------------------------------------------
+
+    @classmethod
+    def from_config(
+        cls,
+        config: CatheterConfig,
+        parameters: PrbmParameters | None = None,
+        spatial: bool = False,
+        torsion: bool = False,
+        topology: Mapping[str, int] | None = None,
+        extra_points: Iterable[float] = (),
+    ) -> PrbmChain:
+        """The chain of a configured catheter.
+
+        Parameters
+        ----------
+        config : CatheterConfig
+            Tube and coils (coils and the tip become reference points; coil masses are carried).
+        parameters : PrbmParameters, optional
+            Default: the paper's Table III.
+        spatial, torsion : bool
+            Joint axes, see the class.
+        topology : mapping of str to int, optional
+            Joints preceding each named point. Default: as the parameters place them.
+        extra_points : iterable of float
+            More arc lengths [m] to carry frames (load or report points), named ``s_<mm>mm``
+            unless they coincide with a named point.
+        """
+        parameters = parameters or PrbmParameters.table_iii()
+        topology = dict(topology or {})
+        named = config.named_points
+        unknown = sorted(set(topology) - set(named))
+        if unknown:
+            raise ConfigError(
+                f"topology names {unknown!r}: expected reference points {sorted(named)!r}"
+            )
+        masses = {coil.name: coil.mass for coil in config.coils}
+        points = []
+        for name, s in named.items():
+            before = topology.get(name, joints_before(parameters, config.length, s))
+            points.append(ReferencePoint(name, s, before, masses.get(name, 0.0)))
+        for value in extra_points:
+            s = config.arc_length(value, "reference point")
+            if config.point_name(s) is not None or any(abs(p.s - s) <= 1e-15 for p in points):
+                continue
+            name = f"s_{1e3 * s:.6g}mm".replace(".", "p").replace("-", "m")
+            points.append(ReferencePoint(name, s, joints_before(parameters, config.length, s)))
+        return cls(
+            parameters=parameters,
+            length=config.length,
+            bending_stiffness=config.tube.bending_stiffness,
+            torsional_stiffness=config.tube.torsional_stiffness,
+            spatial=spatial,
+            torsion=torsion,
+            points=tuple(points),
+        )
+
+    def with_parameters(self, parameters: PrbmParameters) -> PrbmChain:
+        """The same chain (axes, points, topology) with other parameters; checks the topology."""
+        return PrbmChain(
+            parameters,
+            self.length,
+            self.bending_stiffness,
+            self.torsional_stiffness,
+            self.spatial,
+            self.torsion,
+            self.points,
+        )
+
+    # ------------------------------------------------------------------------------------------
+    # derived
+    # ------------------------------------------------------------------------------------------
+
+    @property
+    def n_joints(self) -> int:
+        """Number of PRBM joints n."""
+        return self.parameters.n_joints
+
+    @property
+    def axes(self) -> tuple[int, ...]:
+        """Revolute axes of each joint, in order (0 = x, 1 = y, 2 = z)."""
+        if not self.spatial:
+            return (1,)
+        return (0, 1, 2) if self.torsion else (0, 1)
+
+    @property
+    def n_dofs(self) -> int:
+        """Number of revolutes (configuration size) n * len(axes)."""
+        return self.n_joints * len(self.axes)
+
+    def dof_names(self) -> list[str]:
+        """URDF joint name of every revolute, in configuration order."""
+        return [
+            f"joint_{j}_{'xyz'[axis]}" for j in range(1, self.n_joints + 1) for axis in self.axes
+        ]
+
+    def dof_joint(self) -> np.ndarray:
+        """PRBM joint index (0-based) of every revolute, shape (n_dofs,)."""
+        return np.repeat(np.arange(self.n_joints), len(self.axes))
+
+    def stiffness_scale(self) -> np.ndarray:
+        """Per revolute: physical stiffness / k_j, shape (n_dofs,) [N m/rad]: E I / L for
+        bending, G J / L for torsion."""
+        scale = [
+            (self.torsional_stiffness if axis == 2 else self.bending_stiffness) / self.length
+            for _ in range(self.n_joints)
+            for axis in self.axes
+        ]
+        return np.array(scale)
+
+    def physical_stiffness(self) -> np.ndarray:
+        """Physical stiffness of every revolute, shape (n_dofs,) [N m/rad]."""
+        k = np.asarray(self.parameters.stiffness)[self.dof_joint()]
+        return k * self.stiffness_scale()
+
+    def physical_link_lengths(self) -> np.ndarray:
+        """Link lengths r_i L, shape (n + 1,) [m]."""
+        return np.asarray(self.parameters.link_lengths) * self.length
+
+    def point(self, name: str) -> ReferencePoint:
+        """The reference point called ``name``."""
+        for point in self.points:
+            if point.name == name:
+                return point
+        raise ConfigError(
+            f"reference point {name!r}: unknown; expected one of "
+            f"{', '.join(p.name for p in self.points)}"
+        )
+
+    def point_index(self, s: float) -> int:
+        """Index of the reference point at arc length ``s`` [m]."""
+        for index, point in enumerate(self.points):
+            if abs(point.s - s) <= 1e-12 * self.length:
+                return index
+        raise ConfigError(
+            f"arc length {s!r} m: no reference point of the chain there (points at "
+            f"{', '.join(f'{p.s:g}' for p in self.points)} m)"
+        )
+
+    def topology(self) -> dict[str, int]:
+        """Joints preceding each reference point."""
+        return {point.name: point.joints_before for point in self.points}
+
+
+def joints_before(parameters: PrbmParameters, length: float, s: float) -> int:
+    """How many joints of ``parameters`` lie at or before arc length ``s`` [m]."""
+    positions = parameters.joint_positions() * length
+    return int(np.count_nonzero(positions <= s + TOPOLOGY_TOLERANCE * length))
+
+
+def check_topology(
+    parameters: PrbmParameters, length: float, points: Sequence[ReferencePoint]
+) -> None:
+    """Raise :class:`ConfigError` if a joint lies on the wrong side of a reference point.
+
+    A point with ``m`` joints before it needs ``S_m <= s <= S_{m+1}`` (``S_0 = 0``,
+    ``S_{n+1} = L``) within :data:`TOPOLOGY_TOLERANCE` L.
+    """
+    n = parameters.n_joints
+    bounds = np.concatenate([[0.0], parameters.joint_positions(), [1.0]]) * length
+    slack = TOPOLOGY_TOLERANCE * length
+    for point in points:
+        m = point.joints_before
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or not 0 <= m <= n:
+            raise ConfigError(
+                f"topology {point.name} = {m!r}: expected an integer number of joints in [0, {n}]"
+            )
+        if not -slack <= point.s <= length + slack:
+            raise ConfigError(f"reference point {point.name} s = {point.s!r}: expected [0, L]")
+        if m > 0 and bounds[m] > point.s + slack:
+            raise ConfigError(
+                f"joint {m} at s = {bounds[m]:.6g} m is beyond {point.name} (s = {point.s:.6g} m), "
+                f"which it must precede (topology {point.name} = {m})"
+            )
+        if m < n and bounds[m + 1] < point.s - slack:
+            raise ConfigError(
+                f"joint {m + 1} at s = {bounds[m + 1]:.6g} m is before {point.name} "
+                f"(s = {point.s:.6g} m), which it must follow (topology {point.name} = {m})"
+            )
+
+
+# ----------------------------------------------------------------------------------------------
+# params.json
+# ----------------------------------------------------------------------------------------------
+
+
+def params_to_dict(chain: PrbmChain, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The ``params.json`` content of a chain: normalised and physical values.
+
+    Parameters
+    ----------
+    chain : PrbmChain
+        The chain.
+    extra : mapping, optional
+        More entries (objective values, settings), merged at the top level.
+    """
+    p = chain.parameters
+    data: dict[str, Any] = {
+        "format": PARAMS_FORMAT,
+        "n_joints": p.n_joints,
+        "link_lengths": list(p.link_lengths),
+        "stiffness": list(p.stiffness),
+        "topology": chain.topology(),
+        "physical": {
+            "length": chain.length,
+            "bending_stiffness": chain.bending_stiffness,
+            "torsional_stiffness": chain.torsional_stiffness,
+            "link_lengths": chain.physical_link_lengths().tolist(),
+            "joint_positions": (p.joint_positions() * chain.length).tolist(),
+            "stiffness": (
+                np.asarray(p.stiffness) * chain.bending_stiffness / chain.length
+            ).tolist(),
+            "torsion_stiffness": (
+                np.asarray(p.stiffness) * chain.torsional_stiffness / chain.length
+            ).tolist(),
+            "units": {
+                "length": "m",
+                "bending_stiffness": "N m^2",
+                "torsional_stiffness": "N m^2",
+                "link_lengths": "m",
+                "joint_positions": "m",
+                "stiffness": "N m/rad",
+                "torsion_stiffness": "N m/rad",
+            },
+        },
+    }
+    data.update(dict(extra or {}))
+    return data
+
+
+def params_from_dict(data: object, source: str = "params") -> tuple[PrbmParameters, dict[str, int]]:
+    """Parameters and topology (possibly empty) from ``params.json`` content.
+
+    Only ``n_joints``, ``link_lengths`` and ``stiffness`` are required; ``topology`` is optional;
+    the ``physical`` block and anything else are informational and not read.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{source}: expected a JSON object with n_joints, link_lengths, stiffness"
+        )
+    for key in ("n_joints", "link_lengths", "stiffness"):
+        if key not in data:
+            raise ConfigError(f"{source}: missing {key!r}")
+    n = data["n_joints"]
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ConfigError(f"{source}: n_joints = {n!r}: expected an integer >= 1")
+    try:
+        parameters = PrbmParameters(data["link_lengths"], data["stiffness"])
+    except ConfigError as error:
+        raise ConfigError(f"{source}: {error}") from None
+    if parameters.n_joints != n:
+        raise ConfigError(
+            f"{source}: n_joints = {n} but stiffness has {parameters.n_joints} values: expected "
+            "one stiffness per joint"
+        )
+    topology = data.get("topology", {})
+    if not isinstance(topology, dict) or not all(
+        isinstance(v, int) and not isinstance(v, bool) for v in topology.values()
+    ):
+        raise ConfigError(f"{source}: topology = {topology!r}: expected {{name: joints before}}")
+    return parameters, dict(topology)
+
+
+def load_params(path: str | Path) -> tuple[PrbmParameters, dict[str, int]]:
+    """Read ``params.json``; see :func:`params_from_dict`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError(f"params file {str(path)!r}: cannot be read ({error.strerror})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ConfigError(
+            f"params file {str(path)!r}: not valid JSON (line {error.lineno}: {error.msg})"
+        ) from None
+    return params_from_dict(data, f"params file {str(path)!r}")
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all (temporary file, then rename)."""
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        handle, temporary = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as error:
+        raise ConfigError(f"output {str(path)!r}: cannot be written ({error.strerror})") from None
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,227 @@
+"""The PRBM of a configured catheter: the object control code and the CLI use."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from ..config import CatheterConfig
+from ..errors import ConfigError, ConvergenceError
+from ..loads import PointLoad, gravity_loads
+from .chain import PrbmChain, PrbmParameters, load_params
+from .statics import BatchResult, PrbmStatics, Stability, loads_array, statics_for
+
+
+@dataclass(frozen=True)
+class PrbmSolution:
+    """A stable PRBM equilibrium.
+
+    Attributes
+    ----------
+    chain : PrbmChain
+        The chain solved.
+    angles : ndarray, shape (n_dofs,)
+        Joint angles in the chain's revolute order [rad].
+    positions : ndarray, shape (n_points, 3)
+        Reference point positions in the base frame [m].
+    rotations : ndarray, shape (n_points, 3, 3)
+        Reference frame rotations, world <- point.
+    stability : Stability
+        Tangent-stiffness test at the solution.
+    residual : float
+        |rho|_inf, the normalised equilibrium residual [unitless].
+    diagnostics : dict
+        How it was reached (``method``: newton or continuation, steps, ...).
+    """
+
+    chain: PrbmChain
+    angles: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    stability: Stability
+    residual: float
+    diagnostics: dict[str, object] = field(default_factory=dict)
+
+    def _index(self, at: str | float) -> int:
+        if isinstance(at, str):
+            return self.chain.points.index(self.chain.point(at))
+        return self.chain.point_index(float(at))
+
+    def position(self, at: str | float) -> np.ndarray:
+        """Position [m], shape (3,), of a reference point (name or arc length [m])."""
+        return self.positions[self._index(at)].copy()
+
+    def rotation(self, at: str | float) -> np.ndarray:
+        """Rotation world <- point, shape (3, 3), of a reference point."""
+        return self.rotations[self._index(at)].copy()
+
+    def tangent(self, at: str | float) -> np.ndarray:
+        """Unit tangent (the frame's z axis) [unitless], shape (3,)."""
+        return self.rotation(at)[:, 2]
+
+
+class PrbmModel:
+    """A catheter's PRBM: chain, URDF, Pinocchio view and compiled statics.
+
+    Parameters
+    ----------
+    config : CatheterConfig
+        The catheter.
+    parameters : PrbmParameters, optional
+        Default: the paper's Table III.
+    spatial : bool
+        Two bending revolutes (x, y) per joint instead of one (y).
+    torsion : bool
+        With ``spatial``: a torsion revolute (z) per joint.
+    topology : mapping of str to int, optional
+        Joints preceding each named point; default from the parameters.
+    extra_points : iterable of float
+        More arc lengths [m] to carry frames (for loads or reports away from coils and tip).
+    """
+
+    def __init__(
+        self,
+        config: CatheterConfig,
+        parameters: PrbmParameters | None = None,
+        spatial: bool = False,
+        torsion: bool = False,
+        topology: Mapping[str, int] | None = None,
+        extra_points: Iterable[float] = (),
+    ) -> None:
+        self.config = config
+        self.chain = PrbmChain.from_config(
+            config, parameters, spatial, torsion, topology, extra_points
+        )
+
+    @classmethod
+    def from_params(
+        cls,
+        path: str | Path,
+        config: CatheterConfig,
+        spatial: bool = False,
+        torsion: bool = False,
+        extra_points: Iterable[float] = (),
+    ) -> PrbmModel:
+        """The model of a ``params.json`` file (see :func:`~catheter_prbm.prbm.load_params`)."""
+        parameters, topology = load_params(path)
+        return cls(config, parameters, spatial, torsion, topology or None, extra_points)
+
+    @property
+    def parameters(self) -> PrbmParameters:
+        """The chain's normalised parameters."""
+        return self.chain.parameters
+
+    @cached_property
+    def statics(self) -> PrbmStatics:
+        """Compiled equilibrium functions of this chain's structure (shared between models)."""
+        return statics_for(self.chain)
+
+    @cached_property
+    def pinocchio(self):  # type: ignore[no-untyped-def]  # pinocchio is untyped
+        """:class:`~catheter_prbm.prbm.pinocchio_view.PinocchioChain` built from the URDF."""
+        from .pinocchio_view import PinocchioChain
+
+        return PinocchioChain(self.chain)
+
+    def urdf(self) -> str:
+        """The URDF text of the chain."""
+        from .urdf import urdf_from_chain
+
+        return urdf_from_chain(self.chain)
+
+    def loads_array(self, loads: Sequence[PointLoad], gravity: bool | None = None) -> np.ndarray:
+        """Load columns (n_points, 12) of point loads (plus coil weights if ``gravity``)."""
+        if gravity or (gravity is None and self.config.gravity.enabled):
+            loads = [*loads, *gravity_loads(self.config, force_enabled=True)]
+        return loads_array(self.chain, loads)
+
+    def solve(
+        self,
+        loads: Sequence[PointLoad] = (),
+        gravity: bool | None = None,
+        warm_start: np.ndarray | None = None,
+    ) -> PrbmSolution:
+        """The stable equilibrium under point loads.
+
+        Parameters
+        ----------
+        loads : sequence of PointLoad
+            At reference points of the chain (coils, tip, or ``extra_points``).
+        gravity : bool, optional
+            Add the coil weights; default from the config.
+        warm_start : ndarray, shape (n_dofs,), optional
+            Initial joint angles [rad]; default the unloaded state. If Newton from there fails
+            or finds an unstable equilibrium, load continuation from the unloaded state is used.
+
+        Raises
+        ------
+        ConvergenceError
+            No stable equilibrium reached.
+        """
+        array = self.loads_array(loads, gravity)
+        vector = self.parameters.to_vector()
+        angles, residual, stability, diagnostics = self.statics.solve_case(
+            array, vector, warm_start
+        )
+        positions, rotations = self.statics.frame_poses(angles[None], vector)
+        return PrbmSolution(
+            self.chain, angles, positions[0], rotations[0], stability, residual, diagnostics
+        )
+
+    def solve_batch(
+        self,
+        cases: Sequence[Sequence[PointLoad]],
+        gravity: bool | None = None,
+        on_failure: str = "raise",
+    ) -> BatchResult:
+        """Equilibria of many load cases at once (compiled, mapped).
+
+        Parameters
+        ----------
+        cases : sequence of sequences of PointLoad
+            The load cases.
+        gravity : bool, optional
+            Add the coil weights to every case; default from the config.
+        on_failure : {"raise", "mask"}
+            ``"raise"``: :class:`ConvergenceError` naming the failed cases. ``"mask"``: return
+            with ``converged`` False (and NaN angles) for them.
+        """
+        if on_failure not in ("raise", "mask"):
+            raise ConfigError(f"on_failure = {on_failure!r}: expected 'raise' or 'mask'")
+        arrays = np.array([self.loads_array(case, gravity) for case in cases]).reshape(
+            len(cases), -1
+        )
+        result = self.statics.solve_arrays(arrays, self.parameters.to_vector())
+        if on_failure == "raise" and len(result.failed):
+            raise ConvergenceError(
+                f"PRBM statics: {len(result.failed)} of {len(cases)} load cases without a stable "
+                "equilibrium",
+                {"failed_cases": result.failed.tolist()[:20]},
+            )
+        return result
+
+    def derivatives(
+        self, solution: PrbmSolution, loads: Sequence[PointLoad] = (), gravity: bool | None = None
+    ) -> dict[str, np.ndarray]:
+        """Derivatives of the joint angles at ``solution`` (implicit differentiation).
+
+        Returns
+        -------
+        dict
+            ``"link_lengths"`` (n_dofs, n + 1) [rad], ``"stiffness"`` (n_dofs, n) [rad],
+            ``"loads"`` (n_dofs, n_points, 12) [rad/N, rad/(N m)], for the loads of the solve.
+        """
+        array = self.loads_array(loads, gravity)
+        jac = self.statics.derivatives(solution.angles, self.parameters.to_vector(), array)
+        n = self.chain.n_joints
+        if not np.isfinite(jac).all():
+            raise ConvergenceError("derivatives: singular tangent stiffness at the solution")
+        return {
+            "link_lengths": jac[:, : n + 1],
+            "stiffness": jac[:, n + 1 : 2 * n + 1],
+            "loads": jac[:, 2 * n + 1 :].reshape(self.chain.n_dofs, len(self.chain.points), -1),
+        }
