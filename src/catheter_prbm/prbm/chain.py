@@ -27,7 +27,7 @@ from ..errors import ConfigError
 
 # |sum(r) - 1| accepted for the normalised link lengths [unitless]. Loose enough for values that
 # went through a text file with 10 significant digits, tight enough that a rounded published
-# table (Table III sums to 1.00105) is caught rather than silently renormalised.
+# table (Table III sums to 1.00005) is caught rather than silently renormalised.
 LENGTH_SUM_TOLERANCE = 1e-9
 # A joint closer than this to a reference point it must precede (or follow) still counts as on
 # the right side: the point then lies on the joint axis, where both links give the same pose
@@ -35,8 +35,8 @@ LENGTH_SUM_TOLERANCE = 1e-9
 TOPOLOGY_TOLERANCE = 1e-12
 
 # Table III of the seed paper (normalised as in the issue: k_j E I / L [N m/rad]). The published
-# link lengths are rounded to four digits and sum to 1.00105; TABLE_III_LINK_LENGTHS divides them
-# by that sum so that (2d) holds (each value moves by 0.1 %).
+# link lengths are rounded to four digits and sum to 1.00005; TABLE_III_LINK_LENGTHS divides them
+# by that sum so that (2d) holds (each value moves by 0.005 %).
 _TABLE_III_R = (0.01655, 0.2181, 0.2893, 0.2455, 0.2306)
 TABLE_III_LINK_LENGTHS = tuple(value / math.fsum(_TABLE_III_R) for value in _TABLE_III_R)
 TABLE_III_STIFFNESS = (8.884, 3.659, 3.996, 2.701)
@@ -76,7 +76,7 @@ class PrbmParameters:
         total = math.fsum(r)
         if abs(total - 1.0) > LENGTH_SUM_TOLERANCE:
             raise ConfigError(
-                f"link_lengths sum to {total!r}: expected 1 within {LENGTH_SUM_TOLERANCE:g} "
+                f"link_lengths sum to {total:.12g}: expected 1 within {LENGTH_SUM_TOLERANCE:g} "
                 "(they are fractions of the tube length; divide them by their sum)"
             )
         for j, value in enumerate(k):

@@ -43,7 +43,9 @@ class PinocchioChain:
                 f"URDF has {self.model.nq} joint coordinates: expected {len(names)} for the chain"
             )
         # Configuration index in Pinocchio's q of every revolute, in the chain's order.
-        self._index = np.array([self.model.joints[self.model.getJointId(n)].idx_q for n in names])
+        joints = [self.model.joints[self.model.getJointId(name)] for name in names]
+        self._index = np.array([joint.idx_q for joint in joints])
+        self._velocity_index = np.array([joint.idx_v for joint in joints])
         self.frame_ids = {}
         for point in chain.points:
             if not self.model.existFrame(point.name):
@@ -86,5 +88,7 @@ class PinocchioChain:
             jac = pin.getFrameJacobian(
                 self.model, self.data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
             )
-            result[name] = jac[:, self._index].copy()
+            # (6, nv); a one-column Jacobian comes back from the binding as shape (6,).
+            jac = np.asarray(jac).reshape(6, self.model.nv)
+            result[name] = jac[:, self._velocity_index].copy()
         return result
