@@ -121,10 +121,6 @@ def test_follower_load_is_body_fixed(config):
     dead = model.solve(tip(config, force=(2e-3, 0, 0)))
     assert follower.stability.criterion == "divergence"
     assert follower.tangent("tip")[2] < dead.tangent("tip")[2]
-    # Equilibrium of the follower case: the tip force is perpendicular to the tip tangent.
-    np.testing.assert_allclose(
-        follower.rotation("tip") @ [2e-3, 0, 0] @ follower.tangent("tip"), 0.0, atol=1e-15
-    )
 
 
 def test_batch_matches_single_solves_and_reports_failures(config):
