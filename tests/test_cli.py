@@ -118,3 +118,98 @@ def test_solver_failure_exit_code():
     assert result.returncode == 3
     assert result.stderr.startswith("catheter-prbm: solver failed:")
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+# --------------------------------------------------------------------------------------------
+# PRBM
+# --------------------------------------------------------------------------------------------
+
+LOADS = ["--force", "tip", "4e-3", "0", "-1e-3", "--moment", "coil1", "0", "-5e-5", "0"]
+
+
+def test_deflect_prbm_has_the_rod_json_layout(config):
+    rod = json.loads(run("deflect", "--model", "rod", *LOADS, "--at", "0.03", "--json").stdout)
+    prbm = json.loads(run("deflect", "--model", "prbm", *LOADS, "--at", "0.03", "--json").stdout)
+    assert prbm["model"] == "prbm"
+    assert prbm.keys() == rod.keys()
+    for a, b in zip(prbm["points"], rod["points"], strict=True):
+        assert a.keys() == b.keys() and a["s"] == b["s"] and a["name"] == b["name"]
+        # Table III PRBM vs rod: the paper's accuracy, a few tenths of a millimetre.
+        assert np.linalg.norm(np.subtract(a["position"], b["position"])) < 1e-3
+    from catheter_prbm import PointLoad
+    from catheter_prbm.prbm import PrbmModel
+
+    solution = PrbmModel(config, extra_points=[0.03]).solve(
+        [
+            PointLoad.at(config, "tip", force=(4e-3, 0, -1e-3)),
+            PointLoad.at(config, "coil1", moment=(0, -5e-5, 0)),
+        ]
+    )
+    np.testing.assert_allclose(prbm["points"][-1]["position"], solution.position(0.03), atol=1e-15)
+
+
+def test_deflect_prbm_with_params_and_spatial(tmp_path, config):
+    from catheter_prbm.prbm import PrbmChain, PrbmParameters, params_to_dict
+
+    params = tmp_path / "params.json"
+    chain = PrbmChain.from_config(config, PrbmParameters.hencky(6))
+    params.write_text(json.dumps(params_to_dict(chain)))
+    out = run(
+        "deflect",
+        "--model",
+        "prbm",
+        "--params",
+        str(params),
+        "--spatial",
+        "--force",
+        "tip",
+        "0",
+        "3e-3",
+        "0",
+        "--json",
+    )
+    tip = json.loads(out.stdout)["points"][-1]
+    assert tip["position"][1] > 0.01 and abs(tip["position"][0]) < 1e-15
+    planar = run("deflect", "--model", "prbm", "--force", "tip", "0", "3e-3", "0", check=False)
+    assert planar.returncode == 2 and "out-of-plane" in planar.stderr
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ('{"n_joints": 1, "link_lengths": [0.5, 0.6], "stiffness": [1]}', "sum to 1.1"),
+        ('{"n_joints": 1, "link_lengths": [0.5, 0.5], "stiffness": [-1]}', "expected > 0"),
+        ('{"n_joints": 2, "link_lengths": [0.5, 0.5], "stiffness": [1]}', "n_joints = 2 but"),
+        ('{"n_joints": 1, "link_lengths": [0.5, 0.5]}', "missing 'stiffness'"),
+        ("{nope", "not valid JSON"),
+        (
+            '{"n_joints": 2, "link_lengths": [0.1, 0.2, 0.7], "stiffness": [1, 1],'
+            ' "topology": {"coil1": 1}}',
+            "joint 2 at s = 0.018 m is before coil1",
+        ),
+    ],
+)
+def test_bad_params_file_exits_2_with_one_line(tmp_path, content, message):
+    params = tmp_path / "params.json"
+    params.write_text(content)
+    for command in (["deflect", "--model", "prbm"], ["export-urdf", "-o", str(tmp_path / "x")]):
+        result = run(*command, "--params", str(params), check=False)
+        assert result.returncode == 2
+        assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
+
+
+def test_export_urdf(tmp_path, config):
+    from catheter_prbm.prbm import chain_from_urdf
+
+    for flags, dofs in (([], 8), (["--planar"], 4), (["--spatial", "--torsion"], 12)):
+        path = tmp_path / "out.urdf"
+        out = run("export-urdf", *flags, "-o", str(path))
+        assert f"{dofs} revolutes" in out.stdout
+        assert chain_from_urdf(path.read_text()).n_dofs == dofs
+    result = run("export-urdf", "--planar", "--torsion", "-o", str(tmp_path / "y"), check=False)
+    assert result.returncode == 2 and "--torsion needs --spatial" in result.stderr
+    result = run("export-urdf", "-o", str(tmp_path / "missing" / "z.urdf"), check=False)
+    assert result.returncode == 2 and "cannot be written" in result.stderr
+    result = run("deflect", "--model", "rod", "--spatial", check=False)
+    assert result.returncode == 2 and "--model prbm only" in result.stderr

@@ -200,7 +200,7 @@ def test_bad_parameters(r, k, message):
 
 
 def test_table_iii_is_normalised():
-    with pytest.raises(ConfigError, match="sum to 1.00005"):
+    with pytest.raises(ConfigError, match=r"sum to 1\.00005"):
         PrbmParameters((0.01655, 0.2181, 0.2893, 0.2455, 0.2306), (8.884, 3.659, 3.996, 2.701))
     table = PrbmParameters.table_iii()
     assert abs(sum(table.link_lengths) - 1.0) < 1e-15
@@ -212,7 +212,7 @@ def test_topology_is_enforced(config):
     assert chain.topology() == {"coil1": 2, "coil2": 3, "tip": 4}
     # Joint 3 moved before coil 1 (22.5 mm): coil 1 must be preceded by exactly 2 joints.
     moved = PrbmParameters((0.05, 0.15, 0.1, 0.4, 0.3), (8.0, 4.0, 4.0, 3.0))
-    with pytest.raises(ConfigError, match="joint 3 at s = 0.018 m is before coil1"):
+    with pytest.raises(ConfigError, match=r"joint 3 at s = 0\.018 m is before coil1"):
         chain.with_parameters(moved)
     with pytest.raises(ConfigError, match=r"joint 2 at s = 0.0252 m is beyond coil1"):
         chain.with_parameters(PrbmParameters((0.02, 0.4, 0.1, 0.2, 0.28), (8.0, 4.0, 4.0, 3.0)))
