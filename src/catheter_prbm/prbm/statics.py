@@ -43,7 +43,9 @@ FORCE_WORLD, MOMENT_WORLD, FORCE_BODY, MOMENT_BODY = (
 # angle error it allows (|rho| / smallest tangent eigenvalue) stays far below 1e-8 rad.
 RESIDUAL_TOLERANCE = 1e-10
 # Newton settings of CasADi's fast_newton (no globalisation: continuation provides it).
-_NEWTON = {"abstol": 1e-14, "abstolStep": 1e-14, "max_iter": 40}
+# Stopping at 1e-12 (Newton's next iterate is then at ~1e-20) saves an iteration over 1e-14
+# while staying 100 times inside RESIDUAL_TOLERANCE.
+_NEWTON = {"abstol": 1e-12, "abstolStep": 1e-12, "max_iter": 40}
 # A tangent stiffness eigenvalue at or below this (normalised) counts as critical, not stable.
 STABILITY_MARGIN = 1e-9
 # Largest joint-angle change accepted in one continuation step [rad]: a bigger jump means Newton
@@ -63,6 +65,12 @@ def world_wrench(rotation: ca.SX, load: ca.SX) -> tuple[ca.SX, ca.SX]:
 def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
     """Normalised equilibrium residual rho(q; r, k, loads), SX of shape (n_dofs,).
 
+    Revolute d (axis a_d through o_d) carries the moment of every load distal to it:
+    ``tau_d = a_d . sum_i (M_i + (p_i - o_d) x F_i) = a_d . (S_M - o_d x S_F)`` with the
+    distal sums ``S_F = sum_i F_i`` and ``S_M = sum_i (M_i + p_i x F_i)``, accumulated from the
+    tip (this is ``J_i^T W_i`` summed, without forming J; it keeps the expression, and the
+    Jacobian CasADi derives from it, small).
+
     Parameters
     ----------
     kin : ChainKinematics
@@ -74,21 +82,26 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
     """
     chain = kin.chain
     scale = chain.length / chain.bending_stiffness
-    wrenches = [
-        world_wrench(pose.rotation, loads[LOAD_WIDTH * i : LOAD_WIDTH * (i + 1)])
-        for i, pose in enumerate(kin.points)
-    ]
     ratio = chain.torsional_stiffness / chain.bending_stiffness
+    # Distal sums after each PRBM joint j (loads on links j+1..n): index by joints_before.
+    sum_force = [ca.SX.zeros(3) for _ in range(chain.n_joints + 1)]
+    sum_moment = [ca.SX.zeros(3) for _ in range(chain.n_joints + 1)]
+    for i, pose in enumerate(kin.points):
+        force, moment = world_wrench(pose.rotation, loads[LOAD_WIDTH * i : LOAD_WIDTH * (i + 1)])
+        m = pose.joints_before
+        sum_force[m] = sum_force[m] + force
+        sum_moment[m] = sum_moment[m] + moment + ca.cross(pose.position, force)
+    for m in range(chain.n_joints - 1, -1, -1):  # suffix sums: distal to joint m+1
+        sum_force[m] = sum_force[m] + sum_force[m + 1]
+        sum_moment[m] = sum_moment[m] + sum_moment[m + 1]
     terms = []
     for d, revolute in enumerate(kin.revolutes):
         axis = chain.axes[d % len(chain.axes)]
         stiffness = k[revolute.joint] * (ratio if axis == 2 else 1.0)
-        generalised = ca.SX(0)
-        for pose, (force, moment) in zip(kin.points, wrenches, strict=True):
-            if revolute.joint < pose.joints_before:
-                lever = ca.cross(pose.position - revolute.origin, force)
-                generalised = generalised + ca.dot(revolute.axis, moment + lever)
-        terms.append(stiffness * kin.q[d] - scale * generalised)
+        # Loads distal to PRBM joint j (0-based) are those with joints_before >= j + 1.
+        distal = revolute.joint + 1
+        wrench = sum_moment[distal] - ca.cross(revolute.origin, sum_force[distal])
+        terms.append(stiffness * kin.q[d] - scale * ca.dot(revolute.axis, wrench))
     return ca.vertcat(*terms)
 
 
@@ -169,6 +182,52 @@ class BatchResult:
         return np.flatnonzero(~self.converged)
 
 
+class _Kernel:
+    """Equilibrium functions for one load layout: world loads only, or world and body loads.
+
+    Unused load columns are left out of the expression, so the common world-load case does not
+    pay for rotating zero body loads (a third of the spatial chain's instructions).
+    """
+
+    def __init__(self, statics: PrbmStatics, body: bool) -> None:
+        chain, kin = statics.chain, statics.kinematics
+        k = ca.SX.sym("k", chain.n_joints)
+        w = ca.SX.sym("w", statics.n_loads)
+        used = w
+        if not body:
+            mask = np.zeros(statics.n_loads, dtype=bool)
+            for i in range(statics.n_points):
+                mask[LOAD_WIDTH * i + FORCE_WORLD.start : LOAD_WIDTH * i + MOMENT_WORLD.stop] = 1
+            used = ca.vertcat(*[w[i] if keep else 0 for i, keep in enumerate(mask)])
+        rho = residual_expression(kin, k, used)
+        q = kin.q
+        p = ca.vertcat(kin.r, k, w)
+        cse = {"cse": True}  # common subexpressions: ~25 % fewer instructions in the tangent
+        self.residual = ca.Function("residual", [q, p], [rho], ["q", "p"], ["rho"], cse)
+        tangent = ca.densify(ca.jacobian(rho, q))
+        self.residual_tangent = ca.Function(
+            "residual_tangent", [q, p], [rho, tangent], ["q", "p"], ["rho", "tangent"], cse
+        )
+        self.rootfinder = ca.rootfinder("equilibrium_rf", "fast_newton", self.residual, _NEWTON)
+        q0 = ca.MX.sym("q0", statics.n_dofs)
+        pm = ca.MX.sym("p", p.numel())
+        qs = self.rootfinder(q0, pm)
+        rho_s, tangent_s = self.residual_tangent(qs, pm)
+        self.equilibrium = ca.Function(
+            "equilibrium", [q0, pm], [qs, rho_s, tangent_s], ["q0", "p"], ["q", "rho", "tangent"]
+        )
+        self.sensitivity = ca.Function(
+            "sensitivity", [q0, pm], [qs, ca.jacobian(qs, pm)], ["q0", "p"], ["q", "dq_dp"]
+        )
+        layout = "body" if body else "world"
+        compiled = compile_functions(
+            f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_{layout}",
+            [self.equilibrium, self.equilibrium.map(_BATCH)],
+        )
+        self.single = BufferCall(compiled["equilibrium"])
+        self.batch = BufferCall(compiled[f"map{_BATCH}_equilibrium"])
+
+
 class PrbmStatics:
     """Compiled equilibrium, pose and sensitivity functions of one chain structure.
 
@@ -188,39 +247,40 @@ class PrbmStatics:
         self.n_points = len(chain.points)
         self.n_parameters = 2 * chain.n_joints + 1
         self.n_loads = LOAD_WIDTH * self.n_points
-        kin = ChainKinematics(chain)
-        self.kinematics = kin
-        q, r = kin.q, kin.r
-        k = ca.SX.sym("k", chain.n_joints)
-        w = ca.SX.sym("w", self.n_loads)
-        rho = residual_expression(kin, k, w)
-        p = ca.vertcat(r, k, w)
-        self.residual = ca.Function("residual", [q, p], [rho], ["q", "p"], ["rho"])
-        tangent = ca.densify(ca.jacobian(rho, q))
-        self.residual_tangent = ca.Function(
-            "residual_tangent", [q, p], [rho, tangent], ["q", "p"], ["rho", "tangent"]
-        )
-        self.rootfinder = ca.rootfinder("equilibrium_rf", "fast_newton", self.residual, _NEWTON)
-        q0 = ca.MX.sym("q0", self.n_dofs)
-        pm = ca.MX.sym("p", p.numel())
-        qs = self.rootfinder(q0, pm)
-        rho_s, tangent_s = self.residual_tangent(qs, pm)
-        self.equilibrium = ca.Function(
-            "equilibrium", [q0, pm], [qs, rho_s, tangent_s], ["q0", "p"], ["q", "rho", "tangent"]
-        )
+        self.kinematics = kin = ChainKinematics(chain)
         positions = ca.horzcat(*[pose.position for pose in kin.points])
         rotations = ca.horzcat(*[pose.rotation for pose in kin.points])
-        self.poses = ca.Function("poses", [q, r], [positions, rotations], ["q", "r"], ["p", "R"])
-        self.sensitivity = ca.Function(
-            "sensitivity", [q0, pm], [qs, ca.jacobian(qs, pm)], ["q0", "p"], ["q", "dq_dp"]
+        self.poses = ca.Function(
+            "poses", [kin.q, kin.r], [positions, rotations], ["q", "r"], ["p", "R"]
         )
         compiled = compile_functions(
-            f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}",
-            [self.equilibrium, self.equilibrium.map(_BATCH), self.poses.map(_BATCH)],
+            f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_poses",
+            [self.poses, self.poses.map(_BATCH)],
         )
-        self._single = BufferCall(compiled["equilibrium"])
-        self._batch = BufferCall(compiled[f"map{_BATCH}_equilibrium"])
-        self._poses = BufferCall(compiled[f"map{_BATCH}_poses"])
+        self._pose_single = BufferCall(compiled["poses"])
+        self._pose_batch = BufferCall(compiled[f"map{_BATCH}_poses"])
+        self._kernels: dict[bool, _Kernel] = {}
+        self._world_kernel = self.kernel(False)
+
+    def kernel(self, body: bool) -> _Kernel:
+        """Equilibrium functions for world loads only (``body=False``) or all loads."""
+        if body not in self._kernels:
+            self._kernels[body] = _Kernel(self, body)
+        return self._kernels[body]
+
+    @property
+    def residual(self) -> ca.Function:
+        """``residual(q, p) -> rho`` (all load columns), p = [r, k, loads]."""
+        return self.kernel(True).residual
+
+    @property
+    def residual_tangent(self) -> ca.Function:
+        """``residual_tangent(q, p) -> (rho, d rho / d q)`` (all load columns)."""
+        return self.kernel(True).residual_tangent
+
+    def _kernel_for(self, loads: np.ndarray) -> _Kernel:
+        body = loads.reshape(-1, LOAD_WIDTH)[:, FORCE_BODY.start :].any()
+        return self.kernel(True) if body else self._world_kernel
 
     # ------------------------------------------------------------------------------------------
 
@@ -235,6 +295,46 @@ class PrbmStatics:
             )
         return parameters
 
+    def _evaluate(
+        self, kernel: _Kernel, q0: np.ndarray, p: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Newton from q0 (M, n_dofs) with p (M, width): angles, |rho|_inf (M,), tangents."""
+        count = len(q0)
+        nd = self.n_dofs
+        angles = np.empty((count, nd))
+        residual = np.empty(count)
+        tangent = np.empty((count, nd, nd))
+        if count <= 4:  # a few cases: the single function, no padding to a full map
+            call = kernel.single
+            for c in range(count):
+                call.inputs[0][:] = q0[c]
+                call.inputs[1][:] = p[c]
+                call()
+                angles[c] = call.outputs[0]
+                residual[c] = np.abs(call.outputs[1]).max()
+                tangent[c] = call.outputs[2].reshape(nd, nd).T
+        else:
+            call = kernel.batch
+            width = p.shape[1]
+            for begin in range(0, count, _BATCH):
+                end = min(begin + _BATCH, count)
+                size = end - begin
+                q_in = call.inputs[0].reshape(_BATCH, nd)
+                p_in = call.inputs[1].reshape(_BATCH, width)
+                q_in[:size] = q0[begin:end]
+                p_in[:size] = p[begin:end]
+                if size < _BATCH:  # pad with the last case
+                    q_in[size:] = q_in[size - 1]
+                    p_in[size:] = p_in[size - 1]
+                call()
+                angles[begin:end] = call.outputs[0].reshape(_BATCH, nd)[:size]
+                rho = call.outputs[1].reshape(_BATCH, nd)[:size]
+                residual[begin:end] = np.abs(rho).max(axis=1)
+                blocks = call.outputs[2].reshape(_BATCH, nd, nd)[:size]
+                tangent[begin:end] = np.swapaxes(blocks, 1, 2)  # column-major blocks
+        residual[~np.isfinite(residual)] = np.inf
+        return angles, residual, tangent
+
     def solve_arrays(
         self,
         loads: np.ndarray,
@@ -244,8 +344,8 @@ class PrbmStatics:
         """Equilibria of N cases given as arrays; never raises on a failed case.
 
         Each case is first solved by Newton from its warm start; cases that do not converge, or
-        converge to an unstable equilibrium, are re-solved by load continuation from the
-        unloaded state.
+        converge to an unstable equilibrium, are re-solved together by load continuation from
+        the unloaded state.
 
         Parameters
         ----------
@@ -265,35 +365,18 @@ class PrbmStatics:
             )
         parameters = self._parameter_matrix(parameters, count)
         start = np.zeros((count, self.n_dofs)) if warm_start is None else np.asarray(warm_start)
-        angles = np.empty((count, self.n_dofs))
-        residual = np.empty(count)
-        tangent = np.empty((count, self.n_dofs, self.n_dofs))
-        batch = self._batch
-        width = self.n_parameters + self.n_loads
-        for begin in range(0, count, _BATCH):
-            end = min(begin + _BATCH, count)
-            size = end - begin
-            q0 = batch.inputs[0].reshape(_BATCH, self.n_dofs)
-            p = batch.inputs[1].reshape(_BATCH, width)
-            q0[:size] = start[begin:end]
-            p[:size, : self.n_parameters] = parameters[begin:end]
-            p[:size, self.n_parameters :] = loads[begin:end]
-            if size < _BATCH:  # pad with the last case
-                q0[size:] = q0[size - 1]
-                p[size:] = p[size - 1]
-            batch()
-            angles[begin:end] = batch.outputs[0].reshape(_BATCH, self.n_dofs)[:size]
-            rho = batch.outputs[1].reshape(_BATCH, self.n_dofs)[:size]
-            residual[begin:end] = np.abs(rho).max(axis=1)
-            blocks = batch.outputs[2].reshape(_BATCH, self.n_dofs, self.n_dofs)[:size]
-            tangent[begin:end] = np.swapaxes(blocks, 1, 2)  # column-major blocks
-        residual[~np.isfinite(residual)] = np.inf
+        if start.shape != (count, self.n_dofs):
+            raise ConfigError(f"warm_start shape {start.shape}: expected ({count}, {self.n_dofs})")
+        kernel = self._kernel_for(loads)
+        p = np.hstack([parameters, loads])
+        angles, residual, tangent = self._evaluate(kernel, start, p)
         stable, margin, _ = stability_of(np.nan_to_num(tangent, nan=np.inf))
         converged = (residual <= RESIDUAL_TOLERANCE) & stable
         continued = ~converged
-        for index in np.flatnonzero(continued):
-            outcome = self._continuation(parameters[index], loads[index])
-            angles[index], residual[index], margin[index], converged[index] = outcome[:4]
+        if continued.any():
+            index = np.flatnonzero(continued)
+            q, rho, mar, ok, _ = self._continuation(kernel, parameters[index], loads[index])
+            angles[index], residual[index], margin[index], converged[index] = q, rho, mar, ok
         angles[~converged] = np.nan
         positions, rotations = self.frame_poses(angles, parameters)
         return BatchResult(angles, positions, rotations, residual, margin, converged, continued)
@@ -315,76 +398,106 @@ class PrbmStatics:
         parameters = self._parameter_matrix(parameters, count)
         n_r = self.chain.n_joints + 1
         positions = np.empty((count, self.n_points, 3))
-        rotations = np.empty((count, self.n_points, 3, 3))
-        call = self._poses
-        for begin in range(0, count, _BATCH):
-            end = min(begin + _BATCH, count)
-            size = end - begin
-            q = call.inputs[0].reshape(_BATCH, self.n_dofs)
-            r = call.inputs[1].reshape(_BATCH, n_r)
-            q[:size] = angles[begin:end]
-            r[:size] = parameters[begin:end, :n_r]
-            q[size:] = 0.0
-            r[size:] = r[size - 1]
+        blocks = np.empty((count, self.n_points, 3, 3))
+        if count == 1:
+            call = self._pose_single
+            call.inputs[0][:] = angles[0]
+            call.inputs[1][:] = parameters[0, :n_r]
             call()
-            positions[begin:end] = call.outputs[0].reshape(_BATCH, self.n_points, 3)[:size]
-            # R of point i: 3x3 column-major block -> transpose.
-            blocks = call.outputs[1].reshape(_BATCH, self.n_points, 3, 3)[:size]
-            rotations[begin:end] = np.swapaxes(blocks, 2, 3)
-        return positions, rotations
+            positions[0] = call.outputs[0].reshape(self.n_points, 3)
+            blocks[0] = call.outputs[1].reshape(self.n_points, 3, 3)
+        else:
+            call = self._pose_batch
+            for begin in range(0, count, _BATCH):
+                end = min(begin + _BATCH, count)
+                size = end - begin
+                q = call.inputs[0].reshape(_BATCH, self.n_dofs)
+                r = call.inputs[1].reshape(_BATCH, n_r)
+                q[:size] = angles[begin:end]
+                r[:size] = parameters[begin:end, :n_r]
+                q[size:] = 0.0
+                r[size:] = r[size - 1]
+                call()
+                positions[begin:end] = call.outputs[0].reshape(_BATCH, self.n_points, 3)[:size]
+                blocks[begin:end] = call.outputs[1].reshape(_BATCH, self.n_points, 3, 3)[:size]
+        # R of point i is a 3x3 column-major block: transpose.
+        return positions, np.swapaxes(blocks, 2, 3)
 
     def solve_one(
         self, q0: np.ndarray, parameters: np.ndarray, loads: np.ndarray
     ) -> tuple[np.ndarray, float, np.ndarray]:
         """One Newton solve: (angles [rad], |rho|_inf, tangent (n_dofs, n_dofs))."""
-        call = self._single
+        loads = np.asarray(loads, dtype=float).ravel()
+        call = self._kernel_for(loads).single
         call.inputs[0][:] = q0
         call.inputs[1][: self.n_parameters] = parameters
         call.inputs[1][self.n_parameters :] = loads
         call()
-        rho = np.abs(call.outputs[1]).max()
+        residual = float(np.abs(call.outputs[1]).max())
         tangent = call.outputs[2].reshape(self.n_dofs, self.n_dofs).T.copy()
-        return call.outputs[0].copy(), float(rho) if np.isfinite(rho) else np.inf, tangent
+        return call.outputs[0].copy(), residual if np.isfinite(residual) else np.inf, tangent
 
     def _continuation(
-        self, parameters: np.ndarray, loads: np.ndarray, max_steps: int = 2000
-    ) -> tuple[np.ndarray, float, float, bool, dict[str, object]]:
-        """Follow the stable branch from the unloaded state to the full load.
+        self, kernel: _Kernel, parameters: np.ndarray, loads: np.ndarray, max_steps: int = 400
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """Follow the stable branch of M cases from the unloaded state to the full load.
 
-        Returns angles, residual, margin, success and diagnostics.
+        All cases advance together (one batched Newton per round), each with its own load step:
+        a step is accepted if Newton converges to a stable equilibrium within
+        ``_MAX_STEP_ANGLE`` of the secant prediction, and then doubles (up to 0.5); otherwise
+        it halves, and the case fails below ``_MIN_LOAD_STEP``.
+
+        Parameters
+        ----------
+        parameters : ndarray, shape (M, 2 n + 1)
+        loads : ndarray, shape (M, n_loads)
+
+        Returns
+        -------
+        angles (M, n_dofs), residual (M,), margin (M,), success (M,), and diagnostics
+        ``load_fraction`` and ``continuation_steps`` (M,).
         """
-        q = np.zeros(self.n_dofs)
-        q_previous: np.ndarray | None = None
-        factor, step, previous_step = 0.0, 0.25, 0.25
-        steps = 0
-        residual, margin = 0.0, float(min(parameters[self.chain.n_joints + 1 :]))
-        while factor < 1.0 and steps < max_steps:
-            steps += 1
-            target = min(1.0, factor + step)
-            h = target - factor
-            guess = q if q_previous is None else q + (q - q_previous) * (h / previous_step)
-            angles, rho, tangent = self.solve_one(guess, parameters, target * loads)
-            stable, margins, _ = stability_of(tangent[None])
-            jump = np.abs(angles - guess).max() if np.isfinite(angles).all() else np.inf
-            if rho <= RESIDUAL_TOLERANCE and stable[0] and jump <= _MAX_STEP_ANGLE:
-                q_previous, q = q, angles
-                factor, previous_step = target, h
-                residual, margin = rho, float(margins[0])
-                step = min(2.0 * h, 0.5)
-            else:
-                step = 0.5 * h
-                if step < _MIN_LOAD_STEP:
-                    break
+        count = len(loads)
+        nd = self.n_dofs
+        q = np.zeros((count, nd))
+        q_previous = np.zeros((count, nd))
+        have_previous = np.zeros(count, dtype=bool)
+        factor = np.zeros(count)
+        step = np.full(count, 0.25)
+        previous_step = np.full(count, 0.25)
+        residual = np.zeros(count)
+        margin = np.full(count, np.inf)
+        steps = np.zeros(count, dtype=int)
+        active = np.ones(count, dtype=bool)
+        for _ in range(max_steps):
+            index = np.flatnonzero(active)
+            if not len(index):
+                break
+            target = np.minimum(1.0, factor[index] + step[index])
+            h = target - factor[index]
+            ratio = np.where(have_previous[index], h / previous_step[index], 0.0)[:, None]
+            guess = q[index] + (q[index] - q_previous[index]) * ratio
+            p = np.hstack([parameters[index], target[:, None] * loads[index]])
+            angles, rho, tangent = self._evaluate(kernel, guess, p)
+            stable, margins, _ = stability_of(np.nan_to_num(tangent, nan=np.inf))
+            with np.errstate(invalid="ignore"):
+                jump = np.abs(angles - guess).max(axis=1)
+            ok = (rho <= RESIDUAL_TOLERANCE) & stable & (jump <= _MAX_STEP_ANGLE)
+            steps[index] += 1
+            good, bad = index[ok], index[~ok]
+            q_previous[good], q[good] = q[good], angles[ok]
+            have_previous[good] = True
+            factor[good], previous_step[good] = target[ok], h[ok]
+            residual[good], margin[good] = rho[ok], margins[ok]
+            step[good] = np.minimum(2.0 * h[ok], 0.5)
+            step[bad] = 0.5 * h[~ok]
+            active[good[factor[good] >= 1.0]] = False
+            active[bad[step[bad] < _MIN_LOAD_STEP]] = False
         success = factor >= 1.0
-        diagnostics: dict[str, object] = {
-            "load_fraction": factor,
-            "continuation_steps": steps,
-            "residual": residual,
-            "stability_margin": margin,
-        }
-        if not success:
-            return np.full(self.n_dofs, np.nan), np.inf, margin, False, diagnostics
-        return q, residual, margin, True, diagnostics
+        q[~success] = np.nan
+        residual[~success] = np.inf
+        diagnostics = {"load_fraction": factor, "continuation_steps": steps}
+        return q, residual, margin, success, diagnostics
 
     def solve_case(
         self, loads: np.ndarray, parameters: np.ndarray, warm_start: np.ndarray | None = None
@@ -400,12 +513,20 @@ class PrbmStatics:
         stable, margin, symmetric = stability_of(tangent[None])
         diagnostics: dict[str, object] = {"method": "newton", "residual": rho}
         if not (rho <= RESIDUAL_TOLERANCE and stable[0]):
-            angles, rho, _, ok, diagnostics = self._continuation(parameters, loads)
-            diagnostics["method"] = "continuation"
-            if not ok:
+            kernel = self._kernel_for(loads)
+            q, res, mar, ok, info = self._continuation(kernel, parameters[None], loads[None])
+            diagnostics = {
+                "method": "continuation",
+                "load_fraction": float(info["load_fraction"][0]),
+                "continuation_steps": int(info["continuation_steps"][0]),
+                "residual": float(res[0]),
+                "stability_margin": float(mar[0]),
+            }
+            if not ok[0]:
                 raise ConvergenceError(
                     "PRBM statics: no stable equilibrium reached by load continuation", diagnostics
                 )
+            angles, rho = q[0], float(res[0])
             _, _, tangent = self.solve_one(angles, parameters, loads)
             stable, margin, symmetric = stability_of(tangent[None])
         stability = Stability(
@@ -420,10 +541,11 @@ class PrbmStatics:
         rootfinder, shape (n_dofs, 2 n + 1 + n_points LOAD_WIDTH) [rad per unit input].
 
         The rootfinder is started at the equilibrium itself, so it returns that root and its
-        derivative -(dR/dtheta)^-1 dR/dp.
+        derivative -(dR/dtheta)^-1 dR/dp. All load columns are differentiated (the body-load
+        kernel), whether or not they are zero.
         """
         p = np.concatenate([np.asarray(parameters, float), np.asarray(loads, float).ravel()])
-        q, jac = self.sensitivity(np.asarray(angles, dtype=float), p)
+        q, jac = self.kernel(True).sensitivity(np.asarray(angles, dtype=float), p)
         if np.abs(np.asarray(q).ravel() - angles).max() > 1e-9:
             raise ConvergenceError("sensitivity: the rootfinder left the given equilibrium")
         return np.asarray(jac)
