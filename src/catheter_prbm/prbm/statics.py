@@ -52,7 +52,9 @@ STABILITY_MARGIN = 1e-9
 # left the branch being followed.
 _MAX_STEP_ANGLE = 0.5
 _MIN_LOAD_STEP = 1e-6
-_BATCH = 256
+# Cases per compiled map call: small enough that padding a short batch (continuation rounds)
+# wastes little, large enough that the Python loop over chunks costs < 0.3 us per case.
+_BATCH = 64
 
 
 def world_wrench(rotation: ca.SX, load: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -146,6 +148,47 @@ def stability_of(tangent: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return margin > STABILITY_MARGIN, margin, symmetric
 
 
+def ldl_pivots(matrix: ca.SX) -> ca.SX:
+    """Pivots of the LDL^T factorisation (no pivoting) of the symmetric part of ``matrix``.
+
+    A symmetric matrix is positive definite iff every pivot is positive (Sylvester); a
+    non-positive pivot, or a non-finite one after it, means it is not. SX of shape (n,).
+    """
+    n = matrix.size1()
+    a = 0.5 * (matrix + matrix.T)
+    lower = [[ca.SX(0)] * n for _ in range(n)]
+    pivots: list[ca.SX] = []
+    for k in range(n):
+        pivot = a[k, k] - sum((lower[k][j] ** 2 * pivots[j] for j in range(k)), ca.SX(0))
+        pivots.append(pivot)
+        for i in range(k + 1, n):
+            total = sum((lower[i][j] * lower[k][j] * pivots[j] for j in range(k)), ca.SX(0))
+            lower[i][k] = (a[i, k] - total) / pivot
+    return ca.vertcat(*pivots)
+
+
+def stability_from_pivots(
+    tangent: np.ndarray, pivots: np.ndarray, asymmetry: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stable mask, margin and symmetric mask from compiled LDL^T pivots, shapes (N,...).
+
+    Symmetric tangents: positive definite iff every pivot exceeds :data:`STABILITY_MARGIN`;
+    margin = smallest pivot. Non-symmetric: a positive definite symmetric part suffices (all
+    eigenvalues then have positive real parts); otherwise the eigenvalues decide, and the
+    margin is their smallest real part.
+    """
+    size = np.abs(tangent).max(axis=(1, 2))
+    symmetric = asymmetry <= 1e-10 * np.maximum(size, 1.0)
+    with np.errstate(invalid="ignore"):
+        definite = np.all(pivots > STABILITY_MARGIN, axis=1)
+        margin = np.where(np.isfinite(pivots).all(axis=1), pivots.min(axis=1), -np.inf)
+    stable = definite.copy()
+    check = ~definite & ~symmetric & np.isfinite(tangent).all(axis=(1, 2))
+    if check.any():
+        stable[check], margin[check], _ = stability_of(tangent[check])
+    return stable, margin, symmetric
+
+
 @dataclass(frozen=True)
 class BatchResult:
     """Equilibria of many cases (arrays indexed by case first).
@@ -213,8 +256,17 @@ class _Kernel:
         pm = ca.MX.sym("p", p.numel())
         qs = self.rootfinder(q0, pm)
         rho_s, tangent_s = self.residual_tangent(qs, pm)
+        t = ca.SX.sym("t", statics.n_dofs, statics.n_dofs)
+        checks = ca.Function(
+            "checks", [t], [ldl_pivots(t), ca.mmax(ca.fabs(t - t.T))], {"cse": True}
+        )
+        pivots_s, asymmetry_s = checks(tangent_s)
         self.equilibrium = ca.Function(
-            "equilibrium", [q0, pm], [qs, rho_s, tangent_s], ["q0", "p"], ["q", "rho", "tangent"]
+            "equilibrium",
+            [q0, pm],
+            [qs, rho_s, tangent_s, pivots_s, asymmetry_s],
+            ["q0", "p"],
+            ["q", "rho", "tangent", "pivots", "asymmetry"],
         )
         self.sensitivity = ca.Function(
             "sensitivity", [q0, pm], [qs, ca.jacobian(qs, pm)], ["q0", "p"], ["q", "dq_dp"]
@@ -297,43 +349,44 @@ class PrbmStatics:
 
     def _evaluate(
         self, kernel: _Kernel, q0: np.ndarray, p: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Newton from q0 (M, n_dofs) with p (M, width): angles, |rho|_inf (M,), tangents."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Newton from q0 (M, n_dofs) with p (M, width).
+
+        Returns angles (M, n_dofs), |rho|_inf (M,), stable (M,), margin (M,) and tangents
+        (M, n_dofs, n_dofs).
+        """
         count = len(q0)
         nd = self.n_dofs
         angles = np.empty((count, nd))
         residual = np.empty(count)
         tangent = np.empty((count, nd, nd))
-        if count <= 4:  # a few cases: the single function, no padding to a full map
-            call = kernel.single
-            for c in range(count):
-                call.inputs[0][:] = q0[c]
-                call.inputs[1][:] = p[c]
-                call()
-                angles[c] = call.outputs[0]
-                residual[c] = np.abs(call.outputs[1]).max()
-                tangent[c] = call.outputs[2].reshape(nd, nd).T
-        else:
-            call = kernel.batch
-            width = p.shape[1]
-            for begin in range(0, count, _BATCH):
-                end = min(begin + _BATCH, count)
-                size = end - begin
-                q_in = call.inputs[0].reshape(_BATCH, nd)
-                p_in = call.inputs[1].reshape(_BATCH, width)
-                q_in[:size] = q0[begin:end]
-                p_in[:size] = p[begin:end]
-                if size < _BATCH:  # pad with the last case
-                    q_in[size:] = q_in[size - 1]
-                    p_in[size:] = p_in[size - 1]
-                call()
-                angles[begin:end] = call.outputs[0].reshape(_BATCH, nd)[:size]
-                rho = call.outputs[1].reshape(_BATCH, nd)[:size]
-                residual[begin:end] = np.abs(rho).max(axis=1)
-                blocks = call.outputs[2].reshape(_BATCH, nd, nd)[:size]
-                tangent[begin:end] = np.swapaxes(blocks, 1, 2)  # column-major blocks
+        pivots = np.empty((count, nd))
+        asymmetry = np.empty(count)
+        single = count <= 4  # a few cases: the single function, no padding to a full map
+        call = kernel.single if single else kernel.batch
+        chunk = 1 if single else _BATCH
+        width = p.shape[1]
+        q_in = call.inputs[0].reshape(chunk, nd)
+        p_in = call.inputs[1].reshape(chunk, width)
+        out = [call.outputs[i].reshape(chunk, -1) for i in range(5)]
+        for begin in range(0, count, chunk):
+            end = min(begin + chunk, count)
+            size = end - begin
+            q_in[:size] = q0[begin:end]
+            p_in[:size] = p[begin:end]
+            if size < chunk:  # pad with the last case
+                q_in[size:] = q_in[size - 1]
+                p_in[size:] = p_in[size - 1]
+            call()
+            angles[begin:end] = out[0][:size]
+            residual[begin:end] = np.abs(out[1][:size]).max(axis=1)
+            tangent[begin:end] = out[2][:size].reshape(size, nd, nd)
+            pivots[begin:end] = out[3][:size]
+            asymmetry[begin:end] = out[4][:size, 0]
+        tangent = np.swapaxes(tangent, 1, 2)  # column-major blocks
         residual[~np.isfinite(residual)] = np.inf
-        return angles, residual, tangent
+        stable, margin, _ = stability_from_pivots(tangent, pivots, asymmetry)
+        return angles, residual, stable, margin, tangent
 
     def solve_arrays(
         self,
@@ -369,8 +422,7 @@ class PrbmStatics:
             raise ConfigError(f"warm_start shape {start.shape}: expected ({count}, {self.n_dofs})")
         kernel = self._kernel_for(loads)
         p = np.hstack([parameters, loads])
-        angles, residual, tangent = self._evaluate(kernel, start, p)
-        stable, margin, _ = stability_of(np.nan_to_num(tangent, nan=np.inf))
+        angles, residual, stable, margin, _ = self._evaluate(kernel, start, p)
         converged = (residual <= RESIDUAL_TOLERANCE) & stable
         continued = ~converged
         if continued.any():
@@ -478,8 +530,7 @@ class PrbmStatics:
             ratio = np.where(have_previous[index], h / previous_step[index], 0.0)[:, None]
             guess = q[index] + (q[index] - q_previous[index]) * ratio
             p = np.hstack([parameters[index], target[:, None] * loads[index]])
-            angles, rho, tangent = self._evaluate(kernel, guess, p)
-            stable, margins, _ = stability_of(np.nan_to_num(tangent, nan=np.inf))
+            angles, rho, stable, margins, _ = self._evaluate(kernel, guess, p)
             with np.errstate(invalid="ignore"):
                 jump = np.abs(angles - guess).max(axis=1)
             ok = (rho <= RESIDUAL_TOLERANCE) & stable & (jump <= _MAX_STEP_ANGLE)
