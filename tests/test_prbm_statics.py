@@ -215,3 +215,27 @@ def test_implicit_derivatives_match_finite_differences(config, spatial):
             fd = (angles(p, plus) - angles(p, minus)) / (2 * h)
         scale = np.abs(analytic[:, column]).max()
         np.testing.assert_allclose(analytic[:, column], fd, rtol=0, atol=1e-5 * scale)
+
+
+def test_pivot_stability_test_agrees_with_eigenvalues():
+    """The compiled LDL^T pivot test (used in batches) decides like the eigenvalue test."""
+    import casadi as ca
+
+    from catheter_prbm.prbm.statics import ldl_pivots, stability_from_pivots, stability_of
+
+    n = 6
+    t = ca.SX.sym("t", n, n)
+    pivots = ca.Function("pivots", [t], [ldl_pivots(t)])
+    rng = np.random.default_rng(7)
+    matrices = []
+    for shift in np.linspace(-1.0, 1.0, 40):
+        a = rng.normal(size=(n, n))
+        sym = a @ a.T / n + shift * np.eye(n) - 0.3 * np.eye(n)
+        matrices += [sym, sym + 0.4 * (a - a.T)]  # symmetric, and with a skew part
+    matrices = np.array(matrices)
+    piv = np.array([np.array(pivots(m)).ravel() for m in matrices])
+    asym = np.abs(matrices - np.swapaxes(matrices, 1, 2)).max(axis=(1, 2))
+    fast, _, fast_sym = stability_from_pivots(matrices, piv, asym)
+    slow, _, slow_sym = stability_of(matrices)
+    assert (fast == slow).all() and (fast_sym == slow_sym).all()
+    assert 10 < fast.sum() < len(fast) - 10  # both outcomes occur
