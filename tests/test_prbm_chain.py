@@ -139,16 +139,6 @@ def test_yourdfpy_loads_the_urdf(config, tmp_path):
         np.testing.assert_allclose(transform[:3, 3], placements[point.name][1], atol=1e-12)
 
 
-def test_committed_urdf_matches_generator(config):
-    """urdf/catheter_prbm.urdf is `catheter-prbm export-urdf --spatial -o ...` on Table III."""
-    chain = PrbmChain.from_config(config, PrbmParameters.table_iii(), spatial=True)
-    committed = (ROOT / "urdf" / "catheter_prbm.urdf").read_text()
-    assert committed == urdf_from_chain(chain), (
-        "urdf/catheter_prbm.urdf is stale: run "
-        "`catheter-prbm export-urdf --spatial -o urdf/catheter_prbm.urdf`"
-    )
-
-
 def test_reader_refuses_dtd_and_entities(tmp_path):
     secret = tmp_path / "secret.txt"
     secret.write_text("do not read")

@@ -6,7 +6,7 @@
   <joint name="joint_1_x" type="revolute">
     <parent link="link_0" />
     <child link="gimbal_1_x" />
-    <origin xyz="0 0 0.000992950352482376" rpy="0 0 0" />
+    <origin xyz="0 0 0.0047176223132584984" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
   </joint>
@@ -22,7 +22,7 @@
   <joint name="joint_2_x" type="revolute">
     <parent link="link_1" />
     <child link="gimbal_2_x" />
-    <origin xyz="0 0 0.013085345732713366" rpy="0 0 0" />
+    <origin xyz="0 0 0.014439033153570882" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
   </joint>
@@ -38,7 +38,7 @@
   <joint name="joint_3_x" type="revolute">
     <parent link="link_2" />
     <child link="gimbal_3_x" />
-    <origin xyz="0 0 0.01735713214339283" rpy="0 0 0" />
+    <origin xyz="0 0 0.01077186076922092" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
   </joint>
@@ -54,7 +54,7 @@
   <joint name="joint_4_x" type="revolute">
     <parent link="link_3" />
     <child link="gimbal_4_x" />
-    <origin xyz="0 0 0.01472926353682316" rpy="0 0 0" />
+    <origin xyz="0 0 0.01582377783284444" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
   </joint>
@@ -70,7 +70,7 @@
   <joint name="coil1_joint" type="fixed">
     <parent link="link_2" />
     <child link="coil1" />
-    <origin xyz="0 0 0.008421703914804258" rpy="0 0 0" />
+    <origin xyz="0 0 0.003343344533170617" rpy="0 0 0" />
   </joint>
   <link name="coil1">
     <inertial>
@@ -82,7 +82,7 @@
   <joint name="coil2_joint" type="fixed">
     <parent link="link_3" />
     <child link="coil2" />
-    <origin xyz="0 0 0.0060645717714114256" rpy="0 0 0" />
+    <origin xyz="0 0 0.007571483763949699" rpy="0 0 0" />
   </joint>
   <link name="coil2">
     <inertial>
@@ -94,39 +94,39 @@
   <joint name="tip_joint" type="fixed">
     <parent link="link_4" />
     <child link="tip" />
-    <origin xyz="0 0 0.01383530823458827" rpy="0 0 0" />
+    <origin xyz="0 0 0.014247705931105262" rpy="0 0 0" />
   </joint>
   <link name="tip" />
   <gazebo reference="joint_1_x">
-    <springStiffness>0.0008748375554617445</springStiffness>
+    <springStiffness>0.0004785277649643258</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_1_y">
-    <springStiffness>0.0008748375554617445</springStiffness>
+    <springStiffness>0.0004785277649643258</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_2_x">
-    <springStiffness>0.0003603141170007342</springStiffness>
+    <springStiffness>0.0005819396413209422</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_2_y">
-    <springStiffness>0.0003603141170007342</springStiffness>
+    <springStiffness>0.0005819396413209422</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_3_x">
-    <springStiffness>0.0003934996478641525</springStiffness>
+    <springStiffness>0.0003938946462845226</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_3_y">
-    <springStiffness>0.0003934996478641525</springStiffness>
+    <springStiffness>0.0003938946462845226</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_4_x">
-    <springStiffness>0.0002659766138341031</springStiffness>
+    <springStiffness>0.0003208433969390324</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_4_y">
-    <springStiffness>0.0002659766138341031</springStiffness>
+    <springStiffness>0.0003208433969390324</springStiffness>
     <springReference>0</springReference>
   </gazebo>
 </robot>

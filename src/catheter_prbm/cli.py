@@ -109,6 +109,28 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     export.add_argument("-o", "--output", metavar="FILE", required=True, help="URDF file to write")
     export.set_defaults(handler=_export_urdf)
+
+    ident = commands.add_parser(
+        "identify",
+        help="identify a PRBM of the catheter (Algorithm 1: PSO, then IPOPT)",
+        description="Identify PRBM link lengths and stiffnesses against the rod reference, "
+        "validate in 3D, and write params.json, prbm.urdf, report.md and figures.",
+    )
+    ident.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
+    ident.add_argument("--out", metavar="DIR", default="identification", help="output directory")
+    ident.add_argument("--seed", metavar="N", help="random seed (default: identify.seed)")
+    ident.add_argument("--joints", metavar="N", help="number of joints (default: identify.joints)")
+    ident.set_defaults(handler=_identify)
+
+    check = commands.add_parser(
+        "validate",
+        help="validation metrics (Table V layout) of a params.json",
+        description="Errors of the spatial PRBM against the rod under the validation loads.",
+    )
+    check.add_argument("--params", metavar="FILE", required=True, help="params.json")
+    check.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
+    check.add_argument("--json", action="store_true", help="print JSON (SI units)")
+    check.set_defaults(handler=_validate)
     return parser
 
 
@@ -216,6 +238,82 @@ def _export_urdf(args: argparse.Namespace) -> int:
     )
     write_text_atomic(args.output, urdf_from_chain(chain))
     print(f"wrote {args.output}: {chain.n_joints} joints, {chain.n_dofs} revolutes")
+    return 0
+
+
+def _count(option: str, text: str | None, minimum: int) -> int | None:
+    if text is None:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        raise CatheterPrbmError(f"{option} {text!r}: expected an integer >= {minimum}") from None
+    if value < minimum:
+        raise CatheterPrbmError(f"{option} {text!r}: expected an integer >= {minimum}")
+    return value
+
+
+def _stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _metrics_table(metrics: dict[str, dict[str, float]]) -> str:
+    lines = [
+        f"{'point':>8} {'RMS pos [mm]':>13} {'RMS pos [L]':>12} {'max pos [mm]':>13}"
+        f" {'RMS angle [rad]':>16} {'max angle [rad]':>16}"
+    ]
+    for name, m in metrics.items():
+        lines.append(
+            f"{name:>8} {1e3 * m['position_rms']:13.4f} {m['position_rms_L']:12.3e}"
+            f" {1e3 * m['position_max']:13.4f} {m['angle_rms']:16.3e} {m['angle_max']:16.3e}"
+        )
+    return "\n".join(lines)
+
+
+def _identify(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    seed = _count("--seed", args.seed, 0)
+    joints = _count("--joints", args.joints, 1)
+    from .identify import identify
+    from .identify.report import write_outputs
+    from .identify.validate import validate_with_baseline
+    from .rod import RodModel
+
+    rod = RodModel(config)
+    result = identify(config, seed=seed, joints=joints, progress=_stderr, rod=rod)
+    _stderr("validation: rod reference and PRBM under the validation loads")
+    validation, baseline = validate_with_baseline(config, result.parameters, result.topology, rod)
+    written = write_outputs(args.out, config, result, validation, baseline, rod)
+    print(
+        f"identified {result.parameters.n_joints}-joint PRBM in {result.seconds:.1f} s "
+        f"(seed {result.seed})"
+    )
+    print("link lengths r: " + ", ".join(f"{v:.4f}" for v in result.parameters.link_lengths))
+    print("stiffness k:    " + ", ".join(f"{v:.3f}" for v in result.parameters.stiffness))
+    print("validation (3D, Table IV loads, both directions):")
+    print(_metrics_table(validation.metrics()))
+    print("wrote " + ", ".join(str(path) for path in written))
+    return 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    from .identify.validate import validate
+    from .prbm import load_params
+
+    parameters, topology = load_params(args.params)
+    result = validate(config, parameters, topology or None)
+    metrics = result.metrics()
+    if args.json:
+        print(
+            json.dumps(
+                {"points": metrics, "cases": len(result.labels), "failed_cases": result.failed},
+                indent=2,
+            )
+        )
+    else:
+        print(f"validation: {len(result.labels)} load cases, failed: {result.failed or 'none'}")
+        print(_metrics_table(metrics))
     return 0
 
 

@@ -308,6 +308,158 @@ class RodSolverSpec:
 
 
 @dataclass(frozen=True)
+class SubproblemSpec:
+    """One subproblem of Algorithm 1 (the paper's sequential identification).
+
+    Parameters
+    ----------
+    point : str
+        The stage's reference point: the joints before it (and not before the previous stage's
+        point) are new variables; the reference points up to it are compared, under the training
+        loads at points up to it.
+    alpha, beta : tuple of float
+        Weights of the position and the angle error of each reference point up to ``point``, in
+        arc-length order (objective (2a)) [unitless], >= 0.
+    """
+
+    point: str
+    alpha: tuple[float, ...]
+    beta: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class LoadRangeSpec:
+    """A training or validation load range as written in the config (see ``loads.LoadRange``)."""
+
+    at: str
+    quantity: str
+    axis: str
+    start: float
+    stop: float
+    increment: float
+
+
+@dataclass(frozen=True)
+class PsoSpec:
+    """Global stage: pyswarms ``GlobalBestPSO`` settings.
+
+    Parameters
+    ----------
+    particles : int
+        Swarm size, >= 2.
+    iterations : int
+        Iterations per subproblem, >= 1.
+    cognitive, social, inertia : float
+        c1, c2, w of the velocity update [unitless], >= 0.
+    """
+
+    particles: int = 40
+    iterations: int = 100
+    cognitive: float = 0.5
+    social: float = 0.3
+    inertia: float = 0.7
+
+    def __post_init__(self) -> None:
+        _integer("identify.pso.particles", self.particles, 2)
+        _integer("identify.pso.iterations", self.iterations, 1)
+        for key in ("cognitive", "social", "inertia"):
+            _non_negative(f"identify.pso.{key}", getattr(self, key), "unitless")
+
+
+@dataclass(frozen=True)
+class IpoptSpec:
+    """Local stage: IPOPT settings.
+
+    Parameters
+    ----------
+    candidates : int
+        Best distinct PSO positions refined, >= 0 (0: PSO alone).
+    max_iterations : int
+        IPOPT iterations per candidate, >= 1.
+    tolerance : float
+        IPOPT ``tol`` [unitless], > 0.
+    smoothing : float
+        epsilon of the smooth objective: each norm |e| becomes sqrt(|e|^2 + epsilon^2)
+        [unitless], > 0.
+    """
+
+    candidates: int = 3
+    max_iterations: int = 150
+    tolerance: float = 1e-10
+    smoothing: float = 1e-9
+
+    def __post_init__(self) -> None:
+        _integer("identify.ipopt.candidates", self.candidates, 0)
+        _integer("identify.ipopt.max_iterations", self.max_iterations, 1)
+        _positive("identify.ipopt.tolerance", self.tolerance, "unitless")
+        _positive("identify.ipopt.smoothing", self.smoothing, "unitless")
+
+
+@dataclass(frozen=True)
+class IdentifySpec:
+    """How ``catheter-prbm identify`` builds the PRBM (``[identify]`` table).
+
+    Parameters
+    ----------
+    joints : int
+        Number of PRBM joints n, >= 1.
+    topology : tuple of (str, int)
+        Joints preceding each reference point; empty: ``ceil(n s / L)`` (2, 3, 4 for the default
+        catheter, the paper's layout), kept increasing.
+    link_length_bounds : (float, float)
+        r_min, r_max of (2b) [unitless], 0 <= r_min < r_max <= 1.
+    stiffness_bounds : (float, float)
+        k_min, k_max of (2c) [unitless, E I / L], 0 < k_min < k_max.
+    bound_width : float
+        Later subproblems bound earlier variables to [v (1 - w), v (1 + w)] (within (2b)-(2c))
+        around their previous value v [unitless], > 0.
+    lateral_seed_force : float
+        Lateral tip force added to compressive axial tip loads [N], along +x (the paper's
+        1 mN), >= 0.
+    seed : int
+        Default random seed, >= 0.
+    subproblems : tuple of SubproblemSpec
+        The plan, in order; empty: one per coil, then the tip, with the paper's weights
+        (alpha 1 on the stage point only, beta 1 on all points up to it).
+    training, validation : tuple of LoadRangeSpec
+        Load ranges, each component on its own; empty: Table II (training) and Table IV, in both
+        directions (validation), which need coils named coil1 and coil2.
+    pso, ipopt : PsoSpec, IpoptSpec
+    """
+
+    joints: int = 4
+    topology: tuple[tuple[str, int], ...] = ()
+    link_length_bounds: tuple[float, float] = (0.005, 0.6)
+    stiffness_bounds: tuple[float, float] = (0.5, 40.0)
+    bound_width: float = 0.3
+    lateral_seed_force: float = 1e-3
+    seed: int = 0
+    subproblems: tuple[SubproblemSpec, ...] = ()
+    training: tuple[LoadRangeSpec, ...] = ()
+    validation: tuple[LoadRangeSpec, ...] = ()
+    pso: PsoSpec = field(default_factory=PsoSpec)
+    ipopt: IpoptSpec = field(default_factory=IpoptSpec)
+
+    def __post_init__(self) -> None:
+        _integer("identify.joints", self.joints, 1)
+        _integer("identify.seed", self.seed, 0)
+        low, high = self.link_length_bounds
+        if not 0.0 <= low < high <= 1.0:
+            raise ConfigError(
+                f"identify.link_length_bounds = {list(self.link_length_bounds)!r}: expected "
+                "[r_min, r_max] with 0 <= r_min < r_max <= 1"
+            )
+        low, high = self.stiffness_bounds
+        if not 0.0 < low < high:
+            raise ConfigError(
+                f"identify.stiffness_bounds = {list(self.stiffness_bounds)!r}: expected "
+                "[k_min, k_max] with 0 < k_min < k_max"
+            )
+        _positive("identify.bound_width", self.bound_width, "unitless")
+        _non_negative("identify.lateral_seed_force", self.lateral_seed_force, "N")
+
+
+@dataclass(frozen=True)
 class CatheterConfig:
     """A whole catheter description: tube, coil sets, gravity and rod-solver settings.
 
@@ -321,12 +473,15 @@ class CatheterConfig:
         Coil weights.
     rod : RodSolverSpec
         Rod reference settings.
+    identify : IdentifySpec
+        PRBM identification settings.
     """
 
     tube: TubeSpec
     coils: tuple[CoilSpec, ...] = ()
     gravity: GravitySpec = field(default_factory=GravitySpec)
     rod: RodSolverSpec = field(default_factory=RodSolverSpec)
+    identify: IdentifySpec = field(default_factory=IdentifySpec)
 
     def __post_init__(self) -> None:
         names = [coil.name for coil in self.coils]
@@ -422,7 +577,112 @@ _TUBE_KEYS = (
 _COIL_KEYS = ("position", "mass")
 _GRAVITY_KEYS = ("enabled", "magnitude", "direction")
 _ROD_KEYS = ("model", "steps", "tolerance", "max_iterations", "max_continuation_steps")
-_TOP_KEYS = ("tube", "coils", "gravity", "rod")
+_TOP_KEYS = ("tube", "coils", "gravity", "rod", "identify")
+_IDENTIFY_KEYS = (
+    "joints",
+    "topology",
+    "link_length_bounds",
+    "stiffness_bounds",
+    "bound_width",
+    "lateral_seed_force",
+    "seed",
+    "subproblem",
+    "training",
+    "validation",
+    "pso",
+    "ipopt",
+)
+_SUBPROBLEM_KEYS = ("point", "alpha", "beta")
+_RANGE_KEYS = ("at", "quantity", "axis", "start", "stop", "increment")
+_PSO_KEYS = ("particles", "iterations", "cognitive", "social", "inertia")
+_IPOPT_KEYS = ("candidates", "max_iterations", "tolerance", "smoothing")
+
+
+def _pair(name: str, value: object, unit: str) -> tuple[float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ConfigError(f"{name} = {value!r}: expected a list [min, max] [{unit}]")
+    return (_number(f"{name}[0]", value[0], unit), _number(f"{name}[1]", value[1], unit))
+
+
+def _weights(name: str, value: object) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or not value:
+        raise ConfigError(f"{name} = {value!r}: expected a list of weights >= 0")
+    return tuple(_non_negative(f"{name}[{i}]", v, "unitless") for i, v in enumerate(value))
+
+
+def _array_of_tables(name: str, value: object) -> list[dict[str, Any]]:
+    if not isinstance(value, list) or not all(isinstance(item, dict) for item in value):
+        raise ConfigError(f"{name} = {value!r}: expected an array of tables [[{name}]]")
+    return value
+
+
+def _identify_from_dict(data: dict[str, Any], points: dict[str, float]) -> IdentifySpec:
+    _no_unknown_keys("identify", data, _IDENTIFY_KEYS)
+    kwargs: dict[str, Any] = {}
+    for key in ("joints", "seed"):
+        if key in data:
+            kwargs[key] = data[key]
+    for key in ("bound_width", "lateral_seed_force"):
+        if key in data:
+            kwargs[key] = _number(f"identify.{key}", data[key], "unitless")
+    if "link_length_bounds" in data:
+        kwargs["link_length_bounds"] = _pair(
+            "identify.link_length_bounds", data["link_length_bounds"], "unitless"
+        )
+    if "stiffness_bounds" in data:
+        kwargs["stiffness_bounds"] = _pair(
+            "identify.stiffness_bounds", data["stiffness_bounds"], "unitless"
+        )
+    if "topology" in data:
+        topology = _table("identify.topology", data["topology"])
+        for name, count in topology.items():
+            if name not in points:
+                raise ConfigError(
+                    f"identify.topology.{name}: unknown point; expected one of {', '.join(points)}"
+                )
+            _integer(f"identify.topology.{name}", count, 0)
+        kwargs["topology"] = tuple(topology.items())
+    subproblems = []
+    for i, table in enumerate(_array_of_tables("identify.subproblem", data.get("subproblem", []))):
+        name = f"identify.subproblem[{i}]"
+        _no_unknown_keys(name, table, _SUBPROBLEM_KEYS)
+        point = table.get("point")
+        if point not in points:
+            raise ConfigError(f"{name}.point = {point!r}: expected one of {', '.join(points)}")
+        alpha = _weights(f"{name}.alpha", table.get("alpha"))
+        beta = _weights(f"{name}.beta", table.get("beta"))
+        count = sum(1 for s in points.values() if s <= points[point])
+        for label, weights in (("alpha", alpha), ("beta", beta)):
+            if len(weights) != count:
+                raise ConfigError(
+                    f"{name}.{label} has {len(weights)} values: expected {count}, one per "
+                    f"reference point up to {point}"
+                )
+        subproblems.append(SubproblemSpec(point, alpha, beta))
+    kwargs["subproblems"] = tuple(subproblems)
+    for key in ("training", "validation"):
+        ranges = []
+        for i, table in enumerate(_array_of_tables(f"identify.{key}", data.get(key, []))):
+            name = f"identify.{key}[{i}]"
+            _no_unknown_keys(name, table, _RANGE_KEYS)
+            for field_name in _RANGE_KEYS:
+                if field_name not in table:
+                    raise ConfigError(f"{name}.{field_name}: missing")
+            if table["at"] not in points:
+                raise ConfigError(
+                    f"{name}.at = {table['at']!r}: expected one of {', '.join(points)}"
+                )
+            ranges.append(LoadRangeSpec(**table))
+        kwargs[key] = tuple(ranges)
+    if "pso" in data:
+        pso = _table("identify.pso", data["pso"])
+        _no_unknown_keys("identify.pso", pso, _PSO_KEYS)
+        kwargs["pso"] = PsoSpec(**pso)
+    if "ipopt" in data:
+        ipopt = _table("identify.ipopt", data["ipopt"])
+        _no_unknown_keys("identify.ipopt", ipopt, _IPOPT_KEYS)
+        kwargs["ipopt"] = IpoptSpec(**ipopt)
+    return IdentifySpec(**kwargs)
 
 
 def config_from_dict(data: dict[str, Any]) -> CatheterConfig:
@@ -470,7 +730,12 @@ def config_from_dict(data: dict[str, Any]) -> CatheterConfig:
     _no_unknown_keys("rod", rod_table, _ROD_KEYS)
     rod = RodSolverSpec(**rod_table)
 
-    return CatheterConfig(tube=tube, coils=tuple(coils), gravity=gravity, rod=rod)
+    points = {coil.name: coil.position for coil in coils}
+    points["tip"] = tube.length
+    identify = _identify_from_dict(_table("identify", data.get("identify", {})), points)
+    return CatheterConfig(
+        tube=tube, coils=tuple(coils), gravity=gravity, rod=rod, identify=identify
+    )
 
 
 def load_config(path: str | Path | None = None) -> CatheterConfig:

@@ -92,3 +92,13 @@ class PinocchioChain:
             jac = np.asarray(jac).reshape(6, self.model.nv)
             result[name] = jac[:, self._velocity_index].copy()
         return result
+
+    def joint_positions(self, angles: np.ndarray) -> np.ndarray:
+        """Positions of the PRBM joints (the first revolute of each) in the base frame [m],
+        shape (n, 3); for drawing the chain."""
+        q = self.configuration(angles)
+        pin.forwardKinematics(self.model, self.data, q)
+        names = self.chain.dof_names()[:: len(self.chain.axes)]
+        return np.array(
+            [self.data.oMi[self.model.getJointId(name)].translation.copy() for name in names]
+        )

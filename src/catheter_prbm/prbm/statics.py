@@ -51,6 +51,11 @@ STABILITY_MARGIN = 1e-9
 # Largest joint-angle change accepted in one continuation step [rad]: a bigger jump means Newton
 # left the branch being followed.
 _MAX_STEP_ANGLE = 0.5
+# A Newton solve straight from the warm start (the unloaded state by default) is accepted only
+# if no joint angle moved more than this [rad]. Beyond it Newton can land, without warning, on a
+# remote stable equilibrium (a chain folded back against its load) that the quasi-static loading
+# path never reaches; such cases are solved by continuation, which defines the branch.
+DIRECT_TRUST_ANGLE = 1.0
 _MIN_LOAD_STEP = 1e-6
 # Cases per compiled map call: small enough that padding a short batch (continuation rounds)
 # wastes little, large enough that the Python loop over chunks costs < 0.3 us per case.
@@ -423,7 +428,9 @@ class PrbmStatics:
         kernel = self._kernel_for(loads)
         p = np.hstack([parameters, loads])
         angles, residual, stable, margin, _ = self._evaluate(kernel, start, p)
-        converged = (residual <= RESIDUAL_TOLERANCE) & stable
+        with np.errstate(invalid="ignore"):
+            near = np.abs(angles - start).max(axis=1) <= DIRECT_TRUST_ANGLE
+        converged = (residual <= RESIDUAL_TOLERANCE) & stable & near
         continued = ~converged
         if continued.any():
             index = np.flatnonzero(continued)
@@ -563,7 +570,8 @@ class PrbmStatics:
         angles, rho, tangent = self.solve_one(q0, parameters, loads)
         stable, margin, symmetric = stability_of(tangent[None])
         diagnostics: dict[str, object] = {"method": "newton", "residual": rho}
-        if not (rho <= RESIDUAL_TOLERANCE and stable[0]):
+        near = bool(np.abs(angles - q0).max() <= DIRECT_TRUST_ANGLE)
+        if not (rho <= RESIDUAL_TOLERANCE and stable[0] and near):
             kernel = self._kernel_for(loads)
             q, res, mar, ok, info = self._continuation(kernel, parameters[None], loads[None])
             diagnostics = {

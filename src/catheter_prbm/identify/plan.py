@@ -1,0 +1,196 @@
+"""The identification plan: topology, training and validation loads, and the subproblems of
+Algorithm 1, resolved from the configuration."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import CatheterConfig, LoadRangeSpec
+from ..errors import ConfigError
+from ..loads import LoadCase, LoadRange, PointLoad, table_ii, table_iv
+from ..prbm import PrbmParameters
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One resolved subproblem.
+
+    Attributes
+    ----------
+    point : str
+        Stage reference point.
+    points : tuple of str
+        Reference points compared (up to ``point``, in arc-length order).
+    alpha, beta : ndarray, shape (len(points),)
+        Weights of (2a) [unitless].
+    joints : int
+        Joints identified so far (all joints before ``point``; their links before them too).
+    new_joints : int
+        How many of them are new in this stage.
+    final : bool
+        Every joint is identified here: the last link length follows from (2d).
+    ranges : tuple of LoadRange
+        Training load ranges at points up to ``point``.
+    """
+
+    point: str
+    points: tuple[str, ...]
+    alpha: np.ndarray
+    beta: np.ndarray
+    joints: int
+    new_joints: int
+    final: bool
+    ranges: tuple[LoadRange, ...]
+
+    def cases(self, config: CatheterConfig) -> list[LoadCase]:
+        """The stage's load cases, each component on its own."""
+        return [case for item in self.ranges for case in item.loads(config)]
+
+
+def topology_for(config: CatheterConfig, joints: int) -> dict[str, int]:
+    """Joints before each reference point: from ``identify.topology``, else ``ceil(n s / L)``
+    made strictly increasing where possible (2, 3, 4 for the default catheter and n = 4)."""
+    points = config.named_points
+    given = dict(config.identify.topology)
+    if given:
+        missing = sorted(set(points) - set(given))
+        if missing:
+            raise ConfigError(f"identify.topology: missing {missing!r}; give every point")
+        if given["tip"] != joints:
+            raise ConfigError(
+                f"identify.topology.tip = {given['tip']}: expected {joints} (every joint "
+                "precedes the tip)"
+            )
+        return given
+    topology: dict[str, int] = {}
+    previous = 0
+    for name, s in sorted(points.items(), key=lambda item: item[1]):
+        count = min(joints, max(math.ceil(joints * s / config.length - 1e-12), previous))
+        if count == previous and previous < joints and name != "tip":
+            count = previous + 1 if joints - previous > 1 else previous
+        topology[name] = count
+        previous = count
+    topology["tip"] = joints
+    return topology
+
+
+def initial_parameters(
+    config: CatheterConfig, topology: dict[str, int], joints: int
+) -> PrbmParameters:
+    """Parameters consistent with ``topology``: the joints of each interval between reference
+    points spread evenly inside it; stiffness ``n`` (Hencky's value)."""
+    points = sorted(config.named_points.items(), key=lambda item: item[1])
+    positions: list[float] = []
+    start, before = 0.0, 0
+    for name, s in points:
+        count = topology[name] - before
+        for i in range(count):
+            positions.append(start + (s - start) * (i + 0.5) / count)
+        start, before = s, topology[name]
+    lengths = np.diff([0.0, *positions, config.length]) / config.length
+    return PrbmParameters(tuple(lengths / lengths.sum()), (float(joints),) * joints)
+
+
+def _range(config: CatheterConfig, spec: LoadRangeSpec) -> LoadRange:
+    extra: tuple[PointLoad, ...] = ()
+    seed = config.identify.lateral_seed_force
+    compressive = spec.at == "tip" and spec.axis == "z" and min(spec.start, spec.stop) < 0
+    if compressive and spec.quantity == "force" and seed > 0:
+        extra = (PointLoad.at(config, "tip", force=(seed, 0.0, 0.0)),)
+    return LoadRange(
+        spec.at, spec.quantity, spec.axis, spec.start, spec.stop, spec.increment, extra=extra
+    )
+
+
+def _has_paper_coils(config: CatheterConfig) -> bool:
+    return {coil.name for coil in config.coils} == {"coil1", "coil2"}
+
+
+def training_ranges(config: CatheterConfig) -> tuple[LoadRange, ...]:
+    """Training loads: ``identify.training``, else Table II (axial tip loads compressive, with
+    the lateral seed force)."""
+    if config.identify.training:
+        return tuple(_range(config, spec) for spec in config.identify.training)
+    if not _has_paper_coils(config):
+        raise ConfigError(
+            "identify.training: required for a catheter whose coils are not coil1 and coil2 "
+            "(the default is Table II of the paper)"
+        )
+    return table_ii(config, config.identify.lateral_seed_force).ranges
+
+
+def validation_ranges(config: CatheterConfig) -> tuple[LoadRange, ...]:
+    """Validation loads: ``identify.validation``, else Table IV; each range in both directions
+    (values and their negatives); compressive axial tip loads get the lateral seed force."""
+    if config.identify.validation:
+        specs = list(config.identify.validation)
+    elif _has_paper_coils(config):
+        specs = [
+            LoadRangeSpec(str(r.at), r.quantity, r.axis, r.start, r.stop, r.increment)
+            for r in table_iv(config).ranges
+        ]
+    else:
+        raise ConfigError(
+            "identify.validation: required for a catheter whose coils are not coil1 and coil2 "
+            "(the default is Table IV of the paper)"
+        )
+    ranges = []
+    for spec in specs:
+        ranges.append(_range(config, spec))
+        mirrored = LoadRangeSpec(
+            spec.at, spec.quantity, spec.axis, -spec.start, -spec.stop, spec.increment
+        )
+        ranges.append(_range(config, mirrored))
+    return tuple(ranges)
+
+
+def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) -> list[Stage]:
+    """The subproblems of Algorithm 1 (``identify.subproblem`` or the paper's plan)."""
+    points = sorted(config.named_points.items(), key=lambda item: item[1])
+    order = [name for name, _ in points]
+    specs = list(config.identify.subproblems)
+    if not specs:
+        from ..config import SubproblemSpec
+
+        for index, name in enumerate(order):
+            alpha = tuple(1.0 if i == index else 0.0 for i in range(index + 1))
+            specs.append(SubproblemSpec(name, alpha, (1.0,) * (index + 1)))
+    if specs[-1].point != order[-1]:
+        raise ConfigError(
+            f"identify.subproblem: the last subproblem is at {specs[-1].point!r}: expected "
+            f"{order[-1]!r}, so that every joint is identified"
+        )
+    ranges = training_ranges(config)
+    stages = []
+    done = 0
+    for spec in specs:
+        s = config.named_points[spec.point]
+        compared = tuple(name for name in order if config.named_points[name] <= s)
+        stage_ranges = tuple(r for r in ranges if config.arc_length(r.at) <= s)
+        if not stage_ranges:
+            raise ConfigError(
+                f"identify.subproblem {spec.point!r}: no training loads at or before it"
+            )
+        count = topology[spec.point]
+        if count < done:
+            raise ConfigError(
+                f"identify.subproblem {spec.point!r}: comes after a point with more joints "
+                "before it; list subproblems in arc-length order"
+            )
+        stages.append(
+            Stage(
+                point=spec.point,
+                points=compared,
+                alpha=np.asarray(spec.alpha, dtype=float),
+                beta=np.asarray(spec.beta, dtype=float),
+                joints=count,
+                new_joints=count - done,
+                final=spec.point == order[-1],
+                ranges=stage_ranges,
+            )
+        )
+        done = count
+    return stages

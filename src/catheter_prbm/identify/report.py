@@ -1,0 +1,282 @@
+"""Outputs of ``catheter-prbm identify``: params.json, the spatial URDF, a Markdown report and
+figures, all written into a staging directory first and moved into place only when every file
+is complete (never a half-written output)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import CatheterConfig
+from ..errors import ConfigError
+from ..loads import PointLoad
+from ..prbm import PrbmChain, PrbmModel, PrbmParameters, params_to_dict, urdf_from_chain
+from ..rod import RodModel
+from .algorithm import Identification
+from .validate import PAPER_TABLE_V, Validation
+
+FIGURES = ("shapes.png", "errors.png")
+
+
+def params_document(
+    result: Identification, validation: Validation, baseline: Validation | None
+) -> dict[str, Any]:
+    """The params.json content: parameters (normalised and physical), objective values per
+    stage, validation metrics, and the settings."""
+    extra = {
+        "source": "catheter-prbm identify",
+        "seed": result.seed,
+        "objective_2a": {
+            stage.point: {"pso": stage.pso_objective, "final": stage.objective}
+            for stage in result.stages
+        },
+        "validation": validation.metrics(),
+        "baseline_table_iii_validation": None if baseline is None else baseline.metrics(),
+        "settings": result.settings,
+        "seconds": result.seconds,
+    }
+    return params_to_dict(result.chain, extra)
+
+
+def _table_v_rows(metrics: dict[str, dict[str, float]], length: float) -> list[str]:
+    rows = []
+    for name, m in metrics.items():
+        rows.append(
+            f"| {name} | {1e3 * m['position_rms']:.4f} | {m['position_rms_L']:.2e} | "
+            f"{1e3 * m['position_max']:.4f} | {m['position_max_L']:.2e} | {m['angle_rms']:.2e} | "
+            f"{m['angle_max']:.2e} |"
+        )
+    return rows
+
+
+def report_markdown(
+    config: CatheterConfig,
+    result: Identification,
+    validation: Validation,
+    baseline: Validation | None,
+) -> str:
+    """The Markdown report."""
+    p = result.parameters
+    L = config.length
+    lines = [
+        "# PRBM identification report",
+        "",
+        f"Catheter: L = {1e3 * L:g} mm, E = {config.tube.youngs_modulus / 1e6:g} MPa, "
+        f"radii {1e3 * config.tube.inner_radius:g}/{1e3 * config.tube.outer_radius:g} mm, "
+        f"E I = {config.tube.bending_stiffness:.4g} N m^2; reference points "
+        + ", ".join(f"{name} at {1e3 * s:g} mm" for name, s in config.named_points.items())
+        + ".",
+        "",
+        f"Joints: {p.n_joints} (topology {result.topology}); seed {result.seed}; "
+        f"PSO {result.settings['pso']}; IPOPT {result.settings['ipopt']}; "
+        f"total {result.seconds:.1f} s.",
+        "",
+        "## Parameters",
+        "",
+        "| | r (normalised link lengths) | k (normalised stiffness, E I / L) |",
+        "|---|---|---|",
+        f"| identified | {', '.join(f'{v:.4f}' for v in p.link_lengths)} | "
+        f"{', '.join(f'{v:.3f}' for v in p.stiffness)} |",
+        f"| paper, Table III (normalised to sum 1) | "
+        f"{', '.join(f'{v:.4f}' for v in PrbmParameters.table_iii().link_lengths)} | "
+        f"{', '.join(f'{v:.3f}' for v in PrbmParameters.table_iii().stiffness)} |",
+        "",
+        "Physical: link lengths "
+        + ", ".join(f"{1e3 * v:.3f}" for v in result.chain.physical_link_lengths())
+        + " mm; joint stiffness "
+        + ", ".join(f"{v:.4e}" for v in np.asarray(p.stiffness) * config.tube.bending_stiffness / L)
+        + " N m/rad.",
+        "",
+        "## Subproblems (Algorithm 1)",
+        "",
+        "| stage | load cases | (2a) after PSO | (2a) final | IPOPT | PSO [s] | IPOPT [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for stage in result.stages:
+        statuses = ", ".join(str(item.get("return_status")) for item in stage.ipopt) or "-"
+        lines.append(
+            f"| {stage.point} | {stage.cases} | {stage.pso_objective:.6g} | "
+            f"{stage.objective:.6g} | {statuses} | {stage.seconds['pso']:.2f} | "
+            f"{stage.seconds['ipopt']:.2f} |"
+        )
+    ours = validation.metrics()
+    theirs = {} if baseline is None else baseline.metrics()
+    header = [
+        "| point | RMS position [mm] | RMS position [L] | max position [mm] | max position [L] "
+        "| RMS angle [rad] | max angle [rad] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        "",
+        "## Validation (3D, Table IV loads, each component on its own, both directions)",
+        "",
+        f"{len(validation.labels)} load cases; the spatial PRBM uses the planar parameters for "
+        "both bending axes. Compressive axial tip loads carry the "
+        f"{1e3 * config.identify.lateral_seed_force:g} mN lateral seed force. "
+        f"Failed PRBM cases: {validation.failed or 'none'}.",
+        "",
+        "Identified PRBM vs rod reference:",
+        "",
+        *header,
+        *_table_v_rows(ours, L),
+        "",
+        "The paper's Table III parameters on the same rod reference (the baseline):",
+        "",
+        *(
+            header + _table_v_rows(theirs, L)
+            if theirs
+            else ["(Table III does not fit this catheter's reference points.)"]
+        ),
+        "",
+        "The paper's Table V (its positions printed in mm; read as fractions of L here):",
+        "",
+        "| point | RMS position [L] | max position [L] | RMS angle [rad] | max angle [rad] |",
+        "|---|---|---|---|---|",
+    ]
+    for name, row in PAPER_TABLE_V.items():
+        lines.append(
+            f"| {name} | {row['position_rms']:.2e} | {row['position_max']:.2e} | "
+            f"{row['angle_rms']:.2e} | {row['angle_max']:.2e} |"
+        )
+    lines += ["", "Ratio of RMS position errors, Table III / identified (acceptance: >= 3):", ""]
+    for name in ours:
+        if name in theirs:
+            ratio = theirs[name]["position_rms"] / ours[name]["position_rms"]
+            lines.append(f"- {name}: {ratio:.2f}")
+    beaten = [
+        name
+        for name, row in PAPER_TABLE_V.items()
+        if name in ours
+        and ours[name]["position_rms_L"] < row["position_rms"]
+        and ours[name]["angle_rms"] < row["angle_rms"]
+    ]
+    lines += [
+        "",
+        f"Rows of Table V beaten (RMS position and RMS angle): {beaten or 'none'}.",
+        "",
+        "## Figures",
+        "",
+        "![rod vs PRBM shapes](shapes.png)",
+        "",
+        "![errors per validation load case](errors.png)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _quadrant_cases(config: CatheterConfig) -> list[tuple[str, list[PointLoad]]]:
+    """Combined coil torques and tip forces with directions chosen so that the catheter bends
+    into each quadrant (like the paper's Fig. 3), magnitudes from Table IV's maxima."""
+    cases = []
+    for label, (ux, uy) in (("+x", (1, 0)), ("+y", (0, 1)), ("-x", (-1, 0)), ("-y", (0, -1))):
+        torque = 0.35e-3  # [N m]
+        force = 10.5e-3  # [N]
+        loads = [
+            PointLoad.at(config, "coil1", moment=(-uy * torque, ux * torque, 0.0)),
+            PointLoad.at(config, "coil2", moment=(-uy * torque, ux * torque, 0.0)),
+            PointLoad.at(config, "tip", force=(ux * force / 3, uy * force / 3, 0.0)),
+        ]
+        cases.append((f"bend {label}", loads))
+    return cases
+
+
+def draw_figures(
+    directory: Path,
+    config: CatheterConfig,
+    parameters: PrbmParameters,
+    topology: dict[str, int],
+    validation: Validation,
+    rod: RodModel,
+) -> None:
+    """Write shapes.png and errors.png into ``directory``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model = PrbmModel(config, parameters, spatial=True, topology=topology)
+    L = config.length
+    figure = plt.figure(figsize=(9, 7))
+    axes = figure.add_subplot(projection="3d")
+    s = np.linspace(0.0, L, 121)
+    for index, (label, loads) in enumerate(_quadrant_cases(config)):
+        color = f"C{index}"
+        rod_shape = rod.solve(loads).positions(s)
+        axes.plot(*(1e3 * rod_shape.T), color=color, label=f"rod, {label}")
+        solution = model.solve(loads)
+        joints = model.pinocchio.joint_positions(solution.angles)
+        chain = np.vstack([[0.0, 0.0, 0.0], joints, solution.position("tip")])
+        axes.plot(*(1e3 * chain.T), "o--", color=color, markersize=3, label=f"PRBM, {label}")
+        for name in ("coil1", "coil2"):
+            if name in config.named_points:
+                axes.scatter(*(1e3 * solution.position(name)), color=color, marker="s", s=20)
+    axes.set_xlabel("x [mm]")
+    axes.set_ylabel("y [mm]")
+    axes.set_zlabel("z [mm]")
+    axes.set_title("Rod reference (lines) and PRBM (joints, dashed; coils as squares)")
+    axes.legend(fontsize=7, loc="upper left")
+    figure.tight_layout()
+    figure.savefig(directory / "shapes.png", dpi=120)
+    plt.close(figure)
+
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    cases = np.arange(len(validation.labels))
+    for j, name in enumerate(validation.points):
+        top.plot(cases, 1e3 * validation.position_error[:, j], ".-", label=name)
+        bottom.plot(cases, validation.angle_error[:, j], ".-", label=name)
+    top.set_ylabel("position error [mm]")
+    bottom.set_ylabel("angle error [rad]")
+    bottom.set_xticks(cases, validation.labels, rotation=90, fontsize=6)
+    top.legend()
+    top.set_title("Identified PRBM vs rod, validation loads (Table IV, both directions)")
+    figure.tight_layout()
+    figure.savefig(directory / "errors.png", dpi=120)
+    plt.close(figure)
+
+
+def write_outputs(
+    out: str | Path,
+    config: CatheterConfig,
+    result: Identification,
+    validation: Validation,
+    baseline: Validation | None,
+    rod: RodModel,
+) -> list[Path]:
+    """Write params.json, prbm.urdf (spatial), report.md and the figures into ``out``.
+
+    Everything is produced in a staging directory next to ``out`` and moved in only when all
+    files are complete; a failure leaves ``out`` as it was.
+    """
+    out = Path(out)
+    parent = out.parent if str(out.parent) else Path(".")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {str(out)!r}: exists and is not a directory")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
+    except OSError as error:
+        raise ConfigError(f"--out {str(out)!r}: cannot be written ({error.strerror})") from None
+    try:
+        spatial = PrbmChain.from_config(
+            config, result.parameters, spatial=True, topology=result.topology
+        )
+        document = params_document(result, validation, baseline)
+        (staging / "params.json").write_text(json.dumps(document, indent=2) + "\n")
+        (staging / "prbm.urdf").write_text(urdf_from_chain(spatial))
+        (staging / "report.md").write_text(report_markdown(config, result, validation, baseline))
+        draw_figures(staging, config, result.parameters, result.topology, validation, rod)
+        out.mkdir(exist_ok=True)
+        written = []
+        for path in sorted(staging.iterdir()):
+            target = out / path.name
+            os.replace(path, target)
+            written.append(target)
+        return written
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

@@ -1,0 +1,230 @@
+"""Identification: objective (2a) and its smooth equivalent, the plan, determinism, hygiene
+(logging, global RNG), the default run's acceptance, and the classic 3R tip-load check."""
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from catheter_prbm import ConfigError, PointLoad, RodModel, default_config
+from catheter_prbm.config import config_from_dict
+from catheter_prbm.config import IpoptSpec, PsoSpec
+from catheter_prbm.identify import identify, objective_2a, stages_for, topology_for
+from catheter_prbm.identify.objective import ReferenceData, pose_errors, smooth_objective
+from catheter_prbm.identify.validate import validate_with_baseline
+from catheter_prbm.prbm import PrbmModel, PrbmParameters, load_params
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def small(config, **identify_changes):
+    """The config with a small PSO/IPOPT budget (a few seconds per identification)."""
+    spec = dataclasses.replace(
+        config.identify,
+        pso=PsoSpec(particles=8, iterations=6),
+        ipopt=IpoptSpec(candidates=1, max_iterations=15),
+        **identify_changes,
+    )
+    return dataclasses.replace(config, identify=spec)
+
+
+def test_objective_2a_as_written():
+    """Two cases, two points, hand-computed."""
+    L = 0.05
+    reference = ReferenceData(
+        positions=np.zeros((2, 2, 3)), tangents=np.tile([0.0, 0.0, 1.0], (2, 2, 1))
+    )
+    positions = np.zeros((2, 2, 3))
+    positions[0, 1] = [3e-3, 4e-3, 0.0]  # |dx| = 5 mm = 0.1 L
+    tangents = np.tile([0.0, 0.0, 1.0], (2, 2, 1))
+    tangents[1, 0] = [1.0, 0.0, 0.0]  # 90 degrees
+    e_x, e_u = pose_errors(positions, tangents, reference, L)
+    value = objective_2a(e_x, e_u, np.array([2.0, 3.0]), np.array([5.0, 7.0]))
+    assert value == pytest.approx(3.0 * 0.1 + 5.0 * (np.pi / 2) / np.pi, rel=1e-15)
+
+
+def test_smooth_objective_is_within_epsilon_of_2a():
+    """Each smoothed term exceeds the exact one by at most eps (norms) or ~eps (angles)."""
+    rng = np.random.default_rng(0)
+    count, points, L, eps = 6, 3, 0.06, 1e-6
+    ref_t = rng.normal(size=(count, points, 3))
+    ref_t /= np.linalg.norm(ref_t, axis=-1, keepdims=True)
+    tangents = ref_t + 0.05 * rng.normal(size=ref_t.shape)
+    tangents /= np.linalg.norm(tangents, axis=-1, keepdims=True)
+    tangents[0, 0] = ref_t[0, 0]  # an exact match: the kink of (2a)
+    reference = ReferenceData(rng.normal(size=(count, points, 3)) * 1e-3, ref_t)
+    positions = reference.positions + rng.normal(size=(count, points, 3)) * 1e-4
+    positions[1, 2] = reference.positions[1, 2]
+    alpha, beta = np.array([1.0, 0.5, 2.0]), np.array([1.0, 1.0, 0.0])
+    exact = objective_2a(*pose_errors(positions, tangents, reference, L), alpha, beta)
+    smooth = float(
+        smooth_objective(
+            ca.DM(positions.reshape(-1, 3).T),
+            ca.DM(tangents.reshape(-1, 3).T),
+            reference,
+            alpha,
+            beta,
+            L,
+            eps,
+        )
+    )
+    bound = count * (alpha.sum() + beta.sum()) * eps
+    assert exact <= smooth <= exact + bound
+
+
+def test_default_plan_is_the_papers(config):
+    topology = topology_for(config, 4)
+    assert topology == {"coil1": 2, "coil2": 3, "tip": 4}
+    stages = stages_for(config, 4, topology)
+    assert [s.point for s in stages] == ["coil1", "coil2", "tip"]
+    assert [s.joints for s in stages] == [2, 3, 4]
+    assert [s.alpha.tolist() for s in stages] == [[1.0], [0.0, 1.0], [0.0, 0.0, 1.0]]
+    assert [s.beta.tolist() for s in stages] == [[1.0], [1.0, 1.0], [1.0, 1.0, 1.0]]
+    assert [len(s.cases(config)) for s in stages] == [10, 20, 30]  # Table II, cumulative
+    assert stages[-1].final and not stages[0].final
+    assert topology_for(config, 8) == {"coil1": 3, "coil2": 5, "tip": 8}
+
+
+def config_with(identify_table):
+    data = {
+        "tube": {
+            "youngs_modulus": 350e6,
+            "poissons_ratio": 0.3,
+            "inner_radius": 0.45e-3,
+            "outer_radius": 0.5e-3,
+            "length": 0.06,
+        },
+        "coils": {"coil1": {"position": 0.0225}, "coil2": {"position": 0.0375}},
+        "identify": identify_table,
+    }
+    return config_from_dict(data)
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ({"subproblem": [{"point": "coil1", "alpha": [1.0], "beta": [1.0]}]}, "expected 'tip'"),
+        ({"subproblem": [{"point": "tip", "alpha": [1.0], "beta": [1.0, 1, 1]}]}, "expected 3"),
+        ({"subproblem": [{"point": "coil9", "alpha": [1.0], "beta": [1.0]}]}, "coil9"),
+        ({"joints": 0}, "identify.joints = 0"),
+        ({"stiffness_bounds": [5.0, 1.0]}, "0 < k_min < k_max"),
+        ({"pso": {"particles": 1}}, "identify.pso.particles = 1"),
+        ({"bogus": 1}, "identify.bogus: unknown key"),
+        ({"topology": {"coil1": 1, "coil2": 2, "tip": 5}}, "identify.topology.tip = 5"),
+    ],
+)
+def test_bad_identify_settings(table, message):
+    with pytest.raises(ConfigError, match=message):
+        config = config_with(table)
+        identify(small(config))
+
+
+def test_same_seed_same_parameters_and_no_side_effects(config, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    np.random.seed(123)  # noqa: NPY002 - the caller's global state must survive
+    state = np.random.get_state()  # noqa: NPY002
+    first = identify(small(config), seed=5)
+    assert np.random.get_state()[1].tolist() == state[1].tolist()  # noqa: NPY002
+    second = identify(small(config), seed=5)
+    other = identify(small(config), seed=6)
+    assert first.parameters == second.parameters
+    assert first.parameters != other.parameters
+    assert list(root.handlers) == handlers and root.level == level
+    assert not list(tmp_path.iterdir())  # no report.log or anything else written here
+
+
+def test_default_run_meets_the_acceptance(config):
+    """The default identification (as `catheter-prbm identify` runs it): at every reference
+    point the validation RMS position error is at most a third of the Table III baseline's on
+    the same rod reference; and it reproduces the committed default parameters."""
+    rod = RodModel(config)
+    result = identify(config, rod=rod)
+    ours, baseline = validate_with_baseline(config, result.parameters, result.topology, rod)
+    for name, row in ours.metrics().items():
+        assert row["position_rms"] <= baseline.metrics()[name]["position_rms"] / 3, name
+    assert not ours.failed
+    # The run is deterministic; across machines the compiled arithmetic may differ in the last
+    # bits, which PSO can amplify a little: 1e-6 on normalised parameters.
+    committed, topology = load_params(ROOT / "urdf" / "catheter_prbm.params.json")
+    assert topology == result.topology
+    np.testing.assert_allclose(
+        result.parameters.to_vector(), committed.to_vector(), rtol=0, atol=1e-6
+    )
+
+
+def test_three_joint_tip_loads_beat_chen_3r():
+    """Classic check: tip forces perpendicular to the undeflected beam up to P L^2/(E I) = 10;
+    the identified 3-joint PRBM has a lower maximum tip position error than the PSO-optimised
+    3R PRBM of Chen et al. (gamma = [0.125, 0.35, 0.388, 0.136], k = [3.25, 2.84, 2.95])."""
+    base = default_config()
+    ei, length = base.tube.bending_stiffness, base.length
+    unit = ei / length**2  # P for P L^2 / (E I) = 1 [N]
+    data = {
+        "tube": {
+            "youngs_modulus": base.tube.youngs_modulus,
+            "poissons_ratio": base.tube.poissons_ratio,
+            "inner_radius": base.tube.inner_radius,
+            "outer_radius": base.tube.outer_radius,
+            "length": length,
+        },
+        "identify": {
+            "joints": 3,
+            "subproblem": [{"point": "tip", "alpha": [1.0], "beta": [0.0]}],
+            "training": [
+                {
+                    "at": "tip",
+                    "quantity": "force",
+                    "axis": "x",
+                    "start": unit,
+                    "stop": 10 * unit,
+                    "increment": unit,
+                }
+            ],
+            "validation": [
+                {
+                    "at": "tip",
+                    "quantity": "force",
+                    "axis": "x",
+                    "start": 0.5 * unit,
+                    "stop": 10 * unit,
+                    "increment": 0.5 * unit,
+                }
+            ],
+        },
+    }
+    config = config_from_dict(data)
+    result = identify(config)
+    gamma = np.array([0.125, 0.35, 0.388, 0.136])
+    chen = PrbmParameters(tuple(gamma / gamma.sum()), (3.25, 2.84, 2.95))
+    rod = RodModel(config)
+    loads = [
+        [PointLoad.at(config, "tip", force=(p * unit, 0.0, 0.0))]
+        for p in np.arange(0.5, 10.01, 0.5)
+    ]
+    reference = [rod.solve(case).position("tip") for case in loads]
+
+    def worst(parameters):
+        model = PrbmModel(config, parameters)
+        batch = model.solve_batch(loads)
+        return max(np.linalg.norm(batch.positions[i, -1] - reference[i]) for i in range(len(loads)))
+
+    ours, theirs = worst(result.parameters), worst(chen)
+    assert ours < theirs, (ours / length, theirs / length)
+
+
+def test_committed_default_urdf_is_the_identified_chain(config):
+    """urdf/catheter_prbm.urdf is the spatial URDF of urdf/catheter_prbm.params.json, which is
+    the default run's params.json (`python scripts/update_default_prbm.py` writes both)."""
+    from catheter_prbm.prbm import PrbmChain, urdf_from_chain
+
+    parameters, topology = load_params(ROOT / "urdf" / "catheter_prbm.params.json")
+    chain = PrbmChain.from_config(config, parameters, spatial=True, topology=topology)
+    assert (ROOT / "urdf" / "catheter_prbm.urdf").read_text() == urdf_from_chain(chain)
+    document = json.loads((ROOT / "urdf" / "catheter_prbm.params.json").read_text())
+    assert document["source"] == "catheter-prbm identify" and document["seed"] == 0
