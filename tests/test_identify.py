@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from catheter_prbm import ConfigError, PointLoad, RodModel, default_config
-from catheter_prbm.config import config_from_dict
-from catheter_prbm.config import IpoptSpec, PsoSpec
+from catheter_prbm.config import IpoptSpec, PsoSpec, config_from_dict
 from catheter_prbm.identify import identify, objective_2a, stages_for, topology_for
 from catheter_prbm.identify.objective import ReferenceData, pose_errors, smooth_objective
 from catheter_prbm.identify.validate import validate_with_baseline
