@@ -213,3 +213,100 @@ def test_export_urdf(tmp_path, config):
     assert result.returncode == 2 and "cannot be written" in result.stderr
     result = run("deflect", "--model", "rod", "--spatial", check=False)
     assert result.returncode == 2 and "--model prbm only" in result.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# identify / validate
+# --------------------------------------------------------------------------------------------
+
+SMALL_BUDGET = """
+[identify.pso]
+particles = 8
+iterations = 5
+
+[identify.ipopt]
+candidates = 1
+max_iterations = 10
+"""
+
+
+def small_config(tmp_path):
+    from importlib import resources
+
+    text = resources.files("catheter_prbm").joinpath("data/default.toml").read_text()
+    path = tmp_path / "small.toml"
+    path.write_text(text + SMALL_BUDGET)
+    return path
+
+
+def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
+    from catheter_prbm.prbm import chain_from_urdf, load_params
+
+    out = tmp_path / "result"
+    result = run(
+        "identify",
+        "--config",
+        str(small_config(tmp_path)),
+        "--out",
+        str(out),
+        "--seed",
+        "2",
+        "--joints",
+        "4",
+    )
+    assert "[1/3] coil1" in result.stderr and "[3/3] tip" in result.stderr
+    assert "validation (3D" in result.stdout
+    names = sorted(path.name for path in out.iterdir())
+    assert names == ["errors.png", "params.json", "prbm.urdf", "report.md", "shapes.png"]
+    parameters, topology = load_params(out / "params.json")
+    document = json.loads((out / "params.json").read_text())
+    assert document["seed"] == 2 and document["settings"]["pso"]["particles"] == 8
+    assert set(document["objective_2a"]) == {"coil1", "coil2", "tip"}
+    assert topology == {"coil1": 2, "coil2": 3, "tip": 4}
+    chain = chain_from_urdf((out / "prbm.urdf").read_text())
+    assert chain.spatial and chain.parameters.stiffness == pytest.approx(parameters.stiffness)
+    assert "## Validation" in (out / "report.md").read_text()
+    check = run("validate", "--params", str(out / "params.json"), "--json")
+    metrics = json.loads(check.stdout)["points"]
+    assert set(metrics) == {"coil1", "coil2", "tip"}
+    for name, row in metrics.items():
+        assert row["position_rms"] == pytest.approx(document["validation"][name]["position_rms"])
+    table = run("validate", "--params", str(out / "params.json"))
+    assert "RMS pos [mm]" in table.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--joints", "0"], "--joints '0': expected an integer >= 1"),
+        (["--seed", "-1"], "--seed '-1': expected an integer >= 0"),
+        (["--seed", "x"], "--seed 'x': expected an integer"),
+        (["--config", "missing.toml"], "cannot be read"),
+    ],
+)
+def test_identify_bad_input_exits_2_and_writes_nothing(tmp_path, args, message):
+    out = tmp_path / "never"
+    result = run("identify", "--out", str(out), *args, check=False)
+    assert result.returncode == 2
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_identify_failure_leaves_no_partial_output(tmp_path, monkeypatch):
+    from catheter_prbm import cli
+    from catheter_prbm.identify import report
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("figure backend exploded")
+
+    monkeypatch.setattr(report, "draw_figures", broken)
+    out = tmp_path / "result"
+    with pytest.raises(RuntimeError, match="exploded"):
+        cli.main(["identify", "--config", str(small_config(tmp_path)), "--out", str(out)])
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["small.toml"]  # staging removed too
+
+
+def test_validate_bad_params_exits_2(tmp_path):
+    result = run("validate", "--params", str(tmp_path / "none.json"), check=False)
+    assert result.returncode == 2 and "cannot be read" in result.stderr

@@ -3,7 +3,6 @@ Algorithm 1, resolved from the configuration."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,8 +50,13 @@ class Stage:
 
 
 def topology_for(config: CatheterConfig, joints: int) -> dict[str, int]:
-    """Joints before each reference point: from ``identify.topology``, else ``ceil(n s / L)``
-    made strictly increasing where possible (2, 3, 4 for the default catheter and n = 4)."""
+    """Joints before each reference point: ``identify.topology``, else the joints apportioned to
+    the intervals between reference points in proportion to their lengths (largest remainders,
+    ties to the proximal interval), each interval getting at least one while joints last.
+
+    For the default catheter and n = 4 the intervals (22.5, 15, 22.5 mm) get 2, 1, 1 joints:
+    the paper's layout (coil1 after 2 joints, coil2 after 3).
+    """
     points = config.named_points
     given = dict(config.identify.topology)
     if given:
@@ -65,16 +69,20 @@ def topology_for(config: CatheterConfig, joints: int) -> dict[str, int]:
                 "precedes the tip)"
             )
         return given
-    topology: dict[str, int] = {}
-    previous = 0
-    for name, s in sorted(points.items(), key=lambda item: item[1]):
-        count = min(joints, max(math.ceil(joints * s / config.length - 1e-12), previous))
-        if count == previous and previous < joints and name != "tip":
-            count = previous + 1 if joints - previous > 1 else previous
-        topology[name] = count
-        previous = count
-    topology["tip"] = joints
-    return topology
+    ordered = sorted(points.items(), key=lambda item: item[1])
+    starts = [0.0] + [s for _, s in ordered[:-1]]
+    lengths = np.array([s - start for (_, s), start in zip(ordered, starts, strict=True)])
+    share = joints * lengths / lengths.sum()
+    counts = np.floor(share).astype(int)
+    if joints >= len(counts):
+        counts = np.maximum(counts, 1)
+    while counts.sum() > joints:  # minimum of one overshot: take from the largest
+        counts[int(np.argmax(counts - share))] -= 1
+    remainder = share - counts
+    for index in np.argsort(-remainder, kind="stable")[: joints - counts.sum()]:
+        counts[index] += 1
+    cumulative = np.cumsum(counts)
+    return {name: int(c) for (name, _), c in zip(ordered, cumulative, strict=True)}
 
 
 def initial_parameters(
