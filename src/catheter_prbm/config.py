@@ -217,11 +217,21 @@ class CoilSpec:
         Arc length of the coil centre from the clamped base [m], in (0, L].
     mass : float
         Mass of the coil set [kg], >= 0.
+    turns : tuple of 3 int
+        Turns of the coils whose axes are the coil frame's x, y (side coils) and z (axial coil,
+        along the tube), each >= 0 [unitless].
+    area : tuple of 3 float
+        Area enclosed by one turn of each of those coils [m^2], >= 0.
+    max_current : float
+        Largest current magnitude allowed in each coil [A], > 0.
     """
 
     name: str
     position: float
-    mass: float
+    mass: float = 0.0
+    turns: tuple[int, int, int] = (0, 0, 0)
+    area: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    max_current: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier() or self.name == "tip":
@@ -231,6 +241,24 @@ class CoilSpec:
             )
         _positive(f"coils.{self.name}.position", self.position, "m")
         _non_negative(f"coils.{self.name}.mass", self.mass, "kg")
+        if not isinstance(self.turns, (list, tuple)) or len(self.turns) != 3:
+            raise ConfigError(
+                f"coils.{self.name}.turns = {self.turns!r}: expected 3 integers (x, y, z coils)"
+            )
+        turns = tuple(
+            _integer(f"coils.{self.name}.turns[{i}]", v, 0) for i, v in enumerate(self.turns)
+        )
+        area = _vector3(f"coils.{self.name}.area", self.area, "m^2")
+        for i, value in enumerate(area):
+            _non_negative(f"coils.{self.name}.area[{i}]", value, "m^2")
+        _positive(f"coils.{self.name}.max_current", self.max_current, "A")
+        object.__setattr__(self, "turns", turns)
+        object.__setattr__(self, "area", area)
+
+    @property
+    def moment_per_ampere(self) -> tuple[float, float, float]:
+        """N A of the x, y, z coils: the magnetic moment per ampere, coil frame [A m^2 / A]."""
+        return tuple(n * a for n, a in zip(self.turns, self.area, strict=True))  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -265,6 +293,40 @@ class GravitySpec:
     @property
     def acceleration(self) -> tuple[float, float, float]:
         """Gravitational acceleration vector in the world frame [m/s^2]."""
+        x, y, z = self.direction
+        return (self.magnitude * x, self.magnitude * y, self.magnitude * z)
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """The scanner's static field B0, uniform over the catheter (``[field]`` table).
+
+    Parameters
+    ----------
+    magnitude : float
+        |B0| [T], >= 0 (default 3 T, a clinical high-field scanner).
+    direction : tuple of 3 float
+        Direction in the world (base) frame, normalised on load, nonzero. Default +z: the
+        catheter base aligned with the bore, the usual set-up of MRI-actuated catheters, where
+        the side coils bend the tube and the axial coil turns it once bent.
+    """
+
+    magnitude: float = 3.0
+    direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        _non_negative("field.magnitude", self.magnitude, "T")
+        x, y, z = _vector3("field.direction", self.direction, "unitless")
+        norm = math.sqrt(x * x + y * y + z * z)
+        if norm == 0.0:
+            raise ConfigError(
+                f"field.direction = {list(self.direction)!r}: expected a nonzero vector"
+            )
+        object.__setattr__(self, "direction", (x / norm, y / norm, z / norm))
+
+    @property
+    def vector(self) -> tuple[float, float, float]:
+        """B0 in the world frame [T]."""
         x, y, z = self.direction
         return (self.magnitude * x, self.magnitude * y, self.magnitude * z)
 
@@ -475,6 +537,8 @@ class CatheterConfig:
         Rod reference settings.
     identify : IdentifySpec
         PRBM identification settings.
+    magnetic_field : FieldSpec
+        The scanner's field for the coil torques (``[field]`` table).
     """
 
     tube: TubeSpec
@@ -482,6 +546,7 @@ class CatheterConfig:
     gravity: GravitySpec = field(default_factory=GravitySpec)
     rod: RodSolverSpec = field(default_factory=RodSolverSpec)
     identify: IdentifySpec = field(default_factory=IdentifySpec)
+    magnetic_field: FieldSpec = field(default_factory=FieldSpec)
 
     def __post_init__(self) -> None:
         names = [coil.name for coil in self.coils]
@@ -574,10 +639,11 @@ _TUBE_KEYS = (
     "length",
     "shear_coefficient",
 )
-_COIL_KEYS = ("position", "mass")
+_COIL_KEYS = ("position", "mass", "turns", "area", "max_current")
+_FIELD_KEYS = ("magnitude", "direction")
 _GRAVITY_KEYS = ("enabled", "magnitude", "direction")
 _ROD_KEYS = ("model", "steps", "tolerance", "max_iterations", "max_continuation_steps")
-_TOP_KEYS = ("tube", "coils", "gravity", "rod", "identify")
+_TOP_KEYS = ("tube", "coils", "gravity", "rod", "identify", "field")
 _IDENTIFY_KEYS = (
     "joints",
     "topology",
@@ -719,6 +785,9 @@ def config_from_dict(data: dict[str, Any]) -> CatheterConfig:
                 name=coil_name,
                 position=coil_table["position"],
                 mass=coil_table.get("mass", 0.0),
+                turns=coil_table.get("turns", (0, 0, 0)),
+                area=coil_table.get("area", (0.0, 0.0, 0.0)),
+                max_current=coil_table.get("max_current", 1.0),
             )
         )
 
@@ -733,8 +802,16 @@ def config_from_dict(data: dict[str, Any]) -> CatheterConfig:
     points = {coil.name: coil.position for coil in coils}
     points["tip"] = tube.length
     identify = _identify_from_dict(_table("identify", data.get("identify", {})), points)
+    field_table = _table("field", data.get("field", {}))
+    _no_unknown_keys("field", field_table, _FIELD_KEYS)
+    magnetic_field = FieldSpec(**field_table)
     return CatheterConfig(
-        tube=tube, coils=tuple(coils), gravity=gravity, rod=rod, identify=identify
+        tube=tube,
+        coils=tuple(coils),
+        gravity=gravity,
+        rod=rod,
+        identify=identify,
+        magnetic_field=magnetic_field,
     )
 
 

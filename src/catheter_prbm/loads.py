@@ -118,7 +118,52 @@ class PointLoad:
         )
 
 
+@dataclass(frozen=True)
+class DipoleLoad:
+    """A magnetic dipole carried by the tube at ``s`` in a uniform field: torque (R m) x B.
+
+    The dipole turns with the cross-section (a coil's moment is fixed in the coil), the field is
+    fixed in the world; so the torque depends on the configuration, and the load is conservative
+    (potential -m . B).
+
+    Parameters
+    ----------
+    s : float
+        Arc length [m], > 0.
+    dipole : tuple of 3 float
+        Magnetic moment in the cross-section (coil) frame [A m^2], shape (3,).
+    field : tuple of 3 float
+        Uniform field in the world frame [T], shape (3,).
+    name : str or None
+        Name of the point (for reports).
+    """
+
+    s: float
+    dipole: tuple[float, float, float]
+    field: tuple[float, float, float]
+    name: str | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.s, bool) or not isinstance(self.s, (int, float)):
+            raise ConfigError(f"dipole s = {self.s!r}: expected an arc length [m]")
+        if not (math.isfinite(self.s) and self.s > 0.0):
+            raise ConfigError(f"dipole s = {self.s!r}: expected an arc length > 0 [m]")
+        object.__setattr__(self, "s", float(self.s))
+        object.__setattr__(self, "dipole", _vector("dipole moment", self.dipole, "A m^2"))
+        object.__setattr__(self, "field", _vector("magnetic field", self.field, "T"))
+
+    def world_moment(self, rotation: np.ndarray) -> np.ndarray:
+        """Torque (R m) x B [N m], shape (3,), for the frame rotation ``rotation`` (3, 3)."""
+        return np.cross(np.asarray(rotation) @ np.asarray(self.dipole), np.asarray(self.field))
+
+    def scaled(self, factor: float) -> DipoleLoad:
+        """This dipole multiplied by ``factor`` [unitless]."""
+        x, y, z = (factor * c for c in self.dipole)
+        return DipoleLoad(self.s, (x, y, z), self.field, self.name)
+
+
 LoadCase = tuple[PointLoad, ...]
+AnyLoad = PointLoad | DipoleLoad
 
 
 def gravity_loads(config: CatheterConfig, force_enabled: bool = False) -> LoadCase:
@@ -310,7 +355,7 @@ def table_iv(config: CatheterConfig) -> LoadGrid:
 
 
 def merge_loads(loads: Sequence[PointLoad]) -> dict[tuple[float, str], np.ndarray]:
-    """Sum loads that act at the same arc length in the same frame.
+    """Sum point loads that act at the same arc length in the same frame (dipoles are skipped).
 
     Returns
     -------
@@ -319,6 +364,8 @@ def merge_loads(loads: Sequence[PointLoad]) -> dict[tuple[float, str], np.ndarra
     """
     merged: dict[tuple[float, str], np.ndarray] = {}
     for load in loads:
+        if isinstance(load, DipoleLoad):
+            continue
         key = (load.s, load.frame)
         wrench = merged.setdefault(key, np.zeros(6))
         wrench[:3] += load.force

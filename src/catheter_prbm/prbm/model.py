@@ -11,7 +11,7 @@ import numpy as np
 
 from ..config import CatheterConfig
 from ..errors import ConfigError, ConvergenceError
-from ..loads import PointLoad, gravity_loads
+from ..loads import AnyLoad, gravity_loads
 from .chain import PrbmChain, PrbmParameters, load_params
 from .statics import BatchResult, PrbmStatics, Stability, loads_array, statics_for
 
@@ -133,15 +133,16 @@ class PrbmModel:
 
         return urdf_from_chain(self.chain)
 
-    def loads_array(self, loads: Sequence[PointLoad], gravity: bool | None = None) -> np.ndarray:
-        """Load columns (n_points, 12) of point loads (plus coil weights if ``gravity``)."""
+    def loads_array(self, loads: Sequence[AnyLoad], gravity: bool | None = None) -> np.ndarray:
+        """Load columns (n_points, LOAD_WIDTH) of point loads and dipoles (plus coil weights if
+        ``gravity``)."""
         if gravity or (gravity is None and self.config.gravity.enabled):
             loads = [*loads, *gravity_loads(self.config, force_enabled=True)]
         return loads_array(self.chain, loads)
 
     def solve(
         self,
-        loads: Sequence[PointLoad] = (),
+        loads: Sequence[AnyLoad] = (),
         gravity: bool | None = None,
         warm_start: np.ndarray | None = None,
     ) -> PrbmSolution:
@@ -174,7 +175,7 @@ class PrbmModel:
 
     def solve_batch(
         self,
-        cases: Sequence[Sequence[PointLoad]],
+        cases: Sequence[Sequence[AnyLoad]],
         gravity: bool | None = None,
         on_failure: str = "raise",
     ) -> BatchResult:
@@ -205,7 +206,7 @@ class PrbmModel:
         return result
 
     def derivatives(
-        self, solution: PrbmSolution, loads: Sequence[PointLoad] = (), gravity: bool | None = None
+        self, solution: PrbmSolution, loads: Sequence[AnyLoad] = (), gravity: bool | None = None
     ) -> dict[str, np.ndarray]:
         """Derivatives of the joint angles at ``solution`` (implicit differentiation).
 
@@ -213,7 +214,8 @@ class PrbmModel:
         -------
         dict
             ``"link_lengths"`` (n_dofs, n + 1) [rad], ``"stiffness"`` (n_dofs, n) [rad],
-            ``"loads"`` (n_dofs, n_points, 12) [rad/N, rad/(N m)], for the loads of the solve.
+            ``"loads"`` (n_dofs, n_points, LOAD_WIDTH) [rad per unit of each column], for the
+            loads of the solve.
         """
         array = self.loads_array(loads, gravity)
         jac = self.statics.derivatives(solution.angles, self.parameters.to_vector(), array)

@@ -24,19 +24,22 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ConfigError, ConvergenceError
+from ..loads import AnyLoad, DipoleLoad
 from ._compile import BufferCall, compile_functions
 from .casadi_view import ChainKinematics
 from .chain import PrbmChain
 
-# Columns of the load array per reference point: world force [N], world moment [N m], body
-# force [N], body moment [N m] (body: components in the point's frame).
-LOAD_WIDTH = 12
+# Columns of the load array per reference point: world force [N], world moment [N m], body force
+# [N], body moment [N m] (body: components in the point's frame), magnetic dipole [A m^2] (in the
+# point's frame) and the uniform field there [T] (world frame).
+LOAD_WIDTH = 18
 FORCE_WORLD, MOMENT_WORLD, FORCE_BODY, MOMENT_BODY = (
     slice(0, 3),
     slice(3, 6),
     slice(6, 9),
     slice(9, 12),
 )
+DIPOLE_BODY, FIELD = slice(12, 15), slice(15, 18)
 
 # Accepted normalised residual |rho|_inf at a solution [unitless, rad of a unit-stiffness joint]:
 # Newton reaches ~1e-15; 1e-10 leaves room for the worst-conditioned loaded chains while the
@@ -63,9 +66,15 @@ _BATCH = 64
 
 
 def world_wrench(rotation: ca.SX, load: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """World force [N] (3,) and moment [N m] (3,) at a point from its 12 load columns."""
+    """World force [N] (3,) and moment [N m] (3,) at a point from its load columns.
+
+    Every configuration-dependent load enters here, as a function of the point's rotation R:
+    body-fixed components turn with it, and a coil's dipole m (fixed in the coil) feels the
+    torque (R m) x B in the world field B.
+    """
     force = load[FORCE_WORLD] + ca.mtimes(rotation, load[FORCE_BODY])
     moment = load[MOMENT_WORLD] + ca.mtimes(rotation, load[MOMENT_BODY])
+    moment = moment + ca.cross(ca.mtimes(rotation, load[DIPOLE_BODY]), load[FIELD])
     return force, moment
 
 
@@ -231,7 +240,8 @@ class BatchResult:
 
 
 class _Kernel:
-    """Equilibrium functions for one load layout: world loads only, or world and body loads.
+    """Equilibrium functions for one load layout: world loads only, or all loads (world, body,
+    magnetic).
 
     Unused load columns are left out of the expression, so the common world-load case does not
     pay for rotating zero body loads (a third of the spatial chain's instructions).
@@ -336,7 +346,7 @@ class PrbmStatics:
         return self.kernel(True).residual_tangent
 
     def _kernel_for(self, loads: np.ndarray) -> _Kernel:
-        body = loads.reshape(-1, LOAD_WIDTH)[:, FORCE_BODY.start :].any()
+        body = loads.reshape(-1, LOAD_WIDTH)[:, FORCE_BODY.start : DIPOLE_BODY.stop].any()
         return self.kernel(True) if body else self._world_kernel
 
     # ------------------------------------------------------------------------------------------
@@ -628,27 +638,41 @@ def statics_for(chain: PrbmChain) -> PrbmStatics:
     return _CACHE[key]
 
 
-def loads_array(chain: PrbmChain, loads: Sequence[object]) -> np.ndarray:
-    """Load columns (n_points, LOAD_WIDTH) of point loads at the chain's reference points.
+def loads_array(chain: PrbmChain, loads: Sequence[AnyLoad]) -> np.ndarray:
+    """Load columns (n_points, LOAD_WIDTH) of point loads and dipoles at the chain's points.
 
     Parameters
     ----------
     chain : PrbmChain
         The chain.
-    loads : sequence of PointLoad
+    loads : sequence of PointLoad or DipoleLoad
         Each at an arc length where the chain has a reference point.
     """
     array = np.zeros((len(chain.points), LOAD_WIDTH))
+    fields: set[tuple[float, float, float]] = set()
     for load in loads:
-        index = chain.point_index(load.s)  # type: ignore[attr-defined]
-        force = np.asarray(load.force)  # type: ignore[attr-defined]
-        moment = np.asarray(load.moment)  # type: ignore[attr-defined]
-        body = load.frame == "body"  # type: ignore[attr-defined]
+        index = chain.point_index(load.s)
+        if isinstance(load, DipoleLoad):
+            if not chain.spatial:
+                raise ConfigError(
+                    f"dipole at s = {load.s:g} m: magnetic torques turn the coils out of any "
+                    "plane; use a spatial chain"
+                )
+            array[index, DIPOLE_BODY] += load.dipole
+            fields.add(load.field)
+            continue
+        force = np.asarray(load.force)
+        moment = np.asarray(load.moment)
+        body = load.frame == "body"
         if not chain.spatial and (force[1] != 0.0 or moment[0] != 0.0 or moment[2] != 0.0):
             raise ConfigError(
-                f"load at s = {load.s:g} m has out-of-plane components (f_y, m_x or m_z): a "  # type: ignore[attr-defined]
+                f"load at s = {load.s:g} m has out-of-plane components (f_y, m_x or m_z): a "
                 "planar PRBM bends in the xz-plane only; use a spatial chain"
             )
         array[index, FORCE_BODY if body else FORCE_WORLD] += force
         array[index, MOMENT_BODY if body else MOMENT_WORLD] += moment
+    if len(fields) > 1:
+        raise ConfigError(f"dipole loads in fields {sorted(fields)!r}: expected one uniform field")
+    if fields:
+        array[:, FIELD] = fields.pop()
     return array

@@ -179,8 +179,10 @@ def _rk4(y, T, nd, h, binv, cinv, cosserat, work, workT):  # type: ignore[no-unt
 
 
 @njit(cache=True, nogil=True)
-def _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, F, M, dF, dM):  # type: ignore[no-untyped-def]
-    """World components of load ``idx`` at the current state, and their tangents."""
+def _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM):  # type: ignore[no-untyped-def]
+    """World components of load ``idx`` at the current state, and their tangents: world-fixed
+    (Fw, Mw), body-fixed (Fb, Mb, components in the cross-section frame) and magnetic (dipole Db
+    in the cross-section frame, field Bf in the world)."""
     for i in range(3):
         F[i] = Fw[idx, i]
         M[i] = Mw[idx, i]
@@ -195,12 +197,28 @@ def _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, F, M, dF, dM):  # type: ignore[no-un
                 b += T[3 + 3 * i + j, d] * Mb[idx, j]
             dF[i, d] = a
             dM[i, d] = b
+    # Magnetic dipole fixed in the cross-section (Db, body frame) in the uniform field Bf
+    # (world): torque (R Db) x Bf, and its variation (dR Db) x Bf.
+    v = np.zeros(3)
+    dv = np.zeros((3, nd))
+    for i in range(3):
+        for j in range(3):
+            v[i] += y[3 + 3 * i + j] * Db[idx, j]
+            for d in range(nd):
+                dv[i, d] += T[3 + 3 * i + j, d] * Db[idx, j]
+    M[0] += v[1] * Bf[2] - v[2] * Bf[1]
+    M[1] += v[2] * Bf[0] - v[0] * Bf[2]
+    M[2] += v[0] * Bf[1] - v[1] * Bf[0]
+    for d in range(nd):
+        dM[0, d] += dv[1, d] * Bf[2] - dv[2, d] * Bf[1]
+        dM[1, d] += dv[2, d] * Bf[0] - dv[0, d] * Bf[2]
+        dM[2, d] += dv[0, d] * Bf[1] - dv[1, d] * Bf[0]
 
 
 @njit(cache=True, nogil=True)
-def _jump(y, T, nd, idx, sign, Fw, Mw, Fb, Mb, F, M, dF, dM):  # type: ignore[no-untyped-def]
+def _jump(y, T, nd, idx, sign, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM):  # type: ignore[no-untyped-def]
     """Cross load ``idx``: towards the tip (sign=+1) n -= F, m -= M; towards the base, +=."""
-    _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, F, M, dF, dM)
+    _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
     for i in range(3):
         y[12 + i] -= sign * F[i]
         y[15 + i] -= sign * M[i]
@@ -210,7 +228,7 @@ def _jump(y, T, nd, idx, sign, Fw, Mw, Fb, Mb, F, M, dF, dM):  # type: ignore[no
 
 
 @njit(cache=True, nogil=True)
-def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, res, jac, traj):  # type: ignore[no-untyped-def]
+def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, res, jac, traj):  # type: ignore[no-untyped-def]
     """Integrate from the clamped base with base wrench ``w`` = (n(0), m(0)) to the tip.
 
     Parameters
@@ -221,8 +239,11 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, res, jac, 
         Step nodes, increasing from 0 to L [m]; every load point is a node.
     load_index : ndarray of int64, shape (N+1,)
         Row of the load arrays acting at each node, -1 for none. The last node is the tip.
-    Fw, Mw, Fb, Mb : ndarray, shape (n_loads, 3)
-        World force [N], world moment [N m], body force [N], body moment [N m] of each load.
+    Fw, Mw, Fb, Mb, Db : ndarray, shape (n_loads, 3)
+        World force [N], world moment [N m], body force [N], body moment [N m], magnetic dipole
+        in the cross-section frame [A m^2] of each load.
+    Bf : ndarray, shape (3,)
+        Uniform magnetic field, world frame [T].
     binv, cinv : ndarray, shape (3,)
         Inverse bending/torsion stiffnesses [1/(N m^2)] and inverse shear/axial stiffnesses [1/N].
     cosserat : bool
@@ -257,12 +278,12 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, res, jac, 
         _rk4(y, T, nd, nodes[k + 1] - nodes[k], binv, cinv, cosserat, work, workT)
         idx = load_index[k + 1]
         if k + 1 < last and idx >= 0:
-            _jump(y, T, nd, idx, 1.0, Fw, Mw, Fb, Mb, F, M, dF, dM)
+            _jump(y, T, nd, idx, 1.0, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
         if store:
             traj[k + 1, :] = y
     idx = load_index[last]
     if idx >= 0:
-        _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, F, M, dF, dM)
+        _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
     else:
         F[:] = 0.0
         M[:] = 0.0
@@ -277,7 +298,9 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, res, jac, 
 
 
 @njit(cache=True, nogil=True)
-def newton(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, scale, tol, max_iter, traj):  # type: ignore[no-untyped-def]
+def newton(  # type: ignore[no-untyped-def]
+    w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, scale, tol, max_iter, traj
+):
     """Undamped Newton iterations on the base wrench ``w`` (updated in place).
 
     The residual is scaled component-wise by ``scale`` (6,) before its norm is taken. ``traj``
@@ -295,7 +318,7 @@ def newton(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, scale, to
     jac = np.empty((6, 6))
     norm = np.inf
     for it in range(max_iter + 1):
-        shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, res, jac, traj)
+        shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, res, jac, traj)
         norm = 0.0
         for i in range(6):
             norm += (res[i] * scale[i]) ** 2
@@ -322,7 +345,7 @@ def newton(w, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, scale, to
 
 
 @njit(cache=True, nogil=True)
-def jacobi_fields(y_tip, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat, ys, zs):  # type: ignore[no-untyped-def]
+def jacobi_fields(y_tip, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, ys, zs):  # type: ignore[no-untyped-def]
     """Jacobi fields of the equilibrium, integrated from the free tip to the base.
 
     Three fields start at the tip with a rotation variation dphi(L) = e_j (world frame) and the
@@ -371,7 +394,7 @@ def jacobi_fields(y_tip, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat
     idx = load_index[last]
     if idx >= 0:
         # natural boundary condition of the free end: the tip wrench varies as the tip load
-        _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, F, M, dF, dM)
+        _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
         for i in range(3):
             for d in range(nd):
                 T[12 + i, d] = dF[i, d]
@@ -381,7 +404,7 @@ def jacobi_fields(y_tip, nodes, load_index, Fw, Mw, Fb, Mb, binv, cinv, cosserat
         _rk4(y, T, nd, nodes[k - 1] - nodes[k], binv, cinv, cosserat, work, workT)
         idx = load_index[k - 1]
         if k - 1 > 0 and idx >= 0:
-            _jump(y, T, nd, idx, -1.0, Fw, Mw, Fb, Mb, F, M, dF, dM)
+            _jump(y, T, nd, idx, -1.0, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
         _record(y, T, ys, zs, k - 1)
 
 

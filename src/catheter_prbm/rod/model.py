@@ -16,7 +16,7 @@ import numpy as np
 
 from ..config import CatheterConfig
 from ..errors import ConfigError, ConvergenceError
-from ..loads import PointLoad, gravity_loads, merge_loads
+from ..loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads, merge_loads
 from . import _kernels
 
 _NEWTON_STATUS = {
@@ -70,10 +70,22 @@ class _Layout:
     Mw: np.ndarray  # (n_loads, 3) [N m]
     Fb: np.ndarray
     Mb: np.ndarray
+    Db: np.ndarray  # (n_loads, 3) magnetic dipole, cross-section frame [A m^2]
+    Bf: np.ndarray  # (3,) uniform field, world frame [T]
 
-    def loads(self, factor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The load arrays (Fw, Mw, Fb, Mb) scaled by the load factor [unitless]."""
-        return (factor * self.Fw, factor * self.Mw, factor * self.Fb, factor * self.Mb)
+    def loads(
+        self, factor: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The load arrays (Fw, Mw, Fb, Mb, Db, Bf), all but the field scaled by the load factor
+        [unitless] (the dipoles scale like the currents that make them)."""
+        return (
+            factor * self.Fw,
+            factor * self.Mw,
+            factor * self.Fb,
+            factor * self.Mb,
+            factor * self.Db,
+            self.Bf,
+        )
 
 
 @dataclass(frozen=True)
@@ -98,7 +110,7 @@ class RodSolution:
     """
 
     config: CatheterConfig
-    loads: tuple[PointLoad, ...]
+    loads: tuple[AnyLoad, ...]
     nodes: np.ndarray
     states: np.ndarray
     stability: Stability
@@ -208,14 +220,22 @@ class RodModel:
 
     # ------------------------------------------------------------------------------------------
 
-    def _layout(self, loads: Sequence[PointLoad]) -> _Layout:
-        merged = merge_loads(loads)
-        for s, _frame in merged:
+    def _layout(self, loads: Sequence[AnyLoad]) -> _Layout:
+        merged = merge_loads([load for load in loads if isinstance(load, PointLoad)])
+        dipoles = [load for load in loads if isinstance(load, DipoleLoad)]
+        fields = {load.field for load in dipoles}
+        if len(fields) > 1:
+            raise ConfigError(
+                f"dipole loads in fields {sorted(fields)!r}: expected one uniform field"
+            )
+        for s in [s for s, _frame in merged] + [load.s for load in dipoles]:
             if s > self.length * (1.0 + 1e-12):
                 raise ConfigError(
                     f"load s = {s!r}: expected an arc length in (0, {self.length:g}] m"
                 )
-        load_points = sorted({min(s, self.length) for s, _ in merged})
+        load_points = sorted(
+            {min(s, self.length) for s, _ in merged} | {min(d.s, self.length) for d in dipoles}
+        )
         node_array = self._nodes.get(tuple(load_points))
         if node_array is None:
             # every load point and named point is a node; each segment gets its share of steps
@@ -237,9 +257,15 @@ class RodModel:
             offset = 0 if frame == "world" else 2
             arrays[offset, i] += wrench[:3]
             arrays[offset + 1, i] += wrench[3:]
+        dipole = np.zeros((max(1, len(load_points)), 3))
+        for load in dipoles:
+            dipole[index[min(load.s, self.length)]] += load.dipole
+        field = np.array(fields.pop() if fields else (0.0, 0.0, 0.0))
         if not load_points:
             arrays = np.zeros((4, 1, 3))
-        return _Layout(node_array, load_index, arrays[0], arrays[1], arrays[2], arrays[3])
+        return _Layout(
+            node_array, load_index, arrays[0], arrays[1], arrays[2], arrays[3], dipole, field
+        )
 
     def _newton(
         self, w: np.ndarray, layout: _Layout, factor: float
@@ -297,7 +323,9 @@ class RodModel:
             ys,
             zs,
         )
-        conservative = not (np.any(layout.Mw) or np.any(layout.Mb) or np.any(layout.Fb))
+        conservative = not (
+            np.any(layout.Mw) or np.any(layout.Mb) or np.any(layout.Fb) or np.any(layout.Db)
+        )
         if conservative:
             return cayley_crossings(ys, zs * (self.length / self.bending_stiffness), layout.nodes)
         det = float(np.linalg.det(ys[0]))
@@ -307,7 +335,7 @@ class RodModel:
 
     def solve(
         self,
-        loads: Sequence[PointLoad],
+        loads: Sequence[AnyLoad],
         gravity: bool | None = None,
         warm_start: RodSolution | None = None,
     ) -> RodSolution:
@@ -315,8 +343,9 @@ class RodModel:
 
         Parameters
         ----------
-        loads : sequence of PointLoad
-            Applied point loads (world- or body-fixed), each at s in (0, L].
+        loads : sequence of PointLoad or DipoleLoad
+            Applied point loads (world- or body-fixed) and magnetic dipoles (torque
+            (R m) x B), each at s in (0, L].
         gravity : bool or None
             Add the coil weights; ``None`` follows ``config.gravity.enabled``.
         warm_start : RodSolution or None
@@ -432,7 +461,7 @@ class RodModel:
 
     def _solution(
         self,
-        loads: tuple[PointLoad, ...],
+        loads: tuple[AnyLoad, ...],
         layout: _Layout,
         states: np.ndarray,
         stab: Stability,
