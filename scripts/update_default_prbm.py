@@ -3,7 +3,8 @@
 Run: ``python scripts/update_default_prbm.py``. It runs ``catheter-prbm identify`` (embedded
 default catheter, default seed) and copies its outputs to:
 
-- ``urdf/catheter_prbm.urdf`` (spatial chain) and ``urdf/catheter_prbm.params.json``;
+- ``urdf/catheter_prbm.urdf`` (spatial chain) and ``urdf/catheter_prbm.params.json``, and the
+  packaged copy ``src/catheter_prbm/data/default_params.json``;
 - ``docs/figures/identify_shapes.png``, ``docs/figures/identify_errors.png`` and
   ``docs/default_report.md`` (the run's report, figure links pointing at docs/figures).
 
@@ -30,6 +31,10 @@ def run() -> int:
             return status
         shutil.copyfile(out / "prbm.urdf", ROOT / "urdf" / "catheter_prbm.urdf")
         shutil.copyfile(out / "params.json", ROOT / "urdf" / "catheter_prbm.params.json")
+        # the packaged copy: Catheter() and `catheter-prbm reach` use it by default
+        shutil.copyfile(
+            out / "params.json", ROOT / "src" / "catheter_prbm" / "data" / "default_params.json"
+        )
         figures = ROOT / "docs" / "figures"
         shutil.copyfile(out / "shapes.png", figures / "identify_shapes.png")
         shutil.copyfile(out / "errors.png", figures / "identify_errors.png")

@@ -310,3 +310,98 @@ def test_identify_failure_leaves_no_partial_output(tmp_path, monkeypatch):
 def test_validate_bad_params_exits_2(tmp_path):
     result = run("validate", "--params", str(tmp_path / "none.json"), check=False)
     assert result.returncode == 2 and "cannot be read" in result.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# currents and reach
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("model", ["prbm", "rod"])
+def test_deflect_with_currents_reports_field_and_loads(model):
+    out = run(
+        "deflect",
+        "--model",
+        model,
+        "--current",
+        "coil1",
+        "0.2",
+        "0",
+        "0",
+        "--current",
+        "coil2",
+        "0",
+        "-0.1",
+        "0.05",
+        "--force",
+        "tip",
+        "1e-3",
+        "0",
+        "0",
+        "--json",
+    )
+    data = json.loads(out.stdout)
+    assert data["field"] == [0.0, 0.0, 3.0]
+    names = [entry["name"] for entry in data["loads"]]
+    assert sorted(names) == ["coil1", "coil2", "tip"]
+    for entry in data["loads"]:
+        if entry["name"].startswith("coil"):
+            assert entry["force"] == [0.0, 0.0, 0.0]
+            assert abs(entry["moment"][2]) < 1e-15  # (R m) x B is perpendicular to B = B e_z
+        else:
+            assert entry["force"] == [1e-3, 0.0, 0.0]
+    from catheter_prbm import Catheter
+    from catheter_prbm.prbm import PrbmParameters
+
+    catheter = (
+        Catheter(parameters=PrbmParameters.table_iii())
+        if model == "prbm"
+        else Catheter(model="rod")
+    )
+    from catheter_prbm import PointLoad
+
+    state = catheter.solve(
+        {"coil1": [0.2, 0, 0], "coil2": [0, -0.1, 0.05]},
+        loads=[PointLoad.at(catheter.config, "tip", force=(1e-3, 0, 0))],
+    )
+    np.testing.assert_allclose(data["points"][-1]["position"], state.tip_position, atol=1e-12)
+
+
+def test_deflect_without_currents_also_lists_loads():
+    data = json.loads(
+        run(
+            "deflect", "--model", "rod", "--force", "tip", "1e-3", "0", "0", "--gravity", "--json"
+        ).stdout
+    )
+    assert len(data["loads"]) == 3  # the tip force and two coil weights
+    assert data["loads"][0]["force"] == [1e-3, 0.0, 0.0]
+
+
+def test_reach_json(tmp_path):
+    from catheter_prbm import Catheter
+
+    target = Catheter().solve({"coil1": [0.1, 0.05, 0.0], "coil2": [-0.05, 0.1, 0.0]})
+    x, y, z = (repr(float(v)) for v in target.tip_position)
+    data = json.loads(run("reach", x, y, z, "--json").stdout)
+    assert set(data) == {"currents", "tip_position", "error", "reached"}
+    assert data["reached"] and data["error"] <= 1e-8
+    assert set(data["currents"]) == {"coil1", "coil2"}
+    far = run("reach", "0.05", "0.05", "0", check=False)
+    assert far.returncode == 0 and "NOT reached" in far.stdout and "not reached" in far.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["deflect", "--current", "coil3", "0", "0", "0"], "unknown coil set 'coil3'"),
+        (["deflect", "--current", "coil1", "1", "0", "0"], "beyond the limit 0.3 A"),
+        (["deflect", "--current", "coil1", "x", "0", "0"], "IX 'x' is not a number"),
+        (["deflect", "--current", "coil1", "nan", "0", "0"], "is not finite"),
+        (["reach", "0", "0", "abc"], "Z 'abc' is not a number"),
+        (["reach", "0", "0", "0.05", "--direction", "0", "0", "0"], "target_direction"),
+    ],
+)
+def test_bad_currents_and_targets_exit_2(args, message):
+    result = run(*args, check=False)
+    assert result.returncode == 2
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1

@@ -227,3 +227,10 @@ def test_committed_default_urdf_is_the_identified_chain(config):
     assert (ROOT / "urdf" / "catheter_prbm.urdf").read_text() == urdf_from_chain(chain)
     document = json.loads((ROOT / "urdf" / "catheter_prbm.params.json").read_text())
     assert document["source"] == "catheter-prbm identify" and document["seed"] == 0
+
+
+def test_packaged_default_parameters_are_the_committed_ones():
+    """Catheter() and `reach` use src/catheter_prbm/data/default_params.json: the same file as
+    urdf/catheter_prbm.params.json (both written by scripts/update_default_prbm.py)."""
+    packaged = ROOT / "src" / "catheter_prbm" / "data" / "default_params.json"
+    assert packaged.read_text() == (ROOT / "urdf" / "catheter_prbm.params.json").read_text()

@@ -1,9 +1,15 @@
 """catheter-prbm: Pseudo-Rigid-Body Models of MRI-actuated catheters.
 
-Public API: the configuration (:func:`load_config`, :func:`default_config`), loads
-(:class:`PointLoad`, :class:`LoadRange`, :class:`LoadGrid`, :func:`table_ii`, :func:`table_iv`) and
-the continuum rod reference (:class:`RodModel`).
+Public API: the actuated catheter for control code (:class:`Catheter`), the configuration
+(:func:`load_config`, :func:`default_config`), loads (:class:`PointLoad`, :class:`DipoleLoad`,
+:class:`LoadRange`, :class:`LoadGrid`, :func:`table_ii`, :func:`table_iv`) and the continuum rod
+reference (:class:`RodModel`); PRBMs in :mod:`catheter_prbm.prbm`, identification in
+:mod:`catheter_prbm.identify`.
 """
+
+__version__ = "0.1.0"
+
+from typing import Any
 
 from .config import (
     CatheterConfig,
@@ -15,21 +21,33 @@ from .config import (
     load_config,
 )
 from .errors import CatheterPrbmError, ConfigError, ConvergenceError
-from .loads import LoadGrid, LoadRange, PointLoad, gravity_loads, table_ii, table_iv
+from .loads import DipoleLoad, LoadGrid, LoadRange, PointLoad, gravity_loads, table_ii, table_iv
 from .rod import RodModel, RodSolution, Stability
 
-__version__ = "0.1.0"
+
+def __getattr__(name: str) -> Any:
+    """The actuation API is imported on first use (it loads CasADi; the rod does not)."""
+    if name in ("ActuatedState", "Catheter", "Reach"):
+        from . import actuation
+
+        return getattr(actuation, name)
+    raise AttributeError(f"module 'catheter_prbm' has no attribute {name!r}")
+
 
 __all__ = [
+    "ActuatedState",
+    "Catheter",
     "CatheterConfig",
     "CatheterPrbmError",
     "CoilSpec",
     "ConfigError",
     "ConvergenceError",
+    "DipoleLoad",
     "GravitySpec",
     "LoadGrid",
     "LoadRange",
     "PointLoad",
+    "Reach",
     "RodModel",
     "RodSolution",
     "RodSolverSpec",

@@ -78,6 +78,15 @@ def get_argument_parser() -> argparse.ArgumentParser:
         help="point moment [N m] at AT; repeatable",
     )
     deflect.add_argument(
+        "--current",
+        nargs=4,
+        action="append",
+        default=[],
+        metavar=("COILSET", "IX", "IY", "IZ"),
+        help="currents [A] of a coil set's x, y (side) and z (axial) coils; repeatable "
+        "(with --model prbm: a spatial chain with torsion)",
+    )
+    deflect.add_argument(
         "--at",
         action="append",
         default=[],
@@ -109,6 +118,25 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     export.add_argument("-o", "--output", metavar="FILE", required=True, help="URDF file to write")
     export.set_defaults(handler=_export_urdf)
+
+    reach = commands.add_parser(
+        "reach",
+        help="coil currents that bring the tip to a target (IPOPT on the PRBM)",
+        description="Currents for a tip target [m] (and optionally a tip direction), with the "
+        "remaining error of a forward solve.",
+    )
+    reach.add_argument("x", metavar="X", help="target tip position x [m]")
+    reach.add_argument("y", metavar="Y", help="target tip position y [m]")
+    reach.add_argument("z", metavar="Z", help="target tip position z [m]")
+    reach.add_argument(
+        "--direction", nargs=3, metavar=("UX", "UY", "UZ"), help="target tip direction"
+    )
+    reach.add_argument(
+        "--params", metavar="FILE", help="params.json (default: the default identification)"
+    )
+    reach.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
+    reach.add_argument("--json", action="store_true", help="print JSON (SI units)")
+    reach.set_defaults(handler=_reach)
 
     ident = commands.add_parser(
         "identify",
@@ -180,29 +208,66 @@ def _report_points(config: CatheterConfig, requested: Sequence[str]) -> list[tup
     return points
 
 
+def _parse_currents(args: argparse.Namespace) -> dict[str, list[float]]:
+    currents: dict[str, list[float]] = {}
+    for name, *values in args.current:
+        if name in currents:
+            raise CatheterPrbmError(f"--current {name}: given twice")
+        currents[name] = [
+            _number("--current", label, text, "A")
+            for label, text in zip(("IX", "IY", "IZ"), values, strict=True)
+        ]
+    return currents
+
+
 def _deflect(args: argparse.Namespace) -> int:
     config = load_config(args.config)
+    if args.gravity:
+        import dataclasses
+
+        config = dataclasses.replace(
+            config, gravity=dataclasses.replace(config.gravity, enabled=True)
+        )
     loads = _parse_loads(config, args)
     points = _report_points(config, args.at)
-    gravity = True if args.gravity else None
+    currents = _parse_currents(args)
+    if args.model == "rod" and (args.params or args.spatial):
+        raise CatheterPrbmError("--params and --spatial apply to --model prbm only")
+    from .actuation import Catheter, world_wrenches
+
+    applied: list[Any]
     if args.model == "prbm":
         from .prbm import PrbmModel, PrbmParameters, load_params
 
         parameters, topology = load_params(args.params) if args.params else (None, {})
-        model = PrbmModel(
-            config,
-            parameters or PrbmParameters.table_iii(),
-            spatial=args.spatial,
-            topology=topology or None,
-            extra_points=[load.s for load in loads] + [s for s, _ in points],
-        )
-        solution: Any = model.solve(loads, gravity=gravity)
+        parameters = parameters or PrbmParameters.table_iii()
+        extra = [load.s for load in loads] + [s for s, _ in points]
+        if currents:
+            catheter = Catheter(
+                config, parameters, topology or None, "prbm", torsion=True, extra_points=extra
+            )
+            state = catheter.solve(currents, loads=loads)
+            solution: Any = state.solution
+            applied = list(state.applied)
+        else:
+            model = PrbmModel(
+                config,
+                parameters,
+                spatial=args.spatial,
+                topology=topology or None,
+                extra_points=extra,
+            )
+            solution = model.solve(loads)
+            applied = [*loads, *_weights(config)]
     else:
-        if args.params or args.spatial:
-            raise CatheterPrbmError("--params and --spatial apply to --model prbm only")
-        from .rod import RodModel
+        if currents:
+            state = Catheter(config, model="rod").solve(currents, loads=loads)
+            solution, applied = state.solution, list(state.applied)
+        else:
+            from .rod import RodModel
 
-        solution = RodModel(config).solve(loads, gravity=gravity)
+            solution = RodModel(config).solve(loads)
+            applied = list(solution.loads)
     entries: list[dict[str, Any]] = []
     for s, name in points:
         rotation = solution.rotation(s)
@@ -216,9 +281,62 @@ def _deflect(args: argparse.Namespace) -> int:
             }
         )
     if args.json:
-        print(json.dumps({"model": args.model, "points": entries}, indent=2))
+        document = {
+            "model": args.model,
+            "points": entries,
+            "field": list(config.magnetic_field.vector),
+            "loads": world_wrenches(solution, applied),
+        }
+        print(json.dumps(document, indent=2))
     else:
         print(_table(args.model, entries))
+    return 0
+
+
+def _weights(config: CatheterConfig) -> list[Any]:
+    from .loads import gravity_loads
+
+    return list(gravity_loads(config, force_enabled=True)) if config.gravity.enabled else []
+
+
+def _reach(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    target = [
+        _number("reach", label, text, "m")
+        for label, text in zip(("X", "Y", "Z"), (args.x, args.y, args.z), strict=True)
+    ]
+    direction = None
+    if args.direction:
+        direction = [
+            _number("--direction", label, text, "unitless")
+            for label, text in zip(("UX", "UY", "UZ"), args.direction, strict=True)
+        ]
+    from .actuation import Catheter
+
+    if args.params:
+        catheter = Catheter.from_params(args.params, config)
+    else:
+        catheter = Catheter(config)
+    result = catheter.currents_for(target, target_direction=direction)
+    document: dict[str, Any] = {
+        "currents": {name: values.tolist() for name, values in result.currents.items()},
+        "tip_position": result.state.tip_position.tolist(),
+        "error": result.error,
+        "reached": result.reached,
+    }
+    if direction is not None:
+        document["direction_error"] = result.direction_error
+    if args.json:
+        print(json.dumps(document, indent=2))
+    else:
+        for name, values in result.currents.items():
+            print(f"{name}: " + "  ".join(f"{1e3 * v:9.3f} mA" for v in values))
+        print("tip [mm]: " + "  ".join(f"{1e3 * v:.4f}" for v in result.state.tip_position))
+        print(f"error: {result.error:.3e} m ({'reached' if result.reached else 'NOT reached'})")
+    if not result.reached:
+        _stderr(
+            f"target not reached: the best currents within the limits leave {result.error:.3e} m"
+        )
     return 0
 
 

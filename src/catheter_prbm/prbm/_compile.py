@@ -20,6 +20,7 @@ import subprocess
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -106,6 +107,59 @@ def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, 
                 )
                 return {f.name(): f for f in functions}
     return {f.name(): ca.external(f.name(), str(library)) for f in functions}
+
+
+def compile_nlp(name: str, solver: ca.Function, options: dict[str, Any]) -> ca.Function:
+    """An IPOPT solver whose NLP functions (objective, constraints, their derivatives and the
+    Lagrangian Hessian) are compiled C from ``solver.generate_dependencies``, cached like
+    :func:`compile_functions`; ``solver`` itself (virtual machine) without a compiler.
+
+    Parameters
+    ----------
+    name : str
+        Solver and file stem (a C identifier).
+    solver : casadi.Function
+        The ``nlpsol`` built from symbolic expressions.
+    options : dict
+        Options for the compiled solver (the same as ``solver``'s).
+    """
+    compiler = _compiler()
+    if compiler is None:
+        _warn_once("no C compiler (or CATHETER_PRBM_COMPILE=0): NLPs run in CasADi's VM")
+        return solver
+    flags = ("-O1", "-fPIC", "-shared")  # -O2 takes twice as long to build, runs no faster
+    with tempfile.TemporaryDirectory() as scratch:
+        previous = os.getcwd()
+        os.chdir(scratch)  # generate_dependencies writes into the working directory
+        try:
+            solver.generate_dependencies(f"{name}.c")
+        finally:
+            os.chdir(previous)
+        source = Path(scratch) / f"{name}.c"
+        code = source.read_text()
+        key = hashlib.sha256(
+            "\n".join([ca.CasadiMeta.version(), compiler, *flags, code]).encode()
+        ).hexdigest()[:20]
+        directory = cache_directory()
+        library = directory / f"{name}_{key}.so"
+        if not library.exists():
+            try:
+                directory.mkdir(parents=True, exist_ok=True)
+                partial = Path(scratch) / library.name
+                subprocess.run(
+                    [compiler, *flags, str(source), "-o", str(partial), "-lm"],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                )
+                staged = directory / f".{library.name}.{os.getpid()}"
+                shutil.copyfile(partial, staged)
+                os.replace(staged, library)
+            except (OSError, subprocess.CalledProcessError) as error:
+                detail = getattr(error, "stderr", "") or str(error)
+                _warn_once(f"compiling {name} failed ({detail.strip()[:200]}); using the VM")
+                return solver
+    return ca.nlpsol(name, "ipopt", str(library), options)
 
 
 class BufferCall:

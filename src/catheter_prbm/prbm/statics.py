@@ -17,6 +17,7 @@ F_i)``, which is the same thing without forming J.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -128,9 +129,12 @@ class Stability:
     Attributes
     ----------
     stable : bool
-        Every eigenvalue (real part) above :data:`STABILITY_MARGIN`.
+        The normalised tangent stiffness is positive definite (symmetric tangents) or has
+        eigenvalues with real parts above :data:`STABILITY_MARGIN` (others).
     margin : float
-        Smallest eigenvalue (real part) of the normalised tangent stiffness [unitless].
+        Smallest LDL^T pivot of the symmetric part of the normalised tangent (positive iff it
+        is positive definite), or, where that part is not, the smallest real part of an
+        eigenvalue [unitless].
     criterion : {"energy", "divergence"}
         ``"energy"`` when the tangent is symmetric (conservative loads: world forces, planar
         moments): positive definite Hessian of the potential energy. ``"divergence"`` otherwise
@@ -247,15 +251,19 @@ class _Kernel:
     pay for rotating zero body loads (a third of the spatial chain's instructions).
     """
 
-    def __init__(self, statics: PrbmStatics, body: bool) -> None:
+    def __init__(self, statics: PrbmStatics, layout: str) -> None:
         chain, kin = statics.chain, statics.kinematics
         k = ca.SX.sym("k", chain.n_joints)
         w = ca.SX.sym("w", statics.n_loads)
         used = w
-        if not body:
+        if layout != "full":
+            keep_columns = [FORCE_WORLD, MOMENT_WORLD]
+            if layout == "magnetic":
+                keep_columns += [DIPOLE_BODY, FIELD]
             mask = np.zeros(statics.n_loads, dtype=bool)
             for i in range(statics.n_points):
-                mask[LOAD_WIDTH * i + FORCE_WORLD.start : LOAD_WIDTH * i + MOMENT_WORLD.stop] = 1
+                for columns in keep_columns:
+                    mask[LOAD_WIDTH * i + columns.start : LOAD_WIDTH * i + columns.stop] = True
             used = ca.vertcat(*[w[i] if keep else 0 for i, keep in enumerate(mask)])
         rho = residual_expression(kin, k, used)
         q = kin.q
@@ -276,17 +284,32 @@ class _Kernel:
             "checks", [t], [ldl_pivots(t), ca.mmax(ca.fabs(t - t.T))], {"cse": True}
         )
         pivots_s, asymmetry_s = checks(tangent_s)
+        # Scalars for the single-call path (no NumPy reductions in Python): |rho|_inf,
+        # |tangent|_max, the smallest pivot and the largest joint-angle change from q0.
+        summary = ca.vertcat(
+            ca.mmax(ca.fabs(rho_s)),
+            ca.mmax(ca.fabs(tangent_s)),
+            ca.mmin(pivots_s),
+            ca.mmax(ca.fabs(qs - q0)),
+        )
         self.equilibrium = ca.Function(
             "equilibrium",
             [q0, pm],
-            [qs, rho_s, tangent_s, pivots_s, asymmetry_s],
+            [qs, rho_s, tangent_s, pivots_s, asymmetry_s, summary],
             ["q0", "p"],
-            ["q", "rho", "tangent", "pivots", "asymmetry"],
+            ["q", "rho", "tangent", "pivots", "asymmetry", "summary"],
+        )
+        self.parameter_jacobian = ca.Function(
+            "parameter_jacobian",
+            [q, p],
+            [tangent, ca.densify(ca.jacobian(rho, p))],
+            ["q", "p"],
+            ["drho_dq", "drho_dp"],
+            cse,
         )
         self.sensitivity = ca.Function(
             "sensitivity", [q0, pm], [qs, ca.jacobian(qs, pm)], ["q0", "p"], ["q", "dq_dp"]
         )
-        layout = "body" if body else "world"
         compiled = compile_functions(
             f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_{layout}",
             [self.equilibrium, self.equilibrium.map(_BATCH)],
@@ -326,14 +349,19 @@ class PrbmStatics:
         )
         self._pose_single = BufferCall(compiled["poses"])
         self._pose_batch = BufferCall(compiled[f"map{_BATCH}_poses"])
-        self._kernels: dict[bool, _Kernel] = {}
+        self._kernels: dict[str, _Kernel] = {}
         self._world_kernel = self.kernel(False)
+        self._zero = np.zeros(self.n_dofs)
 
-    def kernel(self, body: bool) -> _Kernel:
-        """Equilibrium functions for world loads only (``body=False``) or all loads."""
-        if body not in self._kernels:
-            self._kernels[body] = _Kernel(self, body)
-        return self._kernels[body]
+    def kernel(self, layout: bool | str) -> _Kernel:
+        """Equilibrium functions for a load layout: ``"world"`` (or False: world loads only),
+        ``"magnetic"`` (world loads and dipoles) or ``"full"`` (or True: every column)."""
+        name = "full" if layout is True else "world" if layout is False else str(layout)
+        if name not in ("world", "magnetic", "full"):
+            raise ValueError(f"kernel layout {layout!r}: expected world, magnetic or full")
+        if name not in self._kernels:
+            self._kernels[name] = _Kernel(self, name)
+        return self._kernels[name]
 
     @property
     def residual(self) -> ca.Function:
@@ -346,8 +374,12 @@ class PrbmStatics:
         return self.kernel(True).residual_tangent
 
     def _kernel_for(self, loads: np.ndarray) -> _Kernel:
-        body = loads.reshape(-1, LOAD_WIDTH)[:, FORCE_BODY.start : DIPOLE_BODY.stop].any()
-        return self.kernel(True) if body else self._world_kernel
+        columns = loads.reshape(-1, LOAD_WIDTH)
+        if columns[:, FORCE_BODY.start : MOMENT_BODY.stop].any():
+            return self.kernel("full")
+        if columns[:, DIPOLE_BODY].any():
+            return self.kernel("magnetic")
+        return self._world_kernel
 
     # ------------------------------------------------------------------------------------------
 
@@ -450,6 +482,26 @@ class PrbmStatics:
         positions, rotations = self.frame_poses(angles, parameters)
         return BatchResult(angles, positions, rotations, residual, margin, converged, continued)
 
+    def frame_pose_single(
+        self, angles: np.ndarray, link_lengths: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n_points, 3) [m] and rotations (n_points, 3, 3) for one configuration.
+
+        Parameters
+        ----------
+        angles : ndarray, shape (n_dofs,)
+            Joint angles [rad].
+        link_lengths : ndarray, shape (n + 1,)
+            Normalised link lengths r [unitless].
+        """
+        call = self._pose_single
+        call.inputs[0][:] = angles
+        call.inputs[1][:] = link_lengths
+        call()
+        positions = call.outputs[0].reshape(self.n_points, 3).copy()
+        rotations = call.outputs[1].reshape(self.n_points, 3, 3).transpose(0, 2, 1).copy()
+        return positions, rotations
+
     def frame_poses(
         self, angles: np.ndarray, parameters: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -496,15 +548,48 @@ class PrbmStatics:
         self, q0: np.ndarray, parameters: np.ndarray, loads: np.ndarray
     ) -> tuple[np.ndarray, float, np.ndarray]:
         """One Newton solve: (angles [rad], |rho|_inf, tangent (n_dofs, n_dofs))."""
-        loads = np.asarray(loads, dtype=float).ravel()
-        call = self._kernel_for(loads).single
+        angles, residual, tangent, _, _, _, _ = self._solve_one(
+            np.asarray(q0, dtype=float), np.asarray(parameters, dtype=float), np.asarray(loads)
+        )
+        return angles, residual, tangent.copy()
+
+    def _solve_one(
+        self,
+        q0: np.ndarray,
+        parameters: np.ndarray,
+        loads: np.ndarray,
+        kernel: _Kernel | None = None,
+    ) -> tuple[np.ndarray, float, np.ndarray, bool, float, bool, float]:
+        """One Newton solve: angles, residual, tangent (n_dofs, n_dofs; a view of the output
+        buffer, valid until the next call), stable, margin (compiled pivots), whether the
+        tangent is symmetric, and the largest joint-angle change from q0. Scalar code: this is
+        the single-call fast path."""
+        call = (kernel or self._kernel_for(loads)).single
         call.inputs[0][:] = q0
         call.inputs[1][: self.n_parameters] = parameters
-        call.inputs[1][self.n_parameters :] = loads
+        call.inputs[1][self.n_parameters :] = loads.ravel()
         call()
-        residual = float(np.abs(call.outputs[1]).max())
-        tangent = call.outputs[2].reshape(self.n_dofs, self.n_dofs).T.copy()
-        return call.outputs[0].copy(), residual if np.isfinite(residual) else np.inf, tangent
+        angles, _, flat, _, asymmetry, summary = call.outputs
+        residual, size, margin, jump = summary.tolist()
+        tangent = flat.reshape(self.n_dofs, self.n_dofs).T
+        symmetric = asymmetry[0] <= 1e-10 * max(size, 1.0)
+        stable = margin > STABILITY_MARGIN  # NaN compares False
+        if not stable and not symmetric and math.isfinite(size):
+            eig_stable, eig_margin, _ = stability_of(tangent[None])
+            stable, margin = bool(eig_stable[0]), float(eig_margin[0])
+        if not math.isfinite(margin):
+            margin = -math.inf
+        if not math.isfinite(jump):
+            jump = math.inf
+        return (
+            angles.copy(),
+            residual if math.isfinite(residual) else math.inf,
+            tangent,
+            bool(stable),
+            margin,
+            bool(symmetric),
+            jump,
+        )
 
     def _continuation(
         self, kernel: _Kernel, parameters: np.ndarray, loads: np.ndarray, max_steps: int = 400
@@ -568,21 +653,33 @@ class PrbmStatics:
         return q, residual, margin, success, diagnostics
 
     def solve_case(
-        self, loads: np.ndarray, parameters: np.ndarray, warm_start: np.ndarray | None = None
+        self,
+        loads: np.ndarray,
+        parameters: np.ndarray,
+        warm_start: np.ndarray | None = None,
+        layout: str | None = None,
     ) -> tuple[np.ndarray, float, Stability, dict[str, object]]:
         """One case, raising :class:`ConvergenceError` if no stable solution is found.
+
+        Parameters
+        ----------
+        loads : ndarray, shape (n_points * LOAD_WIDTH,)
+        parameters : ndarray, shape (2 n + 1,)
+        warm_start : ndarray, shape (n_dofs,), optional
+        layout : {"world", "magnetic", "full"}, optional
+            Kernel to use (default: chosen from the nonzero load columns).
 
         Returns angles [rad] (n_dofs,), residual, stability and diagnostics.
         """
         loads = np.asarray(loads, dtype=float).reshape(-1)
         parameters = np.asarray(parameters, dtype=float)
-        q0 = np.zeros(self.n_dofs) if warm_start is None else np.asarray(warm_start, dtype=float)
-        angles, rho, tangent = self.solve_one(q0, parameters, loads)
-        stable, margin, symmetric = stability_of(tangent[None])
+        q0 = self._zero if warm_start is None else np.asarray(warm_start, dtype=float)
+        kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
+        angles, rho, _, stable, margin, symmetric, jump = self._solve_one(
+            q0, parameters, loads, kernel
+        )
         diagnostics: dict[str, object] = {"method": "newton", "residual": rho}
-        near = bool(np.abs(angles - q0).max() <= DIRECT_TRUST_ANGLE)
-        if not (rho <= RESIDUAL_TOLERANCE and stable[0] and near):
-            kernel = self._kernel_for(loads)
+        if not (rho <= RESIDUAL_TOLERANCE and stable and jump <= DIRECT_TRUST_ANGLE):
             q, res, mar, ok, info = self._continuation(kernel, parameters[None], loads[None])
             diagnostics = {
                 "method": "continuation",
@@ -596,12 +693,23 @@ class PrbmStatics:
                     "PRBM statics: no stable equilibrium reached by load continuation", diagnostics
                 )
             angles, rho = q[0], float(res[0])
-            _, _, tangent = self.solve_one(angles, parameters, loads)
-            stable, margin, symmetric = stability_of(tangent[None])
-        stability = Stability(
-            bool(stable[0]), float(margin[0]), "energy" if symmetric[0] else "divergence"
-        )
+            _, _, _, stable, margin, symmetric, _ = self._solve_one(
+                angles, parameters, loads, kernel
+            )
+        stability = Stability(stable, margin, "energy" if symmetric else "divergence")
         return angles, rho, stability, diagnostics
+
+    def implicit_jacobian(
+        self, angles: np.ndarray, parameters: np.ndarray, loads: np.ndarray
+    ) -> np.ndarray:
+        """d theta / d [r, k, loads] at an equilibrium from the implicit function theorem,
+        ``-(d rho / d theta)^-1 d rho / d p``, with both Jacobians of the CasADi residual (the
+        same result as :meth:`derivatives`, without the rootfinder call: the fast path for
+        control code), shape (n_dofs, 2 n + 1 + n_points LOAD_WIDTH).
+        """
+        p = np.concatenate([np.asarray(parameters, float), np.asarray(loads, float).ravel()])
+        drho_dq, drho_dp = self.kernel(True).parameter_jacobian(np.asarray(angles, float), p)
+        return -np.linalg.solve(np.asarray(drho_dq), np.asarray(drho_dp))
 
     def derivatives(
         self, angles: np.ndarray, parameters: np.ndarray, loads: np.ndarray

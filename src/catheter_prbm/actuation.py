@@ -1,0 +1,611 @@
+"""Magnetic actuation and the control-code API: currents in, deflection out, and back.
+
+Each coil set carries three orthogonal coils (x, y: side coils; z: the axial coil, along the
+tube) with ``turns`` N and one-turn ``area`` A; with currents I [A] its magnetic moment in the
+coil frame is ``m = sum_axis N A I e_axis`` [A m^2]. In the scanner's uniform field B the coil
+feels the torque ``(R m) x B``, with R the coil frame's rotation: the moment turns with the coil
+as the tube bends, a configuration-dependent (and conservative) load.
+
+:class:`Catheter` is the one entry point for control code::
+
+    catheter = Catheter.from_params("params.json")        # or Catheter() for the default
+    state = catheter.solve(currents={"coil1": [0.1, 0, 0]})
+    state.tip_position, state.tip_direction, state.angles
+    catheter.actuation_jacobian(state)                    # d(tip pose) / d(currents)
+    reach = catheter.currents_for(target_tip_position=[0.01, 0.0, 0.055])
+
+``Catheter(model="rod")`` answers :meth:`Catheter.solve` with the rod reference, for comparison.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .config import CatheterConfig, default_config
+from .errors import ConfigError, ConvergenceError
+from .loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads
+from .prbm import PrbmModel, PrbmParameters, params_from_dict
+from .prbm.casadi_view import ChainKinematics
+from .prbm.statics import DIPOLE_BODY, FIELD, LOAD_WIDTH, residual_expression
+
+MODELS = ("prbm", "rod")
+AXES = "xyz"
+# currents_for: a target counts as reached when the forward solve of the returned currents puts
+# the tip within this of it [m] (IPOPT's own tolerance is far tighter; the forward solve is the
+# honest check, since it re-derives the equilibrium from the currents alone).
+REACH_TOLERANCE = 1e-8
+
+Currents = Mapping[str, Sequence[float] | np.ndarray] | np.ndarray
+
+
+def default_parameters() -> tuple[PrbmParameters, dict[str, int]]:
+    """The default catheter's identified PRBM (the packaged copy of
+    ``urdf/catheter_prbm.params.json``, the default ``catheter-prbm identify`` run)."""
+    text = resources.files("catheter_prbm").joinpath("data/default_params.json").read_text()
+    return params_from_dict(json.loads(text), "packaged default parameters")
+
+
+def world_wrenches(solution: Any, applied: Sequence[AnyLoad]) -> list[dict[str, Any]]:
+    """Every applied load as its world wrench at an equilibrium: ``{"s", "name", "force",
+    "moment"}`` [m, -, N, N m]; body-fixed loads and coil torques use the solved frame.
+
+    Parameters
+    ----------
+    solution : PrbmSolution or RodSolution
+        Anything with ``rotation(s)`` at the loads' arc lengths.
+    applied : sequence of PointLoad and DipoleLoad
+    """
+    entries: list[dict[str, Any]] = []
+    for load in applied:
+        rotation = np.asarray(solution.rotation(load.s))
+        if isinstance(load, DipoleLoad):
+            force = np.zeros(3)
+            moment = load.world_moment(rotation)
+        elif load.frame == "body":
+            force = rotation @ np.asarray(load.force)
+            moment = rotation @ np.asarray(load.moment)
+        else:
+            force, moment = np.asarray(load.force), np.asarray(load.moment)
+        entries.append(
+            {"s": load.s, "name": load.name, "force": force.tolist(), "moment": moment.tolist()}
+        )
+    return entries
+
+
+@dataclass(eq=False)
+class ActuatedState:
+    """An equilibrium under coil currents (and any other loads).
+
+    Attributes
+    ----------
+    model : {"prbm", "rod"}
+    currents : dict of str to ndarray (3,)
+        Currents of the x, y, z coils of each coil set [A] (all coil sets, zero if not given).
+    field : ndarray, shape (3,)
+        The scanner field, world frame [T].
+    positions, rotations : dict of str to ndarray
+        Pose of every reference point (coils, tip): position (3,) [m], rotation (3, 3).
+    angles : ndarray or None
+        PRBM joint angles [rad] (None for the rod).
+    applied : tuple of PointLoad and DipoleLoad
+        Every load applied (computed on first access).
+    loads : list of dict
+        Every wrench applied at the solution, world frame: ``{"s", "name", "force",
+        "moment"}`` [m, -, N, N m] (coil torques evaluated at the coils' solved orientations).
+    solution : PrbmSolution or RodSolution
+        The underlying solution.
+    """
+
+    model: str
+    currents: dict[str, np.ndarray]
+    field: np.ndarray
+    positions: dict[str, np.ndarray]
+    rotations: dict[str, np.ndarray]
+    angles: np.ndarray | None
+    applied_loads: Any = dataclass_field(repr=False, default=None)  # callable -> loads
+    solution: Any = dataclass_field(repr=False, default=None)
+    load_columns: np.ndarray | None = dataclass_field(repr=False, default=None)  # PRBM load array
+
+    @property
+    def tip_position(self) -> np.ndarray:
+        """Tip position [m], shape (3,)."""
+        return self.positions["tip"]
+
+    @property
+    def tip_direction(self) -> np.ndarray:
+        """Unit tip tangent [unitless], shape (3,)."""
+        return self.rotations["tip"][:, 2]
+
+    @cached_property
+    def applied(self) -> tuple[AnyLoad, ...]:
+        """Every load applied: the coil dipoles, the given point loads, the coil weights."""
+        if callable(self.applied_loads):
+            return tuple(self.applied_loads())
+        return tuple(self.applied_loads or ())
+
+    @cached_property
+    def loads(self) -> list[dict[str, Any]]:
+        """World wrenches of every applied load at the solution (see the class)."""
+        return world_wrenches(self.solution, self.applied)
+
+
+@dataclass(frozen=True)
+class Reach:
+    """Result of :meth:`Catheter.currents_for`.
+
+    Attributes
+    ----------
+    currents : dict of str to ndarray (3,)
+        The currents found [A].
+    state : ActuatedState
+        Forward solve of those currents (from the unloaded state, as any solve).
+    error : float
+        |tip - target| of that forward solve [m]: the remaining error, zero only if reachable.
+    direction_error : float or None
+        Angle between the tip tangent and ``target_direction`` [rad], if one was given.
+    reached : bool
+        ``error <= REACH_TOLERANCE`` (and, with a direction, its error below 1e-6 rad).
+    diagnostics : dict
+        IPOPT's status and iterations.
+    """
+
+    currents: dict[str, np.ndarray]
+    state: ActuatedState
+    error: float
+    direction_error: float | None
+    reached: bool
+    diagnostics: dict[str, object] = dataclass_field(default_factory=dict)
+
+
+class Catheter:
+    """A catheter with magnetically actuated coils: the API for control code.
+
+    Parameters
+    ----------
+    config : CatheterConfig, optional
+        Tube, coils (windings, current limits), field. Default: the embedded catheter.
+    parameters : PrbmParameters, optional
+        PRBM parameters; default: the default catheter's identified PRBM when ``config`` is the
+        default one, else required.
+    topology : mapping, optional
+        Joints before each reference point (default from the parameters).
+    model : {"prbm", "rod"}
+        Which model :meth:`solve` uses.
+    torsion : bool
+        Spatial PRBM with a torsion revolute per joint (default True: coil torques about the
+        tube axis twist it, as they twist the rod).
+    extra_points : sequence of float
+        More arc lengths [m] for PRBM frames (loads or reports away from the coils and tip).
+    """
+
+    def __init__(
+        self,
+        config: CatheterConfig | None = None,
+        parameters: PrbmParameters | None = None,
+        topology: Mapping[str, int] | None = None,
+        model: str = "prbm",
+        torsion: bool = True,
+        extra_points: Sequence[float] = (),
+    ) -> None:
+        if model not in MODELS:
+            raise ConfigError(f"model = {model!r}: expected one of {', '.join(MODELS)}")
+        self.config = config or default_config()
+        if parameters is None and model == "rod" and config is not None:
+            # The rod needs no PRBM; a placeholder chain that fits this catheter keeps the API
+            # (coil indexing) whole.
+            from .identify.plan import initial_parameters, topology_for
+
+            topology = topology_for(self.config, self.config.identify.joints)
+            parameters = initial_parameters(self.config, topology, self.config.identify.joints)
+        if parameters is None:
+            if config is not None and config != default_config():
+                raise ConfigError(
+                    "parameters: required for a catheter other than the default (identify it "
+                    "with `catheter-prbm identify` and load its params.json)"
+                )
+            parameters, default_topology = default_parameters()
+            topology = topology or default_topology
+        self.model = model
+        self.prbm = PrbmModel(
+            self.config,
+            parameters,
+            spatial=True,
+            torsion=torsion,
+            topology=topology or None,
+            extra_points=extra_points,
+        )
+        self.coils = [coil.name for coil in self.config.coils]
+        if not self.coils:
+            raise ConfigError("coils: the catheter has no coil sets to actuate")
+        self.field = np.asarray(self.config.magnetic_field.vector)
+        self.field.setflags(write=False)
+        chain = self.prbm.chain
+        # Load columns per ampere: dipole column of each coil's point, per coil axis.
+        self._base_loads = np.zeros((len(chain.points), LOAD_WIDTH))
+        self._base_loads[:, FIELD] = self.field
+        if self.config.gravity.enabled:
+            weights = self.prbm.loads_array(gravity_loads(self.config, force_enabled=True), False)
+            self._base_loads[:, :12] += weights[:, :12]
+        self._per_ampere = np.zeros((3 * len(self.coils), len(chain.points) * LOAD_WIDTH))
+        for c, coil in enumerate(self.config.coils):
+            index = chain.point_index(coil.position)
+            for axis in range(3):
+                column = index * LOAD_WIDTH + DIPOLE_BODY.start + axis
+                self._per_ampere[3 * c + axis, column] = coil.moment_per_ampere[axis]
+        self._limits = np.repeat([coil.max_current for coil in self.config.coils], 3)
+        self._coil_index = {name: c for c, name in enumerate(self.coils)}
+        self._parameter_vector = self.prbm.parameters.to_vector()
+        self._link_lengths = np.asarray(self.prbm.parameters.link_lengths)
+        self._point_names = [point.name for point in chain.points]
+
+    @classmethod
+    def from_params(
+        cls,
+        path: str | Path,
+        config: CatheterConfig | None = None,
+        model: str = "prbm",
+        torsion: bool = True,
+    ) -> Catheter:
+        """The catheter of a ``params.json`` (from ``catheter-prbm identify``)."""
+        from .prbm import load_params
+
+        parameters, topology = load_params(path)
+        return cls(config or default_config(), parameters, topology or None, model, torsion)
+
+    # ------------------------------------------------------------------------------------------
+    # currents
+    # ------------------------------------------------------------------------------------------
+
+    def current_vector(
+        self, currents: Currents | None, limits: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Currents as one vector (3 per coil set, in config order) [A], validated.
+
+        Raises
+        ------
+        ConfigError
+            Unknown coil set, not three finite numbers, or beyond the limit.
+        """
+        limits = self._limits if limits is None else limits
+        if isinstance(currents, np.ndarray):  # fast path: already one vector, config order
+            vector = np.asarray(currents, dtype=float)
+            if vector.shape != (3 * len(self.coils),):
+                raise ConfigError(
+                    f"currents: array of shape {vector.shape}: expected ({3 * len(self.coils)},)"
+                    " (x, y, z of each coil set in config order) [A]"
+                )
+            return self._check_limits(vector, limits)
+        vector = np.zeros(3 * len(self.coils))
+        if not currents:
+            return vector
+        for name, values in currents.items():
+            c = self._coil_index.get(name)
+            if c is None:
+                raise ConfigError(
+                    f"currents: unknown coil set {name!r}; expected one of {', '.join(self.coils)}"
+                )
+            try:
+                triple = np.asarray(values, dtype=float).reshape(3)
+            except (TypeError, ValueError):
+                raise ConfigError(
+                    f"currents[{name!r}] = {values!r}: expected 3 numbers (x, y, z coils) [A]"
+                ) from None
+            vector[3 * c : 3 * c + 3] = triple
+        return self._check_limits(vector, limits)
+
+    def _check_limits(self, vector: np.ndarray, limits: np.ndarray) -> np.ndarray:
+        bad = ~np.isfinite(vector) | (np.abs(vector) > limits * (1 + 1e-12))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            name, axis, value = self.coils[i // 3], AXES[i % 3], float(vector[i])
+            label = f"currents[{name!r}][{axis}] = {value!r}"
+            if not math.isfinite(value):
+                raise ConfigError(f"{label}: expected a finite current [A]")
+            raise ConfigError(f"{label}: beyond the limit {limits[i]:g} A of coil set {name}")
+        return vector
+
+    def dipoles(self, currents: Currents | None) -> list[DipoleLoad]:
+        """The coil sets' dipoles for ``currents`` [A]: m = sum N A I e_axis (coil frame)."""
+        vector = self.current_vector(currents)
+        loads = []
+        for c, coil in enumerate(self.config.coils):
+            moment = np.asarray(coil.moment_per_ampere) * vector[3 * c : 3 * c + 3]
+            if np.any(moment):
+                loads.append(
+                    DipoleLoad(
+                        coil.position,
+                        (float(moment[0]), float(moment[1]), float(moment[2])),
+                        (float(self.field[0]), float(self.field[1]), float(self.field[2])),
+                        coil.name,
+                    )
+                )
+        return loads
+
+    def _as_dict(self, vector: np.ndarray) -> dict[str, np.ndarray]:
+        return {name: vector[3 * c : 3 * c + 3].copy() for c, name in enumerate(self.coils)}
+
+    # ------------------------------------------------------------------------------------------
+    # forward
+    # ------------------------------------------------------------------------------------------
+
+    def solve(
+        self,
+        currents: Currents | None = None,
+        loads: Sequence[PointLoad] = (),
+        warm_start: np.ndarray | None = None,
+    ) -> ActuatedState:
+        """The stable equilibrium under coil currents (plus ``loads`` and, if configured, the
+        coil weights).
+
+        Parameters
+        ----------
+        currents : mapping of coil set name to 3 floats, or ndarray (3 n_coils,), optional
+            Currents of its x, y, z coils [A]; unnamed sets carry none. An array gives all of
+            them in config order (the fast path for control loops).
+        loads : sequence of PointLoad
+            Further point loads (PRBM: at reference points).
+        warm_start : ndarray, shape (n_dofs,), optional
+            PRBM joint angles to start Newton from [rad] (e.g. the previous control step's).
+        """
+        vector = self.current_vector(currents)
+        if self.model == "rod":
+            return self._solve_rod(vector, loads)
+        statics = self.prbm.statics
+        array = self._base_loads.ravel() + vector @ self._per_ampere
+        if loads:
+            array = array + self.prbm.loads_array(loads, gravity=False).ravel()
+        p = self.prbm.parameters.to_vector()
+        angles, residual, stability, diagnostics = statics.solve_case(array, p, warm_start)
+        positions, rotations = statics.frame_poses(angles[None], p)
+        return self._state(
+            vector,
+            angles,
+            positions[0],
+            rotations[0],
+            stability,
+            residual,
+            diagnostics,
+            loads,
+            array,
+        )
+
+    def _state(  # type: ignore[no-untyped-def]
+        self,
+        vector,
+        angles,
+        positions,
+        rotations,
+        stability,
+        residual,
+        diagnostics,
+        loads,
+        array,
+    ) -> ActuatedState:
+        from .prbm.model import PrbmSolution
+
+        chain = self.prbm.chain
+        solution = PrbmSolution(
+            chain, angles, positions, rotations, stability, residual, diagnostics
+        )
+
+        def applied() -> tuple[AnyLoad, ...]:
+            return (*self.dipoles(self._as_dict(vector)), *loads, *self._weights())
+
+        return ActuatedState(
+            model="prbm",
+            currents=self._as_dict(vector),
+            field=self.field,
+            positions=dict(zip(self._point_names, positions, strict=True)),
+            rotations=dict(zip(self._point_names, rotations, strict=True)),
+            angles=angles,
+            applied_loads=applied,
+            solution=solution,
+            load_columns=array,
+        )
+
+    def _weights(self) -> tuple[PointLoad, ...]:
+        if self.config.gravity.enabled:
+            return gravity_loads(self.config, force_enabled=True)
+        return ()
+
+    @cached_property
+    def rod(self):  # type: ignore[no-untyped-def]
+        """The rod reference of this catheter."""
+        from .rod import RodModel
+
+        return RodModel(self.config)
+
+    def _solve_rod(self, vector: np.ndarray, loads: Sequence[PointLoad]) -> ActuatedState:
+        dipoles = self.dipoles(self._as_dict(vector))
+        solution = self.rod.solve([*dipoles, *loads], gravity=self.config.gravity.enabled)
+        points = self.config.named_points
+        return ActuatedState(
+            model="rod",
+            currents=self._as_dict(vector),
+            field=self.field.copy(),
+            positions={name: solution.position(s) for name, s in points.items()},
+            rotations={name: solution.rotation(s) for name, s in points.items()},
+            angles=None,
+            applied_loads=tuple(solution.loads),
+            solution=solution,
+        )
+
+    def frame_jacobians(self, state: ActuatedState) -> dict[str, np.ndarray]:
+        """Frame Jacobians of the coils and the tip at ``state`` (Pinocchio,
+        LOCAL_WORLD_ALIGNED), each (6, n_dofs): rows velocity [m/rad], angular velocity."""
+        self._require_prbm(state, "frame_jacobians")
+        assert state.angles is not None
+        return dict(self.prbm.pinocchio.jacobians(state.angles))
+
+    def actuation_jacobian(self, state: ActuatedState) -> np.ndarray:
+        """d(tip pose) / d(currents) at ``state`` by implicit differentiation, shape
+        (6, 3 n_coils): rows tip velocity [m/A] and tip angular velocity (world frame)
+        [rad/A]; columns the x, y, z coils of each coil set in config order.
+
+        ``J_tip(theta) dtheta/dI`` with ``dtheta/dI = -(dR/dtheta)^-1 dR/dI`` (the equilibrium's
+        implicit function), all from the CasADi residual.
+        """
+        self._require_prbm(state, "actuation_jacobian")
+        assert state.angles is not None and state.load_columns is not None
+        p = self.prbm.parameters.to_vector()
+        dtheta_dp = self.prbm.statics.implicit_jacobian(state.angles, p, state.load_columns)
+        dtheta_di = dtheta_dp[:, len(p) :] @ self._per_ampere.T
+        jacobian: np.ndarray = self.prbm.pinocchio.jacobians(state.angles)["tip"] @ dtheta_di
+        return jacobian
+
+    @staticmethod
+    def _require_prbm(state: ActuatedState, what: str) -> None:
+        if state.model != "prbm" or state.angles is None:
+            raise ConfigError(f"{what}: needs a PRBM state (the rod has no joint angles)")
+
+    # ------------------------------------------------------------------------------------------
+    # inverse
+    # ------------------------------------------------------------------------------------------
+
+    @cached_property
+    def _inverse_solver(self) -> tuple[ca.Function, int, int]:
+        """IPOPT over (theta, I) with the equilibrium as an equality constraint."""
+        chain = self.prbm.chain
+        kin = ChainKinematics(chain)
+        k = ca.DM(self.prbm.parameters.stiffness)
+        r = ca.DM(self.prbm.parameters.link_lengths)
+        currents = ca.SX.sym("I", 3 * len(self.coils))
+        extra = ca.SX.sym("extra", len(chain.points) * LOAD_WIDTH)  # fixed loads (weights, ...)
+        loads = ca.mtimes(ca.DM(self._per_ampere).T, currents) + extra
+        q = kin.q
+        rho = residual_expression(kin, ca.SX(k), loads)
+        residual = ca.substitute(rho, kin.r, r)
+        tip = chain.points.index(chain.point("tip"))
+        tip_position = ca.substitute(kin.points[tip].position, kin.r, r)
+        tip_direction = kin.points[tip].rotation[:, 2]
+        target = ca.SX.sym("target", 3)
+        direction = ca.SX.sym("direction", 3)
+        weight = ca.SX.sym("weight")
+        scale = chain.length
+        limits = ca.DM(self._limits)
+        objective = (
+            ca.sumsqr((tip_position - target) / scale)
+            + weight * ca.sumsqr(tip_direction - direction)
+            # a tiny preference for small currents picks one of the redundant solutions
+            + 1e-12 * ca.sumsqr(currents / limits)
+        )
+        x = ca.vertcat(q, currents)
+        parameters = ca.vertcat(target, direction, weight, extra)
+        nlp = {"x": x, "p": parameters, "f": objective, "g": residual}
+        options: dict[str, Any] = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": 1e-12,
+            "ipopt.acceptable_tol": 1e-12,
+            "ipopt.max_iter": 200,
+        }
+        from .prbm._compile import compile_nlp
+
+        symbolic = ca.nlpsol("currents_for", "ipopt", nlp, options)
+        return compile_nlp("currents_for", symbolic, options), chain.n_dofs, len(self.coils) * 3
+
+    def currents_for(
+        self,
+        target_tip_position: Sequence[float],
+        target_direction: Sequence[float] | None = None,
+        limits: Mapping[str, float] | None = None,
+        initial: Currents | None = None,
+        direction_weight: float = 1.0,
+    ) -> Reach:
+        """Coil currents that bring the tip to a target, with IPOPT and the PRBM equilibrium as a
+        constraint; reports the remaining error of a forward solve of the result.
+
+        Parameters
+        ----------
+        target_tip_position : 3 floats
+            Target [m], world frame.
+        target_direction : 3 floats, optional
+            Target tip tangent (normalised here) [unitless].
+        limits : mapping of coil set name to float, optional
+            Current limit per coil of each set [A] (default and upper bound: ``max_current``).
+        initial : mapping, optional
+            Initial currents [A] (default zero).
+        direction_weight : float
+            Weight of the direction error against the position error / L [unitless].
+
+        Raises
+        ------
+        ConfigError
+            Bad target, direction or limits.
+        """
+        if self.model != "prbm":
+            raise ConfigError("currents_for: uses the PRBM; create Catheter(model='prbm')")
+        target = np.asarray(target_tip_position, dtype=float).reshape(-1)
+        if target.shape != (3,) or not np.isfinite(target).all():
+            raise ConfigError(
+                f"target_tip_position = {target_tip_position!r}: expected 3 finite numbers [m]"
+            )
+        if target_direction is None:
+            direction, weight = np.array([0.0, 0.0, 1.0]), 0.0
+        else:
+            direction = np.asarray(target_direction, dtype=float).reshape(-1)
+            norm = float(np.linalg.norm(direction)) if direction.shape == (3,) else 0.0
+            if not (math.isfinite(norm) and norm > 0):
+                raise ConfigError(
+                    f"target_direction = {target_direction!r}: expected a nonzero 3-vector"
+                )
+            direction, weight = direction / norm, float(direction_weight)
+        bound = self._limits.copy()
+        for name, value in dict(limits or {}).items():
+            if name not in self.coils:
+                raise ConfigError(
+                    f"limits: unknown coil set {name!r}; expected one of {', '.join(self.coils)}"
+                )
+            c = self.coils.index(name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"limits[{name!r}] = {value!r}: expected a current >= 0 [A]")
+            bound[3 * c : 3 * c + 3] = np.minimum(bound[3 * c : 3 * c + 3], value)
+        start = self.current_vector(initial, bound)
+        solver, n_dofs, _ = self._inverse_solver
+        extra = self._base_loads.ravel()
+        warm = self.solve(self._as_dict(start)) if np.any(start) else None
+        x0 = np.concatenate([warm.angles if warm is not None else np.zeros(n_dofs), start])
+        lbx = np.concatenate([np.full(n_dofs, -np.inf), -bound])
+        ubx = np.concatenate([np.full(n_dofs, np.inf), bound])
+        result = solver(
+            x0=x0,
+            p=np.concatenate([target, direction, [weight], extra]),
+            lbx=lbx,
+            ubx=ubx,
+            lbg=0.0,
+            ubg=0.0,
+        )
+        stats = solver.stats()
+        x = np.asarray(result["x"]).ravel()
+        found = np.clip(x[n_dofs:], -bound, bound)
+        diagnostics: dict[str, object] = {
+            "return_status": stats.get("return_status"),
+            "iterations": int(stats.get("iter_count", 0)),
+        }
+        try:
+            state = self.solve(self._as_dict(found))
+        except ConvergenceError as error:
+            raise ConvergenceError(
+                "currents_for: the currents found have no stable equilibrium", diagnostics
+            ) from error
+        remaining = float(np.linalg.norm(state.tip_position - target))
+        direction_error = None
+        if target_direction is not None:
+            cosine = float(np.clip(state.tip_direction @ direction, -1.0, 1.0))
+            direction_error = math.acos(cosine)
+        reached = remaining <= REACH_TOLERANCE and (
+            direction_error is None or direction_error < 1e-6
+        )
+        return Reach(self._as_dict(found), state, remaining, direction_error, reached, diagnostics)
