@@ -24,6 +24,8 @@ from catheter_prbm import Catheter
 
 
 def median_us(function, repeats: int) -> float:
+    for _ in range(max(1, repeats // 4)):  # warm caches and clocks before timing
+        function()
     times = []
     for _ in range(repeats):
         start = time.perf_counter()

@@ -299,6 +299,15 @@ class _Kernel:
             ["q0", "p"],
             ["q", "rho", "tangent", "pivots", "asymmetry", "summary"],
         )
+        # The single-call path also returns the reference frames' poses at the solution.
+        positions_s, rotations_s = statics.poses(qs, pm[: chain.n_joints + 1])
+        self.equilibrium_poses = ca.Function(
+            "equilibrium_poses",
+            [q0, pm],
+            [qs, rho_s, tangent_s, pivots_s, asymmetry_s, summary, positions_s, rotations_s],
+            ["q0", "p"],
+            ["q", "rho", "tangent", "pivots", "asymmetry", "summary", "positions", "rotations"],
+        )
         self.parameter_jacobian = ca.Function(
             "parameter_jacobian",
             [q, p],
@@ -312,9 +321,10 @@ class _Kernel:
         )
         compiled = compile_functions(
             f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_{layout}",
-            [self.equilibrium, self.equilibrium.map(_BATCH)],
+            [self.equilibrium, self.equilibrium.map(_BATCH), self.equilibrium_poses],
         )
         self.single = BufferCall(compiled["equilibrium"])
+        self.single_poses = BufferCall(compiled["equilibrium_poses"])
         self.batch = BufferCall(compiled[f"map{_BATCH}_equilibrium"])
 
 
