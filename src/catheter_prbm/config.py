@@ -306,9 +306,10 @@ class FieldSpec:
     magnitude : float
         |B0| [T], >= 0 (default 3 T, a clinical high-field scanner).
     direction : tuple of 3 float
-        Direction in the world (base) frame, normalised on load, nonzero. Default +z: the
-        catheter base aligned with the bore, the usual set-up of MRI-actuated catheters, where
-        the side coils bend the tube and the axial coil turns it once bent.
+        Direction in the world (base) frame, normalised on load, nonzero. Default +z: in a
+        cylindrical scanner B0 points along the bore, so this is a catheter base aligned with
+        the bore (an example choice); the side coils then bend the straight tube and the axial
+        coil acts once it is bent.
     """
 
     magnitude: float = 3.0
