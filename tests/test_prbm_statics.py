@@ -239,3 +239,39 @@ def test_pivot_stability_test_agrees_with_eigenvalues():
     slow, _, slow_sym = stability_of(matrices)
     assert (fast == slow).all() and (fast_sym == slow_sym).all()
     assert 10 < fast.sum() < len(fast) - 10  # both outcomes occur
+
+
+def test_virtual_machine_fallback_gives_the_same_equilibria(config, tmp_path):
+    """Without a C compiler (CATHETER_PRBM_COMPILE=0) the same CasADi functions run in the
+    virtual machine: same roots, including a case that needs continuation."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import json, numpy as np\n"
+        "from catheter_prbm import default_config, PointLoad\n"
+        "from catheter_prbm.prbm import PrbmModel\n"
+        "c = default_config()\n"
+        "m = PrbmModel(c, spatial=True)\n"
+        "cases = [[PointLoad.at(c, 'tip', force=(3e-3, 1e-3, -1e-3))],\n"
+        "         [PointLoad.at(c, 'tip', force=(1e-3, 0, -8e-3))]]\n"
+        "b = m.solve_batch(cases)\n"
+        "print(json.dumps([b.angles.tolist(), b.continued.tolist()]))\n"
+    )
+    env = {**os.environ, "CATHETER_PRBM_COMPILE": "0"}
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, check=True
+    )
+    angles, continued = json.loads(out.stdout)
+    model = PrbmModel(config, spatial=True)
+    compiled = model.solve_batch(
+        [
+            [PointLoad.at(config, "tip", force=(3e-3, 1e-3, -1e-3))],
+            [PointLoad.at(config, "tip", force=(1e-3, 0, -8e-3))],
+        ]
+    )
+    np.testing.assert_allclose(angles, compiled.angles, atol=1e-10)
+    assert continued == compiled.continued.tolist() == [False, True]
+    assert "virtual machine" in out.stderr  # the one warning

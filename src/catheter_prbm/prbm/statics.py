@@ -274,7 +274,11 @@ class _Kernel:
         self.residual_tangent = ca.Function(
             "residual_tangent", [q, p], [rho, tangent], ["q", "p"], ["rho", "tangent"], cse
         )
-        self.rootfinder = ca.rootfinder("equilibrium_rf", "fast_newton", self.residual, _NEWTON)
+        # Failures are detected from the residual and stability outputs (as the compiled code
+        # does), not by an exception, so the virtual-machine fallback behaves the same.
+        self.rootfinder = ca.rootfinder(
+            "equilibrium_rf", "fast_newton", self.residual, {**_NEWTON, "error_on_fail": False}
+        )
         q0 = ca.MX.sym("q0", statics.n_dofs)
         pm = ca.MX.sym("p", p.numel())
         qs = self.rootfinder(q0, pm)
