@@ -366,6 +366,7 @@ class PrbmStatics:
         self._kernels: dict[str, _Kernel] = {}
         self._world_kernel = self.kernel(False)
         self._zero = np.zeros(self.n_dofs)
+        self._jacobian_call: BufferCall | None = None
 
     def kernel(self, layout: bool | str) -> _Kernel:
         """Equilibrium functions for a load layout: ``"world"`` (or False: world loads only),
@@ -721,9 +722,28 @@ class PrbmStatics:
         same result as :meth:`derivatives`, without the rootfinder call: the fast path for
         control code), shape (n_dofs, 2 n + 1 + n_points LOAD_WIDTH).
         """
-        p = np.concatenate([np.asarray(parameters, float), np.asarray(loads, float).ravel()])
-        drho_dq, drho_dp = self.kernel(True).parameter_jacobian(np.asarray(angles, float), p)
-        return -np.linalg.solve(np.asarray(drho_dq), np.asarray(drho_dp))
+        call = self._parameter_jacobian_call()
+        call.inputs[0][:] = angles
+        call.inputs[1][: self.n_parameters] = parameters
+        call.inputs[1][self.n_parameters :] = np.asarray(loads, dtype=float).ravel()
+        call()
+        width = self.n_parameters + self.n_loads
+        drho_dq = call.outputs[0].reshape(self.n_dofs, self.n_dofs).T
+        drho_dp = call.outputs[1].reshape(width, self.n_dofs).T
+        return -np.linalg.solve(drho_dq, drho_dp)
+
+    def _parameter_jacobian_call(self) -> BufferCall:
+        """The compiled residual Jacobians (built on first use: control code needs them,
+        the identification does not)."""
+        if self._jacobian_call is None:
+            function = self.kernel("full").parameter_jacobian
+            chain = self.chain
+            compiled = compile_functions(
+                f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_jacobians",
+                [function],
+            )
+            self._jacobian_call = BufferCall(compiled["parameter_jacobian"])
+        return self._jacobian_call
 
     def derivatives(
         self, angles: np.ndarray, parameters: np.ndarray, loads: np.ndarray
