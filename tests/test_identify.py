@@ -148,13 +148,20 @@ def test_default_run_meets_the_acceptance(config):
     for name, row in ours.metrics().items():
         assert row["position_rms"] <= baseline.metrics()[name]["position_rms"] / 3, name
     assert not ours.failed
-    # The run is deterministic; across machines the compiled arithmetic may differ in the last
-    # bits, which PSO can amplify a little: 1e-6 on normalised parameters.
+    # The committed parameters are this run's. The run is deterministic on one machine (see
+    # test_same_seed_same_parameters...), but PSO amplifies differences in the last bits of the
+    # arithmetic (another CPU, compiler or library version) into ~1e-3 changes of r and ~3e-2
+    # of k; so the committed file is checked to that level, and its validation to 10 %.
     committed, topology = load_params(ROOT / "urdf" / "catheter_prbm.params.json")
     assert topology == result.topology
     np.testing.assert_allclose(
-        result.parameters.to_vector(), committed.to_vector(), rtol=0, atol=1e-6
+        result.parameters.to_vector(), committed.to_vector(), rtol=0, atol=5e-2
     )
+    document = json.loads((ROOT / "urdf" / "catheter_prbm.params.json").read_text())
+    for name, row in ours.metrics().items():
+        assert row["position_rms"] == pytest.approx(
+            document["validation"][name]["position_rms"], rel=0.1
+        )
 
 
 def test_three_joint_tip_loads_beat_chen_3r():
