@@ -394,7 +394,7 @@ class Catheter:
 
         statics = self.prbm.statics
         call = statics.kernel("magnetic").single_poses
-        call.inputs[0][:] = statics._zero if warm_start is None else warm_start
+        call.inputs[0][:] = 0.0 if warm_start is None else warm_start
         call.inputs[1][statics.n_parameters :] = array
         call.inputs[1][: statics.n_parameters] = self._parameter_vector
         call()

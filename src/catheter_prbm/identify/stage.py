@@ -13,7 +13,7 @@ import numpy as np
 from ..config import IpoptSpec
 from ..prbm import PrbmChain
 from ..prbm.statics import (
-    _NEWTON,
+    NEWTON_OPTIONS,
     DIRECT_TRUST_ANGLE,
     RESIDUAL_TOLERANCE,
     loads_array,
@@ -222,7 +222,7 @@ class StageProblem:
         # input dumps): it returns its last iterate, and the objective becomes NaN unless the
         # residual is converged, which IPOPT treats as an evaluation error and backtracks.
         rootfinder = ca.rootfinder(
-            "refine_rf", "fast_newton", kernel.residual, {**_NEWTON, "error_on_fail": False}
+            "refine_rf", "fast_newton", kernel.residual, {**NEWTON_OPTIONS, "error_on_fail": False}
         )
         p = ca.vertcat(ca.repmat(parameters, 1, self.count), ca.DM(self.loads.T))
         theta = rootfinder.map(self.count)(theta0, p)

@@ -49,7 +49,7 @@ RESIDUAL_TOLERANCE = 1e-10
 # Newton settings of CasADi's fast_newton (no globalisation: continuation provides it).
 # Stopping at 1e-12 (Newton's next iterate is then at ~1e-20) saves an iteration over 1e-14
 # while staying 100 times inside RESIDUAL_TOLERANCE.
-_NEWTON = {"abstol": 1e-12, "abstolStep": 1e-12, "max_iter": 40}
+NEWTON_OPTIONS = {"abstol": 1e-12, "abstolStep": 1e-12, "max_iter": 40}
 # A tangent stiffness eigenvalue at or below this (normalised) counts as critical, not stable.
 STABILITY_MARGIN = 1e-9
 # Largest joint-angle change accepted in one continuation step [rad]: a bigger jump means Newton
@@ -277,7 +277,10 @@ class _Kernel:
         # Failures are detected from the residual and stability outputs (as the compiled code
         # does), not by an exception, so the virtual-machine fallback behaves the same.
         self.rootfinder = ca.rootfinder(
-            "equilibrium_rf", "fast_newton", self.residual, {**_NEWTON, "error_on_fail": False}
+            "equilibrium_rf",
+            "fast_newton",
+            self.residual,
+            {**NEWTON_OPTIONS, "error_on_fail": False},
         )
         q0 = ca.MX.sym("q0", statics.n_dofs)
         pm = ca.MX.sym("p", p.numel())
