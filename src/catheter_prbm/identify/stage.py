@@ -13,8 +13,8 @@ import numpy as np
 from ..config import IpoptSpec
 from ..prbm import PrbmChain
 from ..prbm.statics import (
-    NEWTON_OPTIONS,
     DIRECT_TRUST_ANGLE,
+    NEWTON_OPTIONS,
     RESIDUAL_TOLERANCE,
     loads_array,
     statics_for,
