@@ -246,7 +246,6 @@ class Catheter:
         self._limits = np.repeat([coil.max_current for coil in self.config.coils], 3)
         self._coil_index = {name: c for c, name in enumerate(self.coils)}
         self._parameter_vector = self.prbm.parameters.to_vector()
-        self._link_lengths = np.asarray(self.prbm.parameters.link_lengths)
         self._point_names = [point.name for point in chain.points]
 
     @classmethod
@@ -365,52 +364,12 @@ class Catheter:
         array = self._base_loads.ravel() + vector @ self._per_ampere
         if loads:
             array = array + self.prbm.loads_array(loads, gravity=False).ravel()
-        p = self._parameter_vector
-        layout = None if loads else "magnetic"
-        fast = self._direct(array, warm_start) if layout else None
-        if fast is not None:
-            angles, positions, rotations, stability, residual = fast
-            diagnostics: dict[str, object] = {"method": "newton", "residual": residual}
-        else:
-            angles, residual, stability, diagnostics = statics.solve_case(
-                array, p, warm_start, layout
-            )
-            positions, rotations = statics.frame_pose_single(angles, self._link_lengths)
+        angles, residual, stability, diagnostics, positions, rotations = statics.solve_pose(
+            array, self._parameter_vector, warm_start, None if loads else "magnetic"
+        )
         return self._state(
             vector, angles, positions, rotations, stability, residual, diagnostics, loads, array
         )
-
-    def _direct(
-        self, array: np.ndarray, warm_start: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Any, float] | None:
-        """One compiled call (Newton, stability pivots, frame poses) for the common case; None
-        when its root is not acceptable (then :meth:`PrbmStatics.solve_case` decides)."""
-        from .prbm.statics import (
-            DIRECT_TRUST_ANGLE,
-            RESIDUAL_TOLERANCE,
-            STABILITY_MARGIN,
-            Stability,
-        )
-
-        statics = self.prbm.statics
-        call = statics.kernel("magnetic").single_poses
-        call.inputs[0][:] = 0.0 if warm_start is None else warm_start
-        call.inputs[1][statics.n_parameters :] = array
-        call.inputs[1][: statics.n_parameters] = self._parameter_vector
-        call()
-        residual, size, margin, jump = call.outputs[5].tolist()
-        symmetric = call.outputs[4][0] <= 1e-10 * max(size, 1.0)
-        if not (
-            residual <= RESIDUAL_TOLERANCE
-            and margin > STABILITY_MARGIN
-            and jump <= DIRECT_TRUST_ANGLE
-        ):
-            return None
-        n = statics.n_points
-        positions = call.outputs[6].reshape(n, 3).copy()
-        rotations = call.outputs[7].reshape(n, 3, 3).transpose(0, 2, 1).copy()
-        stability = Stability(True, margin, "energy" if symmetric else "divergence")
-        return call.outputs[0].copy(), positions, rotations, stability, residual
 
     def _state(  # type: ignore[no-untyped-def]
         self,
@@ -432,7 +391,7 @@ class Catheter:
         )
 
         def applied() -> tuple[AnyLoad, ...]:
-            return (*self.dipoles(self._as_dict(vector)), *loads, *self._weights())
+            return (*self.dipoles(self._as_dict(vector)), *loads, *gravity_loads(self.config))
 
         return ActuatedState(
             model="prbm",
@@ -445,11 +404,6 @@ class Catheter:
             solution=solution,
             load_columns=array,
         )
-
-    def _weights(self) -> tuple[PointLoad, ...]:
-        if self.config.gravity.enabled:
-            return gravity_loads(self.config, force_enabled=True)
-        return ()
 
     @cached_property
     def rod(self):  # type: ignore[no-untyped-def]

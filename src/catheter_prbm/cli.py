@@ -17,7 +17,7 @@ from typing import Any, NoReturn
 
 from .config import CatheterConfig, load_config
 from .errors import CatheterPrbmError, ConvergenceError
-from .loads import PointLoad
+from .loads import PointLoad, gravity_loads
 
 PROG = "catheter-prbm"
 
@@ -258,7 +258,7 @@ def _deflect(args: argparse.Namespace) -> int:
                 extra_points=extra,
             )
             solution = model.solve(loads)
-            applied = [*loads, *_weights(config)]
+            applied = [*loads, *gravity_loads(config)]
     else:
         if currents:
             state = Catheter(config, model="rod").solve(currents, loads=loads)
@@ -291,12 +291,6 @@ def _deflect(args: argparse.Namespace) -> int:
     else:
         print(_table(args.model, entries))
     return 0
-
-
-def _weights(config: CatheterConfig) -> list[Any]:
-    from .loads import gravity_loads
-
-    return list(gravity_loads(config, force_enabled=True)) if config.gravity.enabled else []
 
 
 def _reach(args: argparse.Namespace) -> int:

@@ -76,6 +76,15 @@ def _vector3(name: str, value: object, unit: str) -> tuple[float, float, float]:
     return (x, y, z)
 
 
+def _unit_vector(name: str, value: object) -> tuple[float, float, float]:
+    """A nonzero 3-vector, normalised [unitless]."""
+    x, y, z = _vector3(name, value, "unitless")
+    norm = math.sqrt(x * x + y * y + z * z)
+    if norm == 0.0:
+        raise ConfigError(f"{name} = {list(value)!r}: expected a nonzero vector")  # type: ignore[call-overload]
+    return (x / norm, y / norm, z / norm)
+
+
 def _table(name: str, value: object) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise ConfigError(f"{name} = {value!r}: expected a table")
@@ -282,13 +291,7 @@ class GravitySpec:
     def __post_init__(self) -> None:
         _boolean("gravity.enabled", self.enabled)
         _non_negative("gravity.magnitude", self.magnitude, "m/s^2")
-        x, y, z = _vector3("gravity.direction", self.direction, "unitless")
-        norm = math.sqrt(x * x + y * y + z * z)
-        if norm == 0.0:
-            raise ConfigError(
-                f"gravity.direction = {list(self.direction)!r}: expected a nonzero vector"
-            )
-        object.__setattr__(self, "direction", (x / norm, y / norm, z / norm))
+        object.__setattr__(self, "direction", _unit_vector("gravity.direction", self.direction))
 
     @property
     def acceleration(self) -> tuple[float, float, float]:
@@ -317,13 +320,7 @@ class FieldSpec:
 
     def __post_init__(self) -> None:
         _non_negative("field.magnitude", self.magnitude, "T")
-        x, y, z = _vector3("field.direction", self.direction, "unitless")
-        norm = math.sqrt(x * x + y * y + z * z)
-        if norm == 0.0:
-            raise ConfigError(
-                f"field.direction = {list(self.direction)!r}: expected a nonzero vector"
-            )
-        object.__setattr__(self, "direction", (x / norm, y / norm, z / norm))
+        object.__setattr__(self, "direction", _unit_vector("field.direction", self.direction))
 
     @property
     def vector(self) -> tuple[float, float, float]:

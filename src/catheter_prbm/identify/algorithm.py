@@ -10,9 +10,10 @@ import numpy as np
 
 from ..config import CatheterConfig, IdentifySpec
 from ..errors import ConfigError, ConvergenceError
+from ..loads import LoadCase
 from ..prbm import PrbmChain, PrbmParameters
 from ..rod import RodModel
-from .objective import rod_reference
+from .objective import ReferenceData, rod_reference
 from .plan import Stage, initial_parameters, stages_for, topology_for
 from .pso import run_pso
 from .stage import StageProblem
@@ -90,10 +91,10 @@ def _bounds(
     upper = np.concatenate([np.full(m, r_high), np.full(m, k_high)])
     if previous is not None:
         w = spec.bound_width
+        # previous = [r_0..r_{p-1}, k_0..k_{p-1}] for the p joints of the previous stage
         old = list(range(previous_joints)) + [m + j for j in range(previous_joints)]
-        values = np.concatenate([previous[:previous_joints], previous[previous_joints:]])
-        lower[old] = np.maximum(lower[old], values * (1.0 - w))
-        upper[old] = np.minimum(upper[old], values * (1.0 + w))
+        lower[old] = np.maximum(lower[old], previous * (1.0 - w))
+        upper[old] = np.minimum(upper[old], previous * (1.0 + w))
     return lower, upper
 
 
@@ -159,13 +160,21 @@ def identify(
     previous: np.ndarray | None = None
     previous_joints = 0
     results: list[StageResult] = []
+    # The stages' load sets are cumulative: solve the rod once per distinct case.
+    solved: dict[LoadCase, int] = {}
+    clock = time.perf_counter()
+    for stage in stages:
+        for case in stage.cases(config):
+            solved.setdefault(case, len(solved))
+    everything = rod_reference(rod, list(solved), arc_lengths)
+    say(
+        f"rod reference for {len(solved)} training load cases ({time.perf_counter() - clock:.1f} s)"
+    )
     for index, stage in enumerate(stages, start=1):
         label = f"[{index}/{len(stages)}] {stage.point}"
         cases = stage.cases(config)
-        clock = time.perf_counter()
-        reference = rod_reference(rod, cases, arc_lengths)
-        seconds = time.perf_counter() - clock
-        say(f"{label}: rod reference for {len(cases)} load cases ({seconds:.1f} s)")
+        rows = [solved[case] for case in cases]
+        reference = ReferenceData(everything.positions[rows], everything.tangents[rows])
         lower, upper = _bounds(spec, stage, previous, previous_joints)
         problem = StageProblem(
             chain, stage, cases, reference, lower, upper, spec.link_length_bounds
@@ -199,6 +208,7 @@ def identify(
         best_x = outcome.best_position
         best_eval = problem.evaluate(best_x[None])
         best_cost = float(best_eval.objective[0])
+        best_failed = int(best_eval.failed[0])
         pso_cost = best_cost
         clock = time.perf_counter()
         refinements: list[dict[str, object]] = []
@@ -212,9 +222,9 @@ def identify(
             exact = float(after.objective[0])
             refinements.append({"start": float(evaluation.objective[0]), "end": exact, **info})
             if exact < best_cost and after.failed[0] == 0 and after.violation[0] <= 1e-9:
-                best_x, best_cost = x, exact
+                best_x, best_cost, best_failed = x, exact, 0
         ipopt_seconds = time.perf_counter() - clock
-        if not np.isfinite(best_cost) or problem.evaluate(best_x[None]).failed[0]:
+        if not np.isfinite(best_cost) or best_failed:
             raise ConvergenceError(
                 f"identification stage {stage.point}: no parameters with stable equilibria "
                 "under every training load",

@@ -21,8 +21,6 @@ from ..rod import RodModel
 from .algorithm import Identification
 from .validate import PAPER_TABLE_V, Validation
 
-FIGURES = ("shapes.png", "errors.png")
-
 
 def params_document(
     result: Identification, validation: Validation, baseline: Validation | None
@@ -44,7 +42,7 @@ def params_document(
     return params_to_dict(result.chain, extra)
 
 
-def _table_v_rows(metrics: dict[str, dict[str, float]], length: float) -> list[str]:
+def _table_v_rows(metrics: dict[str, dict[str, float]]) -> list[str]:
     rows = []
     for name, m in metrics.items():
         rows.append(
@@ -124,12 +122,12 @@ def report_markdown(
         "Identified PRBM vs rod reference:",
         "",
         *header,
-        *_table_v_rows(ours, L),
+        *_table_v_rows(ours),
         "",
         "The paper's Table III parameters on the same rod reference (the baseline):",
         "",
         *(
-            header + _table_v_rows(theirs, L)
+            header + _table_v_rows(theirs)
             if theirs
             else ["(Table III does not fit this catheter's reference points.)"]
         ),

@@ -14,7 +14,6 @@ from ..config import IpoptSpec
 from ..prbm import PrbmChain
 from ..prbm.statics import (
     DIRECT_TRUST_ANGLE,
-    NEWTON_OPTIONS,
     RESIDUAL_TOLERANCE,
     loads_array,
     statics_for,
@@ -218,14 +217,11 @@ class StageProblem:
         parameters = ca.vertcat(r, *k_entries)
         theta0 = ca.MX.sym("theta0", self.statics.n_dofs, self.count)
         kernel = self.statics.kernel(False)
-        # A Newton solve that fails must not stop IPOPT with an exception (nor print CasADi's
-        # input dumps): it returns its last iterate, and the objective becomes NaN unless the
+        # The kernel's rootfinder does not raise on failure (error_on_fail off): a failed
+        # Newton solve returns its last iterate, and the objective becomes NaN unless the
         # residual is converged, which IPOPT treats as an evaluation error and backtracks.
-        rootfinder = ca.rootfinder(
-            "refine_rf", "fast_newton", kernel.residual, {**NEWTON_OPTIONS, "error_on_fail": False}
-        )
         p = ca.vertcat(ca.repmat(parameters, 1, self.count), ca.DM(self.loads.T))
-        theta = rootfinder.map(self.count)(theta0, p)
+        theta = kernel.rootfinder.map(self.count)(theta0, p)
         residual = kernel.residual.map(self.count)(theta, p)
         # The same branch rule as the batched statics: a root further than the direct-solve
         # trust angle from its start may belong to another branch.

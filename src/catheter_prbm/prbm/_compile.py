@@ -56,6 +56,44 @@ def _warn_once(message: str) -> None:
         _warned = True
 
 
+def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]) -> Path | None:
+    """The shared library built from ``source`` (generated C), from the cache or compiled into
+    it; None (after one warning) if compilation fails.
+
+    The cache key hashes the CasADi version, the compiler, the flags and the code, so a changed
+    function never loads a stale library. The library is compiled in the scratch directory and
+    moved into the cache whole (concurrent processes may race to the same file).
+    """
+    code = source.read_text()
+    key = hashlib.sha256(
+        "\n".join([ca.CasadiMeta.version(), compiler, *flags, code]).encode()
+    ).hexdigest()[:20]
+    directory = cache_directory()
+    library = directory / f"{name}_{key}.so"
+    if library.exists():
+        return library
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        partial = source.parent / library.name
+        subprocess.run(
+            [compiler, *flags, str(source), "-o", str(partial), "-lm"],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        staged = directory / f".{library.name}.{os.getpid()}"
+        shutil.copyfile(partial, staged)
+        os.replace(staged, library)
+    except (OSError, subprocess.CalledProcessError) as error:
+        detail = getattr(error, "stderr", "") or str(error)
+        _warn_once(
+            f"compiling {name} with {compiler} failed ({detail.strip()[:200]}); running in "
+            "CasADi's virtual machine"
+        )
+        return None
+    return library
+
+
 def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, ca.Function]:
     """Compiled versions of ``functions`` (by name), or the functions themselves as fallback.
 
@@ -69,8 +107,8 @@ def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, 
     compiler = _compiler()
     if compiler is None:
         _warn_once(
-            "no C compiler (or CATHETER_PRBM_COMPILE=0): PRBM statics run in CasADi's virtual "
-            "machine, ~10x slower"
+            "no C compiler (or CATHETER_PRBM_COMPILE=0): PRBM statics and NLPs run in CasADi's "
+            "virtual machine, ~2-10x slower"
         )
         return {f.name(): f for f in functions}
     with tempfile.TemporaryDirectory() as scratch:
@@ -79,33 +117,9 @@ def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, 
         for function in functions:
             generator.add(function)
         generator.generate(scratch + os.sep)
-        code = source.read_text()
-        key = hashlib.sha256(
-            "\n".join([ca.CasadiMeta.version(), compiler, *_FLAGS, code]).encode()
-        ).hexdigest()[:20]
-        directory = cache_directory()
-        library = directory / f"{name}_{key}.so"
-        if not library.exists():
-            try:
-                directory.mkdir(parents=True, exist_ok=True)
-                partial = Path(scratch) / library.name
-                subprocess.run(
-                    [compiler, *_FLAGS, str(source), "-o", str(partial), "-lm"],
-                    check=True,
-                    capture_output=True,
-                    text=True,
-                )
-                # Whole or not at all: concurrent processes may race to the same file.
-                staged = directory / f".{library.name}.{os.getpid()}"
-                shutil.copyfile(partial, staged)
-                os.replace(staged, library)
-            except (OSError, subprocess.CalledProcessError) as error:
-                detail = getattr(error, "stderr", "") or str(error)
-                _warn_once(
-                    f"compiling PRBM statics with {compiler} failed ({detail.strip()[:200]}); "
-                    "running in CasADi's virtual machine"
-                )
-                return {f.name(): f for f in functions}
+        library = _cached_library(name, source, compiler, _FLAGS)
+    if library is None:
+        return {f.name(): f for f in functions}
     return {f.name(): ca.external(f.name(), str(library)) for f in functions}
 
 
@@ -125,9 +139,13 @@ def compile_nlp(name: str, solver: ca.Function, options: dict[str, Any]) -> ca.F
     """
     compiler = _compiler()
     if compiler is None:
-        _warn_once("no C compiler (or CATHETER_PRBM_COMPILE=0): NLPs run in CasADi's VM")
+        _warn_once(
+            "no C compiler (or CATHETER_PRBM_COMPILE=0): PRBM statics and NLPs run in CasADi's "
+            "virtual machine, ~2-10x slower"
+        )
         return solver
-    flags = ("-O1", "-fPIC", "-shared")  # -O2 takes twice as long to build, runs no faster
+    # -O1: the 18k-instruction Hessian builds in half the time of -O2 and runs no slower.
+    flags = ("-O1", "-fPIC", "-shared")
     with tempfile.TemporaryDirectory() as scratch:
         previous = os.getcwd()
         os.chdir(scratch)  # generate_dependencies writes into the working directory
@@ -135,30 +153,9 @@ def compile_nlp(name: str, solver: ca.Function, options: dict[str, Any]) -> ca.F
             solver.generate_dependencies(f"{name}.c")
         finally:
             os.chdir(previous)
-        source = Path(scratch) / f"{name}.c"
-        code = source.read_text()
-        key = hashlib.sha256(
-            "\n".join([ca.CasadiMeta.version(), compiler, *flags, code]).encode()
-        ).hexdigest()[:20]
-        directory = cache_directory()
-        library = directory / f"{name}_{key}.so"
-        if not library.exists():
-            try:
-                directory.mkdir(parents=True, exist_ok=True)
-                partial = Path(scratch) / library.name
-                subprocess.run(
-                    [compiler, *flags, str(source), "-o", str(partial), "-lm"],
-                    check=True,
-                    capture_output=True,
-                    text=True,
-                )
-                staged = directory / f".{library.name}.{os.getpid()}"
-                shutil.copyfile(partial, staged)
-                os.replace(staged, library)
-            except (OSError, subprocess.CalledProcessError) as error:
-                detail = getattr(error, "stderr", "") or str(error)
-                _warn_once(f"compiling {name} failed ({detail.strip()[:200]}); using the VM")
-                return solver
+        library = _cached_library(name, Path(scratch) / f"{name}.c", compiler, flags)
+    if library is None:
+        return solver
     return ca.nlpsol(name, "ipopt", str(library), options)
 
 

@@ -165,12 +165,11 @@ class PrbmModel:
         """
         array = self.loads_array(loads, gravity)
         vector = self.parameters.to_vector()
-        angles, residual, stability, diagnostics = self.statics.solve_case(
+        angles, residual, stability, diagnostics, positions, rotations = self.statics.solve_pose(
             array, vector, warm_start
         )
-        positions, rotations = self.statics.frame_poses(angles[None], vector)
         return PrbmSolution(
-            self.chain, angles, positions[0], rotations[0], stability, residual, diagnostics
+            self.chain, angles, positions, rotations, stability, residual, diagnostics
         )
 
     def solve_batch(

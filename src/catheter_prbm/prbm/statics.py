@@ -6,13 +6,13 @@ With joint angles theta (n_dofs,), the equilibrium is
 
 K the diagonal of physical joint stiffnesses, J_i the LOCAL_WORLD_ALIGNED frame Jacobian of
 reference point i and W_i its world wrench (force, moment). World-fixed components are constant,
-body-fixed components turn with the point's frame, ``W_i = (f_w + R_i f_b, m_w + R_i m_b)``: a
-configuration-dependent load enters R and its Jacobian through the same expression, as the
-magnetic torques of a later issue will. The solver works on the normalised residual
-``rho = (L / E I) R``, whose entries are dimensionless (radians of a unit-stiffness joint).
+body-fixed components turn with the point's frame and a coil dipole m feels (R_i m) x B,
+``W_i = (f_w + R_i f_b, m_w + R_i m_b + (R_i m) x B)``: every configuration-dependent load enters R
+and its Jacobian through that one expression (:func:`world_wrench`). The solver works on the
+normalised residual ``rho = (L / E I) R``, whose entries are dimensionless (radians of a
+unit-stiffness joint).
 
-The expression ``J_i^T W_i`` is assembled revolute by revolute as ``a_d . (M_i + (p_i - o_d) x
-F_i)``, which is the same thing without forming J.
+``J_i^T W_i`` is summed without forming J, from distal sums (:func:`residual_expression`).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -207,6 +208,20 @@ def stability_from_pivots(
     return stable, margin, symmetric
 
 
+class _Root(NamedTuple):
+    """One compiled Newton solve (see :meth:`PrbmStatics._solve_one`)."""
+
+    angles: np.ndarray  # (n_dofs,) [rad]
+    residual: float  # |rho|_inf
+    tangent: np.ndarray  # (n_dofs, n_dofs)
+    stable: bool
+    margin: float
+    symmetric: bool
+    jump: float  # largest joint-angle change from the start [rad]
+    positions: np.ndarray  # (n_points, 3) [m]
+    rotations: np.ndarray  # (n_points, 3, 3)
+
+
 @dataclass(frozen=True)
 class BatchResult:
     """Equilibria of many cases (arrays indexed by case first).
@@ -222,11 +237,12 @@ class BatchResult:
     residual : ndarray, shape (N,)
         |rho|_inf at the returned angles [unitless].
     margin : ndarray, shape (N,)
-        Stability margin (smallest tangent eigenvalue, real part) [unitless].
+        Stability margin, as :attr:`Stability.margin` [unitless].
     converged : ndarray of bool, shape (N,)
         Residual within tolerance and stable.
     continued : ndarray of bool, shape (N,)
-        Reached by load continuation (the direct Newton solve failed or was unstable).
+        Solved by load continuation: the direct Newton root failed, was unstable or moved
+        more than :data:`DIRECT_TRUST_ANGLE` from its start.
     """
 
     angles: np.ndarray
@@ -244,8 +260,8 @@ class BatchResult:
 
 
 class _Kernel:
-    """Equilibrium functions for one load layout: world loads only, or all loads (world, body,
-    magnetic).
+    """Equilibrium functions for one load layout: ``"world"`` (world forces and moments),
+    ``"magnetic"`` (and coil dipoles) or ``"full"`` (and body-fixed loads).
 
     Unused load columns are left out of the expression, so the common world-load case does not
     pay for rotating zero body loads (a third of the spatial chain's instructions).
@@ -306,7 +322,7 @@ class _Kernel:
             ["q0", "p"],
             ["q", "rho", "tangent", "pivots", "asymmetry", "summary"],
         )
-        # The single-call path also returns the reference frames' poses at the solution.
+        # The single-case path also returns the reference frames' poses at the solution.
         positions_s, rotations_s = statics.poses(qs, pm[: chain.n_joints + 1])
         self.equilibrium_poses = ca.Function(
             "equilibrium_poses",
@@ -328,10 +344,10 @@ class _Kernel:
         )
         compiled = compile_functions(
             f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_{layout}",
-            [self.equilibrium, self.equilibrium.map(_BATCH), self.equilibrium_poses],
+            [self.equilibrium.map(_BATCH), self.equilibrium_poses],
         )
-        self.single = BufferCall(compiled["equilibrium"])
-        self.single_poses = BufferCall(compiled["equilibrium_poses"])
+        # One case: the equilibrium with the frame poses (outputs 0-5 as the batch's).
+        self.single = BufferCall(compiled["equilibrium_poses"])
         self.batch = BufferCall(compiled[f"map{_BATCH}_equilibrium"])
 
 
@@ -362,9 +378,8 @@ class PrbmStatics:
         )
         compiled = compile_functions(
             f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_poses",
-            [self.poses, self.poses.map(_BATCH)],
+            [self.poses.map(_BATCH)],
         )
-        self._pose_single = BufferCall(compiled["poses"])
         self._pose_batch = BufferCall(compiled[f"map{_BATCH}_poses"])
         self._kernels: dict[str, _Kernel] = {}
         self._world_kernel = self.kernel(False)
@@ -500,26 +515,6 @@ class PrbmStatics:
         positions, rotations = self.frame_poses(angles, parameters)
         return BatchResult(angles, positions, rotations, residual, margin, converged, continued)
 
-    def frame_pose_single(
-        self, angles: np.ndarray, link_lengths: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (n_points, 3) [m] and rotations (n_points, 3, 3) for one configuration.
-
-        Parameters
-        ----------
-        angles : ndarray, shape (n_dofs,)
-            Joint angles [rad].
-        link_lengths : ndarray, shape (n + 1,)
-            Normalised link lengths r [unitless].
-        """
-        call = self._pose_single
-        call.inputs[0][:] = angles
-        call.inputs[1][:] = link_lengths
-        call()
-        positions = call.outputs[0].reshape(self.n_points, 3).copy()
-        rotations = call.outputs[1].reshape(self.n_points, 3, 3).transpose(0, 2, 1).copy()
-        return positions, rotations
-
     def frame_poses(
         self, angles: np.ndarray, parameters: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -538,27 +533,19 @@ class PrbmStatics:
         n_r = self.chain.n_joints + 1
         positions = np.empty((count, self.n_points, 3))
         blocks = np.empty((count, self.n_points, 3, 3))
-        if count == 1:
-            call = self._pose_single
-            call.inputs[0][:] = angles[0]
-            call.inputs[1][:] = parameters[0, :n_r]
+        call = self._pose_batch
+        for begin in range(0, count, _BATCH):
+            end = min(begin + _BATCH, count)
+            size = end - begin
+            q = call.inputs[0].reshape(_BATCH, self.n_dofs)
+            r = call.inputs[1].reshape(_BATCH, n_r)
+            q[:size] = angles[begin:end]
+            r[:size] = parameters[begin:end, :n_r]
+            q[size:] = 0.0
+            r[size:] = r[size - 1]
             call()
-            positions[0] = call.outputs[0].reshape(self.n_points, 3)
-            blocks[0] = call.outputs[1].reshape(self.n_points, 3, 3)
-        else:
-            call = self._pose_batch
-            for begin in range(0, count, _BATCH):
-                end = min(begin + _BATCH, count)
-                size = end - begin
-                q = call.inputs[0].reshape(_BATCH, self.n_dofs)
-                r = call.inputs[1].reshape(_BATCH, n_r)
-                q[:size] = angles[begin:end]
-                r[:size] = parameters[begin:end, :n_r]
-                q[size:] = 0.0
-                r[size:] = r[size - 1]
-                call()
-                positions[begin:end] = call.outputs[0].reshape(_BATCH, self.n_points, 3)[:size]
-                blocks[begin:end] = call.outputs[1].reshape(_BATCH, self.n_points, 3, 3)[:size]
+            positions[begin:end] = call.outputs[0].reshape(_BATCH, self.n_points, 3)[:size]
+            blocks[begin:end] = call.outputs[1].reshape(_BATCH, self.n_points, 3, 3)[:size]
         # R of point i is a 3x3 column-major block: transpose.
         return positions, np.swapaxes(blocks, 2, 3)
 
@@ -566,10 +553,10 @@ class PrbmStatics:
         self, q0: np.ndarray, parameters: np.ndarray, loads: np.ndarray
     ) -> tuple[np.ndarray, float, np.ndarray]:
         """One Newton solve: (angles [rad], |rho|_inf, tangent (n_dofs, n_dofs))."""
-        angles, residual, tangent, _, _, _, _ = self._solve_one(
+        root = self._solve_one(
             np.asarray(q0, dtype=float), np.asarray(parameters, dtype=float), np.asarray(loads)
         )
-        return angles, residual, tangent.copy()
+        return root.angles, root.residual, root.tangent
 
     def _solve_one(
         self,
@@ -577,17 +564,15 @@ class PrbmStatics:
         parameters: np.ndarray,
         loads: np.ndarray,
         kernel: _Kernel | None = None,
-    ) -> tuple[np.ndarray, float, np.ndarray, bool, float, bool, float]:
-        """One Newton solve: angles, residual, tangent (n_dofs, n_dofs; a view of the output
-        buffer, valid until the next call), stable, margin (compiled pivots), whether the
-        tangent is symmetric, and the largest joint-angle change from q0. Scalar code: this is
-        the single-call fast path."""
+    ) -> _Root:
+        """One compiled Newton solve with its stability test and frame poses. Scalar code:
+        this is the single-case fast path."""
         call = (kernel or self._kernel_for(loads)).single
         call.inputs[0][:] = q0
         call.inputs[1][: self.n_parameters] = parameters
         call.inputs[1][self.n_parameters :] = loads.ravel()
         call()
-        angles, _, flat, _, asymmetry, summary = call.outputs
+        angles, _, flat, _, asymmetry, summary, positions, rotations = call.outputs
         residual, size, margin, jump = summary.tolist()
         tangent = flat.reshape(self.n_dofs, self.n_dofs).T
         symmetric = asymmetry[0] <= 1e-10 * max(size, 1.0)
@@ -595,18 +580,17 @@ class PrbmStatics:
         if not stable and not symmetric and math.isfinite(size):
             eig_stable, eig_margin, _ = stability_of(tangent[None])
             stable, margin = bool(eig_stable[0]), float(eig_margin[0])
-        if not math.isfinite(margin):
-            margin = -math.inf
-        if not math.isfinite(jump):
-            jump = math.inf
-        return (
-            angles.copy(),
-            residual if math.isfinite(residual) else math.inf,
-            tangent,
-            bool(stable),
-            margin,
-            bool(symmetric),
-            jump,
+        n = self.n_points
+        return _Root(
+            angles=angles.copy(),
+            residual=residual if math.isfinite(residual) else math.inf,
+            tangent=tangent.copy(),
+            stable=bool(stable),
+            margin=margin if math.isfinite(margin) else -math.inf,
+            symmetric=bool(symmetric),
+            jump=jump if math.isfinite(jump) else math.inf,
+            positions=positions.reshape(n, 3).copy(),
+            rotations=rotations.reshape(n, 3, 3).transpose(0, 2, 1).copy(),
         )
 
     def _continuation(
@@ -677,7 +661,22 @@ class PrbmStatics:
         warm_start: np.ndarray | None = None,
         layout: str | None = None,
     ) -> tuple[np.ndarray, float, Stability, dict[str, object]]:
+        """One case: angles [rad] (n_dofs,), residual, stability and diagnostics; see
+        :meth:`solve_pose`, which also returns the frame poses."""
+        return self.solve_pose(loads, parameters, warm_start, layout)[:4]
+
+    def solve_pose(
+        self,
+        loads: np.ndarray,
+        parameters: np.ndarray,
+        warm_start: np.ndarray | None = None,
+        layout: str | None = None,
+    ) -> tuple[np.ndarray, float, Stability, dict[str, object], np.ndarray, np.ndarray]:
         """One case, raising :class:`ConvergenceError` if no stable solution is found.
+
+        Newton from the warm start (default: the unloaded state); if that root is not
+        converged, not stable, or more than :data:`DIRECT_TRUST_ANGLE` from its start, load
+        continuation from the unloaded state.
 
         Parameters
         ----------
@@ -687,17 +686,20 @@ class PrbmStatics:
         layout : {"world", "magnetic", "full"}, optional
             Kernel to use (default: chosen from the nonzero load columns).
 
-        Returns angles [rad] (n_dofs,), residual, stability and diagnostics.
+        Returns
+        -------
+        angles [rad] (n_dofs,), residual, stability, diagnostics, positions [m] (n_points, 3)
+        and rotations (n_points, 3, 3) of the reference frames.
         """
         loads = np.asarray(loads, dtype=float).reshape(-1)
         parameters = np.asarray(parameters, dtype=float)
         q0 = self._zero if warm_start is None else np.asarray(warm_start, dtype=float)
         kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
-        angles, rho, _, stable, margin, symmetric, jump = self._solve_one(
-            q0, parameters, loads, kernel
-        )
-        diagnostics: dict[str, object] = {"method": "newton", "residual": rho}
-        if not (rho <= RESIDUAL_TOLERANCE and stable and jump <= DIRECT_TRUST_ANGLE):
+        root = self._solve_one(q0, parameters, loads, kernel)
+        diagnostics: dict[str, object] = {"method": "newton", "residual": root.residual}
+        if not (
+            root.residual <= RESIDUAL_TOLERANCE and root.stable and root.jump <= DIRECT_TRUST_ANGLE
+        ):
             q, res, mar, ok, info = self._continuation(kernel, parameters[None], loads[None])
             diagnostics = {
                 "method": "continuation",
@@ -710,12 +712,14 @@ class PrbmStatics:
                 raise ConvergenceError(
                     "PRBM statics: no stable equilibrium reached by load continuation", diagnostics
                 )
-            angles, rho = q[0], float(res[0])
-            _, _, _, stable, margin, symmetric, _ = self._solve_one(
-                angles, parameters, loads, kernel
+            # Newton from the continued root returns it (and its stability and poses).
+            root = self._solve_one(q[0], parameters, loads, kernel)._replace(
+                angles=q[0], residual=float(res[0])
             )
-        stability = Stability(stable, margin, "energy" if symmetric else "divergence")
-        return angles, rho, stability, diagnostics
+        stability = Stability(
+            root.stable, root.margin, "energy" if root.symmetric else "divergence"
+        )
+        return root.angles, root.residual, stability, diagnostics, root.positions, root.rotations
 
     def implicit_jacobian(
         self, angles: np.ndarray, parameters: np.ndarray, loads: np.ndarray
