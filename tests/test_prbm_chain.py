@@ -23,6 +23,7 @@ from catheter_prbm.prbm.pinocchio_view import PinocchioChain
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUTS = [(False, False), (True, False), (True, True)]  # (spatial, torsion)
+JOINT_TYPES = ["rotation-vector", "gimbal"]
 
 # Pinocchio vs CasADi: the same products of rotations in a different order; 1e-12 [m, 1] is
 # ~1e4 ulp of the unit-sized entries, the issue's bound, and far above the ~1e-17 seen.
@@ -34,19 +35,30 @@ def random_parameters(rng, n):
     return PrbmParameters(tuple(r / r.sum()), tuple(rng.uniform(0.5, 20.0, n)))
 
 
+@pytest.mark.parametrize("joint_type", JOINT_TYPES)
 @pytest.mark.parametrize(("spatial", "torsion"), LAYOUTS)
 @pytest.mark.parametrize("n", [1, 3, 5])
-def test_pinocchio_and_casadi_views_agree(config, spatial, torsion, n):
+def test_pinocchio_and_casadi_views_agree(config, spatial, torsion, n, joint_type):
+    """Placements and frame Jacobians at random configurations, and at small ones where the
+    rotation-vector formulas switch to their series (|theta| = 0.1) or sit at 0."""
+    if not spatial and joint_type == "gimbal":
+        pytest.skip("planar chains have one joint model")
     rng = np.random.default_rng(n + 10 * spatial + 100 * torsion)
     for _ in range(3):
         chain = PrbmChain.from_config(
-            config, random_parameters(rng, n), spatial, torsion, extra_points=[0.01, 0.05]
+            config,
+            random_parameters(rng, n),
+            spatial,
+            torsion,
+            extra_points=[0.01, 0.05],
+            joint_type=joint_type,
         )
         pin_view = PinocchioChain(chain)
         kin = ChainKinematics(chain)
         poses, jacobians = kin.poses_function(), kin.jacobians_function()
-        for _ in range(4):
-            q = rng.uniform(-1.5, 1.5, chain.n_dofs)
+        scales = [1.5, 1.5, 1.5, 0.1 / np.sqrt(3), 1e-3, 0.0]
+        for scale in scales:
+            q = rng.uniform(-scale, scale, chain.n_dofs)
             r = chain.parameters.link_lengths
             positions, rotations = (np.array(v) for v in poses(q, r))
             jac = np.array(jacobians(q, r))
@@ -70,10 +82,13 @@ def test_unloaded_chain_is_straight(config):
         np.testing.assert_allclose(rotation, np.eye(3), atol=0)
 
 
+@pytest.mark.parametrize("joint_type", JOINT_TYPES)
 @pytest.mark.parametrize(("spatial", "torsion"), LAYOUTS)
-def test_urdf_round_trip(config, spatial, torsion):
+def test_urdf_round_trip(config, spatial, torsion, joint_type):
     rng = np.random.default_rng(3)
-    chain = PrbmChain.from_config(config, random_parameters(rng, 6), spatial, torsion)
+    chain = PrbmChain.from_config(
+        config, random_parameters(rng, 6), spatial, torsion, joint_type=joint_type
+    )
     back = chain_from_urdf(urdf_from_chain(chain))
     # Lengths are read back from joint offsets, so the last one is L minus a rounded sum.
     np.testing.assert_allclose(
@@ -84,6 +99,16 @@ def test_urdf_round_trip(config, spatial, torsion):
     assert [(p.name, p.mass) for p in back.points] == [(p.name, p.mass) for p in chain.points]
     np.testing.assert_allclose([p.s for p in back.points], [p.s for p in chain.points], atol=1e-17)
     assert (back.spatial, back.torsion, back.length) == (spatial, torsion, chain.length)
+    assert back.structure_name == chain.structure_name
+
+
+def test_version_1_urdf_reads_as_gimbal(config):
+    """Files written before joint_type existed described revolute (gimbal) joints."""
+    chain = PrbmChain.from_config(config, spatial=True, joint_type="gimbal")
+    text = urdf_from_chain(chain).replace(' joint_type="gimbal"', "").replace(
+        'version="2"', 'version="1"'
+    )
+    assert chain_from_urdf(text).joint_type == "gimbal"
 
 
 def test_urdf_layout(config):
@@ -123,20 +148,31 @@ def test_check_urdf_accepts_every_layout(config, tmp_path, spatial, torsion, n):
     assert "Successfully Parsed XML" in result.stdout
 
 
-def test_yourdfpy_loads_the_urdf(config, tmp_path):
+@pytest.mark.parametrize("joint_type", JOINT_TYPES)
+def test_yourdfpy_loads_the_urdf(config, tmp_path, joint_type):
+    """yourdfpy's revolutes at :meth:`PinocchioChain.revolute_angles` give the model's poses
+    (for rotation-vector joints: the x-y-z angles of each joint's exponential)."""
     import yourdfpy
 
-    chain = PrbmChain.from_config(config, spatial=True)
+    chain = PrbmChain.from_config(config, spatial=True, torsion=True, joint_type=joint_type)
     path = tmp_path / "chain.urdf"
     path.write_text(urdf_from_chain(chain))
     robot = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=True)
     assert robot.actuated_joint_names == chain.dof_names()
     q = np.random.default_rng(0).uniform(-1, 1, chain.n_dofs)
-    robot.update_cfg(q)
-    placements = PinocchioChain(chain).placements(q)
+    view = PinocchioChain(chain)
+    robot.update_cfg(view.revolute_angles(q))
+    placements = view.placements(q)
     for point in chain.points:
         transform = robot.get_transform(point.name, "link_0")
         np.testing.assert_allclose(transform[:3, 3], placements[point.name][1], atol=1e-12)
+        np.testing.assert_allclose(transform[:3, :3], placements[point.name][0], atol=1e-12)
+
+
+def test_revolute_angles_need_torsion_for_rotation_vectors(config):
+    chain = PrbmChain.from_config(config, spatial=True)
+    with pytest.raises(ConfigError, match="no exact revolute form"):
+        PinocchioChain(chain).revolute_angles(np.full(chain.n_dofs, 0.1))
 
 
 def test_reader_refuses_dtd_and_entities(tmp_path):

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
@@ -36,6 +37,7 @@ from .config import CatheterConfig, default_config
 from .errors import ConfigError, ConvergenceError
 from .loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads
 from .prbm import PrbmModel, PrbmParameters, params_from_dict
+from .prbm._compile import CASADI_LOCK
 from .prbm.casadi_view import ChainKinematics
 from .prbm.statics import DIPOLE_BODY, FIELD, LOAD_WIDTH, residual_expression
 
@@ -247,6 +249,8 @@ class Catheter:
         self._coil_index = {name: c for c, name in enumerate(self.coils)}
         self._parameter_vector = self.prbm.parameters.to_vector()
         self._point_names = [point.name for point in chain.points]
+        self._build_lock = threading.Lock()
+        self._inverse: tuple[ca.Function, int, int] | None = None
 
     @classmethod
     def from_params(
@@ -459,9 +463,17 @@ class Catheter:
     # inverse
     # ------------------------------------------------------------------------------------------
 
-    @cached_property
+    @property
     def _inverse_solver(self) -> tuple[ca.Function, int, int]:
-        """IPOPT over (theta, I) with the equilibrium as an equality constraint."""
+        """IPOPT over (theta, I) with the equilibrium as an equality constraint (built once,
+        by whichever thread first asks)."""
+        if self._inverse is None:
+            with self._build_lock:
+                if self._inverse is None:
+                    self._inverse = self._build_inverse_solver()
+        return self._inverse
+
+    def _build_inverse_solver(self) -> tuple[ca.Function, int, int]:
         chain = self.prbm.chain
         kin = ChainKinematics(chain)
         k = ca.DM(self.prbm.parameters.stiffness)
@@ -565,15 +577,16 @@ class Catheter:
         x0 = np.concatenate([warm.angles if warm is not None else np.zeros(n_dofs), start])
         lbx = np.concatenate([np.full(n_dofs, -np.inf), -bound])
         ubx = np.concatenate([np.full(n_dofs, np.inf), bound])
-        result = solver(
-            x0=x0,
-            p=np.concatenate([target, direction, [weight], extra]),
-            lbx=lbx,
-            ubx=ubx,
-            lbg=0.0,
-            ubg=0.0,
-        )
-        stats = solver.stats()
+        with CASADI_LOCK:  # IPOPT (MUMPS) is not thread-safe; its stats are per solver
+            result = solver(
+                x0=x0,
+                p=np.concatenate([target, direction, [weight], extra]),
+                lbx=lbx,
+                ubx=ubx,
+                lbg=0.0,
+                ubg=0.0,
+            )
+            stats = solver.stats()
         x = np.asarray(result["x"]).ravel()
         found = np.clip(x[n_dofs:], -bound, bound)
         diagnostics: dict[str, object] = {

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..config import IpoptSpec
 from ..prbm import PrbmChain
+from ..prbm._compile import CASADI_LOCK
 from ..prbm.statics import (
     DIRECT_TRUST_ANGLE,
     RESIDUAL_TOLERANCE,
@@ -274,15 +275,16 @@ class StageProblem:
         if final:
             lower = np.concatenate([lower, [self.link_length_bounds[0]]])
             upper = np.concatenate([upper, [self.link_length_bounds[1]]])
-        solution = solver(
-            x0=np.clip(x0, lower, upper),
-            p=np.nan_to_num(angles.T, nan=0.0).ravel(order="F"),
-            lbx=lower,
-            ubx=upper,
-            lbg=np.concatenate(g_lower),
-            ubg=np.concatenate(g_upper),
-        )
-        stats = solver.stats()
+        with CASADI_LOCK:  # IPOPT (MUMPS) and the virtual machine: one thread at a time
+            solution = solver(
+                x0=np.clip(x0, lower, upper),
+                p=np.nan_to_num(angles.T, nan=0.0).ravel(order="F"),
+                lbx=lower,
+                ubx=upper,
+                lbg=np.concatenate(g_lower),
+                ubg=np.concatenate(g_upper),
+            )
+            stats = solver.stats()
         result = np.asarray(solution["x"]).ravel()[: 2 * m]
         info: dict[str, object] = {
             "return_status": stats.get("return_status"),

@@ -8,6 +8,13 @@ compiler into a cache directory (keyed by a hash of the generated code), loaded 
 
 Without a working C compiler, or with ``CATHETER_PRBM_COMPILE=0``, the same functions run in the
 virtual machine (same results, slower); a warning says so once.
+
+Threads: a compiled function is shared, its call buffers are not. :class:`ThreadBuffers` hands
+each thread its own :class:`BufferCall` (arrays and CasADi work memory) of one shared function,
+as Pinocchio hands out a ``Data`` per ``Model``. The compiled C runs in CasADi's buffer call,
+which releases the GIL, so threads solve in parallel. CasADi's virtual machine and IPOPT (with
+MUMPS, which keeps global state) are not safe to enter from several threads at once: every
+such call holds :data:`CASADI_LOCK`.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -29,6 +37,8 @@ logger = logging.getLogger("catheter_prbm")
 
 _FLAGS = ("-O2", "-fPIC", "-shared")
 _warned = False
+# Held around every CasADi virtual-machine evaluation and IPOPT solve (see the module).
+CASADI_LOCK = threading.RLock()
 
 
 def cache_directory() -> Path:
@@ -123,6 +133,10 @@ def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, 
     return {f.name(): ca.external(f.name(), str(library)) for f in functions}
 
 
+# The NLP functions an IPOPT solver of CasADi loads from a compiled library.
+_NLP_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
+
+
 def compile_nlp(name: str, solver: ca.Function, options: dict[str, Any]) -> ca.Function:
     """An IPOPT solver whose NLP functions (objective, constraints, their derivatives and the
     Lagrangian Hessian) are compiled C from ``solver.generate_dependencies``, cached like
@@ -147,12 +161,16 @@ def compile_nlp(name: str, solver: ca.Function, options: dict[str, Any]) -> ca.F
     # -O1: the 18k-instruction Hessian builds in half the time of -O2 and runs no slower.
     flags = ("-O1", "-fPIC", "-shared")
     with tempfile.TemporaryDirectory() as scratch:
-        previous = os.getcwd()
-        os.chdir(scratch)  # generate_dependencies writes into the working directory
-        try:
-            solver.generate_dependencies(f"{name}.c")
-        finally:
-            os.chdir(previous)
+        # What ``solver.generate_dependencies`` writes, without its change of working directory
+        # (process-wide, so unsafe beside other threads): the oracle and the NLP functions.
+        generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        generator.add(solver.oracle())
+        for function in _NLP_FUNCTIONS:
+            try:
+                generator.add(solver.get_function(function))
+            except RuntimeError:  # not used with these options
+                continue
+        generator.generate(scratch + os.sep)
         library = _cached_library(name, Path(scratch) / f"{name}.c", compiler, flags)
     if library is None:
         return solver
@@ -169,10 +187,15 @@ class BufferCall:
     ----------
     function : casadi.Function
         The function (compiled or not).
+    locked : bool
+        Evaluate under :data:`CASADI_LOCK` (for functions that run in the virtual machine).
+
+    A BufferCall is not to be shared between threads; see :class:`ThreadBuffers`.
     """
 
-    def __init__(self, function: ca.Function) -> None:
+    def __init__(self, function: ca.Function, locked: bool = False) -> None:
         self.function = function
+        self._locked = locked
         self.inputs = [
             np.zeros(function.size2_in(i) * function.size1_in(i)) for i in range(function.n_in())
         ]
@@ -191,4 +214,34 @@ class BufferCall:
 
     def __call__(self) -> None:
         """Evaluate: reads :attr:`inputs`, writes :attr:`outputs` in place."""
-        self._evaluate()
+        if self._locked:
+            with CASADI_LOCK:
+                self._evaluate()
+        else:
+            self._evaluate()
+
+
+class ThreadBuffers:
+    """One :class:`BufferCall` of a shared function per thread, made on the thread's first use.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        The function (compiled or not; uncompiled ones are evaluated under
+        :data:`CASADI_LOCK`).
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self._local = threading.local()
+        self._virtual = function.class_name() != "External"
+
+    @property
+    def call(self) -> BufferCall:
+        """This thread's buffers."""
+        try:
+            return self._local.call
+        except AttributeError:
+            call = BufferCall(self.function, locked=self._virtual)
+            self._local.call = call
+            return call

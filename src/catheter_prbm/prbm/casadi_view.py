@@ -3,7 +3,8 @@ angles and the normalised link lengths.
 
 Built from the same :class:`~catheter_prbm.prbm.chain.PrbmChain` that generates the URDF (joint
 axes, topology, point arc lengths), walking the chain exactly as the URDF's kinematic tree does:
-translate along the current link's z by ``r_i L``, then apply the joint's revolutes in order.
+translate along the current link's z by ``r_i L``, then turn by the joint's relative rotation
+(:mod:`~catheter_prbm.prbm.joints`: revolutes in order, or the rotation vector's exponential).
 The test suite pins every placement and Jacobian to Pinocchio's, built from the URDF, to 1e-12.
 Pinocchio itself cannot be called in a CasADi graph (pip ``pin`` has no ``pinocchio.casadi``).
 """
@@ -17,25 +18,15 @@ import casadi as ca
 from .chain import PrbmChain
 
 
-def rotation_about(axis: int, angle: ca.SX) -> ca.SX:
-    """Rotation matrix about coordinate axis ``axis`` (0 = x, 1 = y, 2 = z), shape (3, 3)."""
-    c, s = ca.cos(angle), ca.sin(angle)
-    if axis == 0:
-        rows = [[1, 0, 0], [0, c, -s], [0, s, c]]
-    elif axis == 1:
-        rows = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
-    else:
-        rows = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
-    return ca.vertcat(*[ca.horzcat(*row) for row in rows])  # type: ignore[misc,return-value]
-
-
 @dataclass(frozen=True)
 class Revolute:
-    """One revolute in the world frame: unit axis (3,) and a point on it (3,) [m], SX."""
+    """One joint coordinate in the world frame: its axis (3,) (the angular velocity of the next
+    link per unit rate, a unit vector for revolutes) and the joint point (3,) [m], SX."""
 
     axis: ca.SX
     origin: ca.SX
     joint: int  # PRBM joint index, 0-based
+    component: int  # 0, 1 bending; 2 torsion
 
 
 @dataclass(frozen=True)
@@ -80,13 +71,17 @@ class ChainKinematics:
         link_frames = [(rotation, position, start)]
         self.revolutes: list[Revolute] = []
         dof = 0
+        joint = chain.joint_model
+        width = joint.n_coordinates
         for j in range(chain.n_joints):
             position = position + rotation[:, 2] * (self.r[j] * length)
             start = start + self.r[j] * length
-            for axis in chain.axes:
-                rotation = ca.mtimes(rotation, rotation_about(axis, self.q[dof]))
-                self.revolutes.append(Revolute(rotation[:, axis], position, j))
-                dof += 1
+            relative, axes = joint.rotation_and_axes(self.q[dof : dof + width])
+            world_axes = ca.mtimes(rotation, axes)
+            for c, component in enumerate(joint.coordinates):
+                self.revolutes.append(Revolute(world_axes[:, c], position, j, component))
+            dof += width
+            rotation = ca.mtimes(rotation, relative)
             link_frames.append((rotation, position, start))
         self.points: list[PointPose] = []
         for point in chain.points:
@@ -99,7 +94,7 @@ class ChainKinematics:
         """Frame Jacobian of point ``index``, LOCAL_WORLD_ALIGNED, shape (6, n_dofs).
 
         Rows 0-2: velocity of the frame origin in world axes [m/rad]; rows 3-5: angular velocity
-        in world axes [1]. Revolute d contributes (a_d x (p - o_d), a_d) if it precedes the point.
+        in world axes [1]. Coordinate d contributes (a_d x (p - o_d), a_d) if it precedes the point.
         """
         point = self.points[index]
         columns = []

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..config import CatheterConfig
 from ..errors import ConfigError
+from .joints import JOINT_TYPES, JointModel, joint_model
 
 # |sum(r) - 1| accepted for the normalised link lengths [unitless]. Loose enough for values that
 # went through a text file with 10 significant digits, tight enough that a rounded published
@@ -169,12 +170,17 @@ class PrbmChain:
     torsional_stiffness : float
         G J [N m^2] (used by the torsion revolutes only).
     spatial : bool
-        False: one revolute about y per joint (bending in the xz-plane). True: revolutes about x
-        then y at each joint, with the same stiffness.
+        False: one revolute about y per joint (bending in the xz-plane). True: two bending
+        coordinates (x, y) per joint, with the same stiffness ``k_j E I / L``.
     torsion : bool
-        With ``spatial``: a third revolute about z per joint, stiffness ``k_j G J / L``.
+        With ``spatial``: a third (twist) coordinate about z per joint, stiffness
+        ``k_j G J / L``.
     points : tuple of ReferencePoint
         Reference frames, in increasing arc length; names unique.
+    joint_type : {"rotation-vector", "gimbal"}
+        Spatial joint model (:mod:`~catheter_prbm.prbm.joints`): rotation-vector coordinates of
+        the relative rotation (axisymmetric, the default) or revolutes x, y (, z) in sequence
+        (the earlier model, not axisymmetric). Ignored by planar chains.
     """
 
     parameters: PrbmParameters
@@ -184,8 +190,13 @@ class PrbmChain:
     spatial: bool = False
     torsion: bool = False
     points: tuple[ReferencePoint, ...] = ()
+    joint_type: str = "rotation-vector"
 
     def __post_init__(self) -> None:
+        if self.joint_type not in JOINT_TYPES:
+            raise ConfigError(
+                f"joint_type = {self.joint_type!r}: expected one of {', '.join(JOINT_TYPES)}"
+            )
         if self.torsion and not self.spatial:
             raise ConfigError(
                 "torsion = True: expected spatial = True (a planar chain has no twist)"
@@ -209,6 +220,7 @@ class PrbmChain:
         torsion: bool = False,
         topology: Mapping[str, int] | None = None,
         extra_points: Iterable[float] = (),
+        joint_type: str = "rotation-vector",
     ) -> PrbmChain:
         """The chain of a configured catheter.
 
@@ -225,6 +237,8 @@ class PrbmChain:
         extra_points : iterable of float
             More arc lengths [m] to carry frames (load or report points), named ``s_<mm>mm``
             unless they coincide with a named point.
+        joint_type : {"rotation-vector", "gimbal"}
+            Spatial joint model, see the class.
         """
         parameters = parameters or PrbmParameters.table_iii()
         topology = dict(topology or {})
@@ -253,6 +267,7 @@ class PrbmChain:
             spatial=spatial,
             torsion=torsion,
             points=tuple(points),
+            joint_type=joint_type,
         )
 
     def with_parameters(self, parameters: PrbmParameters) -> PrbmChain:
@@ -265,6 +280,7 @@ class PrbmChain:
             self.spatial,
             self.torsion,
             self.points,
+            self.joint_type,
         )
 
     # ------------------------------------------------------------------------------------------
@@ -277,11 +293,23 @@ class PrbmChain:
         return self.parameters.n_joints
 
     @property
-    def axes(self) -> tuple[int, ...]:
-        """Revolute axes of each joint, in order (0 = x, 1 = y, 2 = z)."""
+    def joint_model(self) -> JointModel:
+        """Kinematics of every joint (:mod:`~catheter_prbm.prbm.joints`)."""
+        return joint_model(self.spatial, self.torsion, self.joint_type)
+
+    @property
+    def structure_name(self) -> str:
+        """Short name of the joint structure, e.g. ``planar``, ``rotvec_xyz``, ``gimbal_xy``
+        (a C identifier stem for compiled functions)."""
         if not self.spatial:
-            return (1,)
-        return (0, 1, 2) if self.torsion else (0, 1)
+            return "planar"
+        kind = "rotvec" if self.joint_type == "rotation-vector" else "gimbal"
+        return f"{kind}_{''.join('xyz'[a] for a in self.axes)}"
+
+    @property
+    def axes(self) -> tuple[int, ...]:
+        """Coordinate components of each joint, in order (0 = x, 1 = y bending, 2 = z twist)."""
+        return self.joint_model.coordinates
 
     @property
     def n_dofs(self) -> int:

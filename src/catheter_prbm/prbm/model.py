@@ -74,13 +74,19 @@ class PrbmModel:
     parameters : PrbmParameters, optional
         Default: the paper's Table III.
     spatial : bool
-        Two bending revolutes (x, y) per joint instead of one (y).
+        Two bending coordinates (x, y) per joint instead of one revolute (y).
     torsion : bool
-        With ``spatial``: a torsion revolute (z) per joint.
+        With ``spatial``: a twist coordinate (z) per joint.
     topology : mapping of str to int, optional
         Joints preceding each named point; default from the parameters.
     extra_points : iterable of float
         More arc lengths [m] to carry frames (for loads or reports away from coils and tip).
+    joint_type : {"rotation-vector", "gimbal"}
+        Spatial joint model (:mod:`~catheter_prbm.prbm.joints`): axisymmetric rotation-vector
+        joints (default) or the earlier gimbal of revolutes x, y (, z).
+
+    Thread safety: a model may be shared between threads; it holds no per-call state (the
+    compiled statics give each thread its own buffers, Pinocchio its own data).
     """
 
     def __init__(
@@ -91,10 +97,11 @@ class PrbmModel:
         torsion: bool = False,
         topology: Mapping[str, int] | None = None,
         extra_points: Iterable[float] = (),
+        joint_type: str = "rotation-vector",
     ) -> None:
         self.config = config
         self.chain = PrbmChain.from_config(
-            config, parameters, spatial, torsion, topology, extra_points
+            config, parameters, spatial, torsion, topology, extra_points, joint_type
         )
 
     @classmethod
@@ -105,10 +112,13 @@ class PrbmModel:
         spatial: bool = False,
         torsion: bool = False,
         extra_points: Iterable[float] = (),
+        joint_type: str = "rotation-vector",
     ) -> PrbmModel:
         """The model of a ``params.json`` file (see :func:`~catheter_prbm.prbm.load_params`)."""
         parameters, topology = load_params(path)
-        return cls(config, parameters, spatial, torsion, topology or None, extra_points)
+        return cls(
+            config, parameters, spatial, torsion, topology or None, extra_points, joint_type
+        )
 
     @property
     def parameters(self) -> PrbmParameters:

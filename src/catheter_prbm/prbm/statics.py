@@ -18,6 +18,7 @@ unit-stiffness joint).
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -27,7 +28,7 @@ import numpy as np
 
 from ..errors import ConfigError, ConvergenceError
 from ..loads import AnyLoad, DipoleLoad
-from ._compile import BufferCall, compile_functions
+from ._compile import CASADI_LOCK, ThreadBuffers, compile_functions
 from .casadi_view import ChainKinematics
 from .chain import PrbmChain
 
@@ -83,7 +84,8 @@ def world_wrench(rotation: ca.SX, load: ca.SX) -> tuple[ca.SX, ca.SX]:
 def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
     """Normalised equilibrium residual rho(q; r, k, loads), SX of shape (n_dofs,).
 
-    Revolute d (axis a_d through o_d) carries the moment of every load distal to it:
+    Coordinate d (axis a_d through o_d: a revolute's axis, or a column of a rotation-vector
+    joint's left Jacobian in world axes) carries the moment of every load distal to it:
     ``tau_d = a_d . sum_i (M_i + (p_i - o_d) x F_i) = a_d . (S_M - o_d x S_F)`` with the
     distal sums ``S_F = sum_i F_i`` and ``S_M = sum_i (M_i + p_i x F_i)``, accumulated from the
     tip (this is ``J_i^T W_i`` summed, without forming J; it keeps the expression, and the
@@ -114,8 +116,9 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
         sum_moment[m] = sum_moment[m] + sum_moment[m + 1]
     terms = []
     for d, revolute in enumerate(kin.revolutes):
-        axis = chain.axes[d % len(chain.axes)]
-        stiffness = k[revolute.joint] * (ratio if axis == 2 else 1.0)
+        # Spring of the joint energy 1/2 k_j (theta_x^2 + theta_y^2) + 1/2 k_j (G J / E I)
+        # theta_z^2, normalised by E I / L (module docstring of prbm.joints).
+        stiffness = k[revolute.joint] * (ratio if revolute.component == 2 else 1.0)
         # Loads distal to PRBM joint j (0-based) are those with joints_before >= j + 1.
         distal = revolute.joint + 1
         wrench = sum_moment[distal] - ca.cross(revolute.origin, sum_force[distal])
@@ -343,12 +346,13 @@ class _Kernel:
             "sensitivity", [q0, pm], [qs, ca.jacobian(qs, pm)], ["q0", "p"], ["q", "dq_dp"]
         )
         compiled = compile_functions(
-            f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_{layout}",
+            f"prbm_{chain.n_joints}_{chain.structure_name}_{layout}",
             [self.equilibrium.map(_BATCH), self.equilibrium_poses],
         )
-        # One case: the equilibrium with the frame poses (outputs 0-5 as the batch's).
-        self.single = BufferCall(compiled["equilibrium_poses"])
-        self.batch = BufferCall(compiled[f"map{_BATCH}_equilibrium"])
+        # Shared compiled functions, per-thread buffers. One case: the equilibrium with the
+        # frame poses (outputs 0-5 as the batch's).
+        self.single = ThreadBuffers(compiled["equilibrium_poses"])
+        self.batch = ThreadBuffers(compiled[f"map{_BATCH}_equilibrium"])
 
 
 class PrbmStatics:
@@ -357,6 +361,11 @@ class PrbmStatics:
     The structure is the chain without its parameter values (axes, points, topology, L, E I,
     G J); link lengths ``r`` and stiffnesses ``k`` are inputs, so one instance serves a whole
     identification. Use :func:`statics_for` to share instances.
+
+    Thread safety: an instance holds no per-call state. The compiled functions are shared; each
+    thread evaluates them in call buffers of its own (:class:`~._compile.ThreadBuffers`), and
+    the kernels built on first use are built once under a lock. Virtual-machine evaluations
+    (``derivatives``, the uncompiled fallback) hold :data:`~._compile.CASADI_LOCK`.
 
     Parameters
     ----------
@@ -377,14 +386,15 @@ class PrbmStatics:
             "poses", [kin.q, kin.r], [positions, rotations], ["q", "r"], ["p", "R"]
         )
         compiled = compile_functions(
-            f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_poses",
-            [self.poses.map(_BATCH)],
+            f"prbm_{chain.n_joints}_{chain.structure_name}_poses", [self.poses.map(_BATCH)]
         )
-        self._pose_batch = BufferCall(compiled[f"map{_BATCH}_poses"])
+        self._pose_batch = ThreadBuffers(compiled[f"map{_BATCH}_poses"])
+        self._lock = threading.RLock()  # guards the kernels and functions built on first use
         self._kernels: dict[str, _Kernel] = {}
         self._world_kernel = self.kernel(False)
         self._zero = np.zeros(self.n_dofs)
-        self._jacobian_call: BufferCall | None = None
+        self._zero.setflags(write=False)
+        self._jacobian_buffers: ThreadBuffers | None = None
 
     def kernel(self, layout: bool | str) -> _Kernel:
         """Equilibrium functions for a load layout: ``"world"`` (or False: world loads only),
@@ -392,9 +402,13 @@ class PrbmStatics:
         name = "full" if layout is True else "world" if layout is False else str(layout)
         if name not in ("world", "magnetic", "full"):
             raise ValueError(f"kernel layout {layout!r}: expected world, magnetic or full")
-        if name not in self._kernels:
-            self._kernels[name] = _Kernel(self, name)
-        return self._kernels[name]
+        kernel = self._kernels.get(name)
+        if kernel is None:
+            with self._lock:
+                kernel = self._kernels.get(name)
+                if kernel is None:
+                    kernel = self._kernels[name] = _Kernel(self, name)
+        return kernel
 
     @property
     def residual(self) -> ca.Function:
@@ -443,7 +457,7 @@ class PrbmStatics:
         pivots = np.empty((count, nd))
         asymmetry = np.empty(count)
         single = count <= 4  # a few cases: the single function, no padding to a full map
-        call = kernel.single if single else kernel.batch
+        call = (kernel.single if single else kernel.batch).call
         chunk = 1 if single else _BATCH
         width = p.shape[1]
         q_in = call.inputs[0].reshape(chunk, nd)
@@ -533,7 +547,7 @@ class PrbmStatics:
         n_r = self.chain.n_joints + 1
         positions = np.empty((count, self.n_points, 3))
         blocks = np.empty((count, self.n_points, 3, 3))
-        call = self._pose_batch
+        call = self._pose_batch.call
         for begin in range(0, count, _BATCH):
             end = min(begin + _BATCH, count)
             size = end - begin
@@ -567,7 +581,7 @@ class PrbmStatics:
     ) -> _Root:
         """One compiled Newton solve with its stability test and frame poses. Scalar code:
         this is the single-case fast path."""
-        call = (kernel or self._kernel_for(loads)).single
+        call = (kernel or self._kernel_for(loads)).single.call
         call.inputs[0][:] = q0
         call.inputs[1][: self.n_parameters] = parameters
         call.inputs[1][self.n_parameters :] = loads.ravel()
@@ -729,7 +743,7 @@ class PrbmStatics:
         same result as :meth:`derivatives`, without the rootfinder call: the fast path for
         control code), shape (n_dofs, 2 n + 1 + n_points LOAD_WIDTH).
         """
-        call = self._parameter_jacobian_call()
+        call = self._parameter_jacobian_buffers().call
         call.inputs[0][:] = angles
         call.inputs[1][: self.n_parameters] = parameters
         call.inputs[1][self.n_parameters :] = np.asarray(loads, dtype=float).ravel()
@@ -739,18 +753,18 @@ class PrbmStatics:
         drho_dp = call.outputs[1].reshape(width, self.n_dofs).T
         return -np.linalg.solve(drho_dq, drho_dp)
 
-    def _parameter_jacobian_call(self) -> BufferCall:
+    def _parameter_jacobian_buffers(self) -> ThreadBuffers:
         """The compiled residual Jacobians (built on first use: control code needs them,
         the identification does not)."""
-        if self._jacobian_call is None:
-            function = self.kernel("full").parameter_jacobian
-            chain = self.chain
-            compiled = compile_functions(
-                f"prbm_{chain.n_joints}_{''.join('xyz'[a] for a in chain.axes)}_jacobians",
-                [function],
-            )
-            self._jacobian_call = BufferCall(compiled["parameter_jacobian"])
-        return self._jacobian_call
+        with self._lock:
+            if self._jacobian_buffers is None:
+                function = self.kernel("full").parameter_jacobian
+                compiled = compile_functions(
+                    f"prbm_{self.chain.n_joints}_{self.chain.structure_name}_jacobians",
+                    [function],
+                )
+                self._jacobian_buffers = ThreadBuffers(compiled["parameter_jacobian"])
+            return self._jacobian_buffers
 
     def derivatives(
         self, angles: np.ndarray, parameters: np.ndarray, loads: np.ndarray
@@ -763,28 +777,35 @@ class PrbmStatics:
         kernel), whether or not they are zero.
         """
         p = np.concatenate([np.asarray(parameters, float), np.asarray(loads, float).ravel()])
-        q, jac = self.kernel(True).sensitivity(np.asarray(angles, dtype=float), p)
+        sensitivity = self.kernel(True).sensitivity
+        with CASADI_LOCK:  # a virtual-machine evaluation
+            q, jac = sensitivity(np.asarray(angles, dtype=float), p)
         if np.abs(np.asarray(q).ravel() - angles).max() > 1e-9:
             raise ConvergenceError("sensitivity: the rootfinder left the given equilibrium")
         return np.asarray(jac)
 
 
 _CACHE: dict[tuple[object, ...], PrbmStatics] = {}
+_CACHE_LOCK = threading.Lock()
 
 
 def statics_for(chain: PrbmChain) -> PrbmStatics:
     """The (shared) :class:`PrbmStatics` of a chain's structure."""
     key = (
         chain.n_joints,
-        chain.axes,
+        chain.structure_name,
         chain.length,
         chain.bending_stiffness,
         chain.torsional_stiffness,
         tuple((p.name, p.s, p.joints_before) for p in chain.points),
     )
-    if key not in _CACHE:
-        _CACHE[key] = PrbmStatics(chain)
-    return _CACHE[key]
+    statics = _CACHE.get(key)
+    if statics is None:
+        with _CACHE_LOCK:  # one build (and compilation) per structure, whichever thread asks
+            statics = _CACHE.get(key)
+            if statics is None:
+                statics = _CACHE[key] = PrbmStatics(chain)
+    return statics
 
 
 def loads_array(chain: PrbmChain, loads: Sequence[AnyLoad]) -> np.ndarray:

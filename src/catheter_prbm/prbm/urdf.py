@@ -5,8 +5,17 @@ revolute ``joint_j_y`` (planar) or ``joint_j_x`` then ``joint_j_y`` (then ``join
 torsion) at the same point, the revolutes between them connected by massless ``gimbal_j_<axis>``
 links; reference frames ``coil1``, ``coil2``, ``tip`` are links on fixed joints
 ``<name>_joint``; coil masses are their inertial elements; joint stiffness is carried as Gazebo's
-``springStiffness``; the tube constants needed to read normalised parameters back are in a
-``<catheter_prbm>`` element, which URDF parsers ignore.
+``springStiffness``; the tube constants needed to read normalised parameters back, and the joint
+model, are in a ``<catheter_prbm>`` element, which URDF parsers ignore.
+
+URDF has no ball joint. A rotation-vector joint (the default spatial model) is written as its
+revolutes x, y (, z) at one point, each with the joint's spring, and the metadata says
+``joint_type="rotation-vector"``: the model's energy is ``1/2 k_j (theta_x^2 + theta_y^2) +
+1/2 k_t theta_z^2`` in the rotation vector theta of the joint's relative rotation
+``R_x(q_x) R_y(q_y) R_z(q_z) = exp(theta^)``, not in the revolute angles q. A simulator that puts
+each ``springStiffness`` on its revolute simulates the gimbal chain instead: the same in the xz-
+and yz-planes, different in between (measured in ``docs/prbm.md``). This package reads the
+metadata back and so gets the exact model.
 
 The XML is written with the standard library (not yourdfpy, which drops unknown elements) and read
 with a parser that refuses any document type declaration, so no DTD or entity, internal or
@@ -23,9 +32,21 @@ from xml.parsers import expat
 from .. import __version__
 from ..errors import ConfigError
 from .chain import PrbmChain, PrbmParameters, ReferencePoint
+from .joints import JOINT_TYPES
 
 ROBOT_NAME = "catheter_prbm"
 META_TAG = "catheter_prbm"
+# Version 2 adds joint_type; a version-1 file (no joint_type) described gimbal joints.
+META_VERSION = "2"
+_ENERGY = {
+    "planar": "spring energy 1/2 k q^2 per revolute (springStiffness)",
+    "gimbal": "spring energy 1/2 k q^2 per revolute (springStiffness)",
+    "rotation-vector": (
+        "spring energy of joint j: 1/2 k (theta_x^2 + theta_y^2) + 1/2 k_t theta_z^2, theta the "
+        "rotation vector of R_x(q_x) R_y(q_y) R_z(q_z) = exp(theta^) of its revolutes, k and k_t "
+        "their springStiffness; springs on the revolute angles q instead give the gimbal chain"
+    ),
+}
 # Nominal joint limits written for URDF consumers that require them [rad], [N m], [rad/s]:
 # a revolute needs <limit>, and +-pi is beyond any deflection the statics accept.
 _LIMIT = {"lower": repr(-math.pi), "upper": repr(math.pi), "effort": "1000", "velocity": "1000"}
@@ -61,16 +82,18 @@ def urdf_from_chain(chain: PrbmChain) -> str:
             "normalised parameters: r_i = length / L, k_j = stiffness L / (E I) "
         )
     )
-    ET.SubElement(
+    meta = ET.SubElement(
         robot,
         META_TAG,
-        version="1",
+        version=META_VERSION,
         length=_num(chain.length),
         bending_stiffness=_num(chain.bending_stiffness),
         torsional_stiffness=_num(chain.torsional_stiffness),
         spatial=str(chain.spatial).lower(),
         torsion=str(chain.torsion).lower(),
+        joint_type=chain.joint_type if chain.spatial else "planar",
     )
+    meta.text = _ENERGY[chain.joint_type if chain.spatial else "planar"]
     lengths = chain.physical_link_lengths()
     stiffness = chain.physical_stiffness()
     names = chain.dof_names()
@@ -190,6 +213,9 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
         torsion = meta.attrib["torsion"] == "true"
     except (KeyError, ValueError) as error:
         raise fail(f"<{META_TAG}> attribute {error}") from None
+    joint_type = meta.attrib.get("joint_type", "gimbal" if spatial else "planar")
+    if joint_type not in ("planar", *JOINT_TYPES) or (joint_type == "planar") == spatial:
+        raise fail(f"<{META_TAG}> joint_type = {joint_type!r} with spatial = {spatial}")
     springs: dict[str, float] = {}
     for gazebo in root.findall("gazebo"):
         value = gazebo.findtext("springStiffness")
@@ -266,4 +292,5 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
         spatial=spatial,
         torsion=torsion,
         points=tuple(ReferencePoint(n, s, b, m) for n, s, b, m in points),
+        joint_type=joint_type if spatial else "rotation-vector",
     )

@@ -1,0 +1,161 @@
+"""Joint models of a PRBM: how a joint's coordinates turn the next link, and which axes they
+turn it about.
+
+A PRBM joint ``j`` carries coordinates ``theta_j`` (one, two or three angles) and gives the
+rotation of link ``j`` relative to link ``j - 1``, ``E_j = E(theta_j)``. The statics need two
+things of it, both in the parent link's frame:
+
+- the relative rotation ``E(theta)`` (3, 3), and
+- the axes ``A(theta)`` (3, n_coords): the angular velocity of the child, in the parent's frame,
+  per unit rate of each coordinate, ``omega = A(theta) theta_dot``. A joint's generalized force
+  is then ``A^T M`` with M the moment about the joint of every load distal to it.
+
+Its spring energy is ``1/2 sum_c k_c theta_c^2``: the bending stiffness ``k_j E I / L`` on the x
+and y coordinates, the torsion stiffness on z.
+
+Three models (:data:`JOINT_TYPES`):
+
+``planar``
+    One revolute about y: ``E = R_y(theta)``, ``A = e_y``. Bending in the xz-plane only.
+``rotation-vector`` (default spatial joint)
+    Rotation-vector (exponential) coordinates of the relative rotation,
+    ``E = exp(theta^)`` with ``theta = (theta_x, theta_y, theta_z)`` (``theta_z = 0`` without
+    torsion) and ``A = J_l(theta)``, the left Jacobian of SO(3) (equivalently
+    ``E J_r(theta)`` in the child's frame):
+
+        exp(theta^) = I + a theta^ + b theta^2,    J_l(theta) = I + b theta^ + c theta^2,
+        a = sin t / t,  b = (1 - cos t) / t^2,  c = (t - sin t) / t^3,  t = |theta|.
+
+    Turning the whole chain by phi about the base axis maps ``theta -> R_z(phi) theta`` at
+    every joint (``R_z E R_z^T = exp((R_z theta)^)``), which leaves the energy
+    ``1/2 k (theta_x^2 + theta_y^2) + 1/2 k_t theta_z^2`` unchanged: the model is axisymmetric,
+    a discrete Kirchhoff rod. A bend in the xz-plane has ``theta = (0, theta_y, 0)``, where
+    ``E = R_y(theta_y)`` and ``J_l e_y = e_y``: the planar joint's kinematics and energy.
+``gimbal`` (the earlier spatial joint, kept as an option)
+    Revolutes about x, then y (then z with torsion): ``E = R_x R_y (R_z)``, axes ``e_x``,
+    ``R_x e_y`` (, ``R_x R_y e_z``). Not axisymmetric: a bend in the 45 deg plane is not
+    ``R_x(a / sqrt 2) R_y(a / sqrt 2)`` and is not stored with the same energy.
+
+The trigonometric ratios a, b, c are evaluated by their Taylor series in ``s = t^2`` below
+:data:`SERIES_BELOW`, and the exact branch at a clamped ``s``, so neither the values nor the
+derivatives CasADi takes of them ever meet 0/0 (Newton starts at theta = 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+JOINT_TYPES = ("rotation-vector", "gimbal")
+
+# Below this t^2 = |theta|^2 [rad^2] the ratios a, b, c use their Taylor series (through s^4):
+# the first omitted term is below 3e-18 relative there, and above it the exact formulas lose at
+# most ~1e-13 relative to cancellation (c at t = 0.1).
+SERIES_BELOW = 1e-2
+
+
+def rotation_about(axis: int, angle: ca.SX) -> ca.SX:
+    """Rotation matrix about coordinate axis ``axis`` (0 = x, 1 = y, 2 = z), shape (3, 3)."""
+    c, s = ca.cos(angle), ca.sin(angle)
+    if axis == 0:
+        rows = [[1, 0, 0], [0, c, -s], [0, s, c]]
+    elif axis == 1:
+        rows = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    else:
+        rows = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    return ca.vertcat(*[ca.horzcat(*row) for row in rows])  # type: ignore[misc,return-value]
+
+
+def skew(vector: ca.SX) -> ca.SX:
+    """``v^``: the matrix with ``v^ w = v x w``, shape (3, 3)."""
+    x, y, z = vector[0], vector[1], vector[2]
+    return ca.vertcat(
+        ca.horzcat(0, -z, y), ca.horzcat(z, 0, -x), ca.horzcat(-y, x, 0)
+    )
+
+
+def exp_ratios(s: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """``a = sin t / t``, ``b = (1 - cos t) / t^2``, ``c = (t - sin t) / t^3`` of ``s = t^2``.
+
+    Series below :data:`SERIES_BELOW`, exact formulas (``b = 2 sin^2(t/2) / t^2`` to avoid the
+    cancellation of ``1 - cos t``) at ``max(s, SERIES_BELOW)`` above it.
+    """
+    small = s < SERIES_BELOW
+    a_series = 1 - s / 6 + s**2 / 120 - s**3 / 5040 + s**4 / 362880
+    b_series = 0.5 - s / 24 + s**2 / 720 - s**3 / 40320 + s**4 / 3628800
+    c_series = 1.0 / 6 - s / 120 + s**2 / 5040 - s**3 / 362880 + s**4 / 39916800
+    clamped = ca.fmax(s, SERIES_BELOW)
+    t = ca.sqrt(clamped)
+    sine = ca.sin(t)
+    half = ca.sin(0.5 * t)
+    a_exact = sine / t
+    b_exact = 2 * half**2 / clamped
+    c_exact = (t - sine) / (clamped * t)
+    return (
+        ca.if_else(small, a_series, a_exact),
+        ca.if_else(small, b_series, b_exact),
+        ca.if_else(small, c_series, c_exact),
+    )
+
+
+@dataclass(frozen=True)
+class JointModel:
+    """One PRBM joint's kinematics.
+
+    Parameters
+    ----------
+    kind : {"planar", "rotation-vector", "gimbal"}
+        See the module.
+    coordinates : tuple of int
+        Which components are coordinates, in order (0 = x, 1 = y bending, 2 = z torsion).
+    """
+
+    kind: str
+    coordinates: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("planar", *JOINT_TYPES):
+            raise ValueError(f"joint kind {self.kind!r}: expected planar, {', '.join(JOINT_TYPES)}")
+
+    @property
+    def n_coordinates(self) -> int:
+        """Coordinates per joint."""
+        return len(self.coordinates)
+
+    def rotation_and_axes(self, theta: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """Relative rotation E (3, 3) and axes A (3, n_coordinates), both in the parent frame.
+
+        Parameters
+        ----------
+        theta : casadi.SX
+            The joint's coordinates, shape (n_coordinates,) [rad].
+        """
+        if self.kind == "rotation-vector":
+            full = [ca.SX(0), ca.SX(0), ca.SX(0)]
+            for position, component in enumerate(self.coordinates):
+                full[component] = theta[position]
+            vector = ca.vertcat(*full)
+            hat = skew(vector)
+            hat2 = ca.mtimes(hat, hat)
+            a, b, c = exp_ratios(ca.dot(vector, vector))
+            rotation = ca.SX.eye(3) + a * hat + b * hat2
+            left = ca.SX.eye(3) + b * hat + c * hat2
+            axes = ca.horzcat(*[left[:, component] for component in self.coordinates])
+            return rotation, axes
+        # planar and gimbal: revolutes about the coordinate axes, in order.
+        rotation = ca.SX.eye(3)
+        columns = []
+        for position, component in enumerate(self.coordinates):
+            unit = ca.SX.zeros(3)
+            unit[component] = 1
+            columns.append(ca.mtimes(rotation, unit))
+            rotation = ca.mtimes(rotation, rotation_about(component, theta[position]))
+        return rotation, ca.horzcat(*columns)
+
+
+def joint_model(spatial: bool, torsion: bool, joint_type: str) -> JointModel:
+    """The joint model of a chain's flags (planar when not ``spatial``)."""
+    if not spatial:
+        return JointModel("planar", (1,))
+    return JointModel(joint_type, (0, 1, 2) if torsion else (0, 1))
