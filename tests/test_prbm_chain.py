@@ -105,8 +105,10 @@ def test_urdf_round_trip(config, spatial, torsion, joint_type):
 def test_version_1_urdf_reads_as_gimbal(config):
     """Files written before joint_type existed described revolute (gimbal) joints."""
     chain = PrbmChain.from_config(config, spatial=True, joint_type="gimbal")
-    text = urdf_from_chain(chain).replace(' joint_type="gimbal"', "").replace(
-        'version="2"', 'version="1"'
+    text = (
+        urdf_from_chain(chain)
+        .replace(' joint_type="gimbal"', "")
+        .replace('version="2"', 'version="1"')
     )
     assert chain_from_urdf(text).joint_type == "gimbal"
 

@@ -70,9 +70,7 @@ def rotation_about(axis: int, angle: ca.SX) -> ca.SX:
 def skew(vector: ca.SX) -> ca.SX:
     """``v^``: the matrix with ``v^ w = v x w``, shape (3, 3)."""
     x, y, z = vector[0], vector[1], vector[2]
-    return ca.vertcat(
-        ca.horzcat(0, -z, y), ca.horzcat(z, 0, -x), ca.horzcat(-y, x, 0)
-    )
+    return ca.vertcat(ca.horzcat(0, -z, y), ca.horzcat(z, 0, -x), ca.horzcat(-y, x, 0))
 
 
 def exp_ratios(s: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:

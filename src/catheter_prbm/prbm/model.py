@@ -116,9 +116,7 @@ class PrbmModel:
     ) -> PrbmModel:
         """The model of a ``params.json`` file (see :func:`~catheter_prbm.prbm.load_params`)."""
         parameters, topology = load_params(path)
-        return cls(
-            config, parameters, spatial, torsion, topology or None, extra_points, joint_type
-        )
+        return cls(config, parameters, spatial, torsion, topology or None, extra_points, joint_type)
 
     @property
     def parameters(self) -> PrbmParameters:
