@@ -189,6 +189,14 @@ class Catheter:
         tube axis twist it, as they twist the rod).
     extra_points : sequence of float
         More arc lengths [m] for PRBM frames (loads or reports away from the coils and tip).
+    joint_type : {"rotation-vector", "gimbal"}
+        PRBM joint model (default: the axisymmetric rotation-vector joints; see
+        :mod:`catheter_prbm.prbm.joints`).
+
+    Thread safety: a Catheter may be shared between threads and every method called from any
+    of them (the statics give each thread its own buffers, Pinocchio its own data; IPOPT in
+    :meth:`currents_for` runs one solve at a time, since its linear solver MUMPS is not
+    thread-safe). The states and results it returns are the caller's own.
     """
 
     def __init__(
@@ -199,6 +207,7 @@ class Catheter:
         model: str = "prbm",
         torsion: bool = True,
         extra_points: Sequence[float] = (),
+        joint_type: str = "rotation-vector",
     ) -> None:
         if model not in MODELS:
             raise ConfigError(f"model = {model!r}: expected one of {', '.join(MODELS)}")
@@ -226,6 +235,7 @@ class Catheter:
             torsion=torsion,
             topology=topology or None,
             extra_points=extra_points,
+            joint_type=joint_type,
         )
         self.coils = [coil.name for coil in self.config.coils]
         if not self.coils:
@@ -259,12 +269,20 @@ class Catheter:
         config: CatheterConfig | None = None,
         model: str = "prbm",
         torsion: bool = True,
+        joint_type: str = "rotation-vector",
     ) -> Catheter:
         """The catheter of a ``params.json`` (from ``catheter-prbm identify``)."""
         from .prbm import load_params
 
         parameters, topology = load_params(path)
-        return cls(config or default_config(), parameters, topology or None, model, torsion)
+        return cls(
+            config or default_config(),
+            parameters,
+            topology or None,
+            model,
+            torsion,
+            joint_type=joint_type,
+        )
 
     # ------------------------------------------------------------------------------------------
     # currents

@@ -18,8 +18,13 @@ from typing import Any, NoReturn
 from .config import CatheterConfig, load_config
 from .errors import CatheterPrbmError, ConvergenceError
 from .loads import PointLoad, gravity_loads
+from .prbm.joints import JOINT_TYPES
 
 PROG = "catheter-prbm"
+JOINT_TYPE_HELP = (
+    "spatial joint model: rotation-vector (axisymmetric, default) or gimbal (revolutes x, y "
+    "[, z] in sequence; the earlier model)"
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -58,7 +63,10 @@ def get_argument_parser() -> argparse.ArgumentParser:
     deflect.add_argument(
         "--spatial",
         action="store_true",
-        help="--model prbm: two bending revolutes per joint (needed for out-of-plane loads)",
+        help="--model prbm: two bending coordinates per joint (needed for out-of-plane loads)",
+    )
+    deflect.add_argument(
+        "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
     )
     deflect.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
     deflect.add_argument(
@@ -111,10 +119,13 @@ def get_argument_parser() -> argparse.ArgumentParser:
     axes = export.add_mutually_exclusive_group()
     axes.add_argument("--planar", action="store_true", help="one revolute (y) per joint")
     axes.add_argument(
-        "--spatial", action="store_true", help="revolutes x and y per joint (default)"
+        "--spatial", action="store_true", help="bending x and y per joint (default)"
     )
     export.add_argument(
-        "--torsion", action="store_true", help="with --spatial: a torsion revolute (z) per joint"
+        "--torsion", action="store_true", help="with --spatial: a twist (z) per joint"
+    )
+    export.add_argument(
+        "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
     )
     export.add_argument("-o", "--output", metavar="FILE", required=True, help="URDF file to write")
     export.set_defaults(handler=_export_urdf)
@@ -157,6 +168,9 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     check.add_argument("--params", metavar="FILE", required=True, help="params.json")
     check.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
+    check.add_argument(
+        "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
+    )
     check.add_argument("--json", action="store_true", help="print JSON (SI units)")
     check.set_defaults(handler=_validate)
     return parser
@@ -244,7 +258,13 @@ def _deflect(args: argparse.Namespace) -> int:
         extra = [load.s for load in loads] + [s for s, _ in points]
         if currents:
             catheter = Catheter(
-                config, parameters, topology or None, "prbm", torsion=True, extra_points=extra
+                config,
+                parameters,
+                topology or None,
+                "prbm",
+                torsion=True,
+                extra_points=extra,
+                joint_type=args.joint_type,
             )
             state = catheter.solve(currents, loads=loads)
             solution: Any = state.solution
@@ -256,6 +276,7 @@ def _deflect(args: argparse.Namespace) -> int:
                 spatial=args.spatial,
                 topology=topology or None,
                 extra_points=extra,
+                joint_type=args.joint_type,
             )
             solution = model.solve(loads)
             applied = [*loads, *gravity_loads(config)]
@@ -347,6 +368,7 @@ def _export_urdf(args: argparse.Namespace) -> int:
         spatial=not args.planar,
         torsion=args.torsion,
         topology=topology or None,
+        joint_type=args.joint_type,
     )
     write_text_atomic(args.output, urdf_from_chain(chain))
     print(f"wrote {args.output}: {chain.n_joints} joints, {chain.n_dofs} revolutes")
@@ -414,7 +436,7 @@ def _validate(args: argparse.Namespace) -> int:
     from .prbm import load_params
 
     parameters, topology = load_params(args.params)
-    result = validate(config, parameters, topology or None)
+    result = validate(config, parameters, topology or None, joint_type=args.joint_type)
     metrics = result.metrics()
     if args.json:
         print(

@@ -1,15 +1,25 @@
 """Validation in 3D: the spatial PRBM (the planar parameters for both bending axes) against the
 rod reference under the validation loads (Table IV, each component on its own, both directions),
-with the RMS and maximum errors per reference point in the layout of the paper's Table V."""
+with the RMS and maximum errors per reference point in the layout of the paper's Table V.
+
+Two more sets look where Table IV does not: the same loads turned by an azimuth phi about the
+base axis (:func:`validate_planes`, every 15 deg from 0 to 90; an axisymmetric PRBM has the
+same errors in every plane, the gimbal chain does not), and combined 3D loads under currents on
+both coil sets in random directions (:func:`validate_currents`).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import CatheterConfig
-from ..loads import LoadCase
+from ..loads import DipoleLoad, LoadCase, PointLoad
+from ..errors import ConvergenceError
 from ..prbm import PrbmModel, PrbmParameters
 from ..rod import RodModel
 from .objective import ReferenceData, pose_errors, rod_reference
@@ -94,10 +104,32 @@ def _label(case: LoadCase) -> str:
     return f"{load.name} tau_{'xyz'[axis]} = {1e3 * vector[axis]:+.3f} N mm"
 
 
-def validation_cases(config: CatheterConfig) -> tuple[list[LoadCase], list[str]]:
-    """The validation load cases and their labels."""
+def validation_cases(
+    config: CatheterConfig, azimuth: float = 0.0
+) -> tuple[list[LoadCase], list[str]]:
+    """The validation load cases and their labels, turned by ``azimuth`` [deg] about the base
+    axis (+z)."""
     cases = [case for item in validation_ranges(config) for case in item.loads(config)]
-    return cases, [_label(case) for case in cases]
+    labels = [_label(case) for case in cases]
+    if azimuth:
+        cases = [turned(case, azimuth) for case in cases]
+        labels = [f"{label} @ {azimuth:g} deg" for label in labels]
+    return cases, labels
+
+
+def turned(case: LoadCase, azimuth: float) -> list[PointLoad]:
+    """A load case turned by ``azimuth`` [deg] about the base axis: world-fixed forces and
+    moments rotated by R_z(azimuth)."""
+    c, s = math.cos(math.radians(azimuth)), math.sin(math.radians(azimuth))
+    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    result = []
+    for load in case:
+        if load.frame != "world":
+            raise ValueError("turned: world-fixed loads only")
+        force = tuple(float(v) for v in rotation @ np.asarray(load.force))
+        moment = tuple(float(v) for v in rotation @ np.asarray(load.moment))
+        result.append(dataclasses.replace(load, force=force, moment=moment))
+    return result
 
 
 def validate(
@@ -106,6 +138,9 @@ def validate(
     topology: dict[str, int] | None = None,
     rod: RodModel | None = None,
     reference: ReferenceData | None = None,
+    joint_type: str = "rotation-vector",
+    azimuth: float = 0.0,
+    torsion: bool = False,
 ) -> Validation:
     """Compare the spatial PRBM of ``parameters`` with the rod under the validation loads.
 
@@ -117,11 +152,19 @@ def validate(
         Joints before each point (default: from the parameters).
     rod : RodModel, optional
     reference : ReferenceData, optional
-        Rod poses for :func:`validation_cases` (computed if omitted; pass it to compare many
-        parameter sets on one reference).
+        Rod poses for :func:`validation_cases` at this azimuth (computed if omitted; pass it to
+        compare many parameter sets on one reference).
+    joint_type : {"rotation-vector", "gimbal"}
+        The PRBM's spatial joints.
+    azimuth : float
+        Turn every validation load by this about the base axis [deg].
+    torsion : bool
+        A twist coordinate per joint.
     """
-    cases, labels = validation_cases(config)
-    model = PrbmModel(config, parameters, spatial=True, topology=topology)
+    cases, labels = validation_cases(config, azimuth)
+    model = PrbmModel(
+        config, parameters, spatial=True, torsion=torsion, topology=topology, joint_type=joint_type
+    )
     points = tuple(point.name for point in model.chain.points)
     if reference is None:
         reference = rod_reference(
@@ -160,3 +203,129 @@ def validate_with_baseline(
     except ConfigError:
         baseline = None
     return ours, baseline
+
+
+# Azimuths of the bending-plane sweep [deg]: Table IV turned in 15 deg steps over a quadrant
+# (the tube's symmetry makes the other quadrants repeat it).
+AZIMUTHS = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0)
+
+
+@dataclass(frozen=True)
+class PlaneSweep:
+    """Validation of PRBMs with the validation loads turned to several azimuths.
+
+    Attributes
+    ----------
+    azimuths : tuple of float
+        [deg].
+    validations : dict of str to list of Validation
+        Per joint type, one validation per azimuth.
+    """
+
+    azimuths: tuple[float, ...]
+    validations: dict[str, list[Validation]]
+
+    def rms(self, joint_type: str, quantity: str = "position_rms") -> np.ndarray:
+        """``quantity`` of every point at every azimuth, shape (n_azimuths, n_points)."""
+        return np.array(
+            [
+                [row[quantity] for row in validation.metrics().values()]
+                for validation in self.validations[joint_type]
+            ]
+        )
+
+
+def validate_planes(
+    config: CatheterConfig,
+    parameters: PrbmParameters,
+    topology: dict[str, int] | None = None,
+    rod: RodModel | None = None,
+    joint_types: Sequence[str] = ("rotation-vector", "gimbal"),
+    azimuths: Sequence[float] = AZIMUTHS,
+    torsion: bool = False,
+) -> PlaneSweep:
+    """The validation loads turned to each azimuth [deg], for each joint type, on one rod
+    reference per azimuth (the rod is solved at every azimuth, not rotated)."""
+    rod = rod or RodModel(config)
+    points = PrbmModel(config, parameters, spatial=True, topology=topology).chain.points
+    results: dict[str, list[Validation]] = {kind: [] for kind in joint_types}
+    for azimuth in azimuths:
+        cases, _ = validation_cases(config, azimuth)
+        reference = rod_reference(rod, cases, [point.s for point in points])
+        for kind in joint_types:
+            results[kind].append(
+                validate(
+                    config, parameters, topology, rod, reference, kind, azimuth, torsion=torsion
+                )
+            )
+    return PlaneSweep(tuple(float(a) for a in azimuths), results)
+
+
+def current_cases(config: CatheterConfig, count: int = 24, seed: int = 0) -> np.ndarray:
+    """Currents on every coil set in random directions, shape (count, 3 n_coils) [A].
+
+    Each coil set's current vector (x, y side coils, z axial coil) has a direction uniform on
+    the sphere and a magnitude uniform in [0.25, 1] of the set's ``max_current``, each
+    component then clipped to the limit; a fixed seed makes the set the same in every run.
+    """
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(count):
+        row = []
+        for coil in config.coils:
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction)
+            magnitude = rng.uniform(0.25, 1.0) * coil.max_current
+            row.extend(np.clip(magnitude * direction, -coil.max_current, coil.max_current))
+        rows.append(row)
+    return np.array(rows)
+
+
+def validate_currents(
+    config: CatheterConfig,
+    parameters: PrbmParameters,
+    topology: dict[str, int] | None = None,
+    rod: RodModel | None = None,
+    joint_type: str = "rotation-vector",
+    torsion: bool = True,
+    currents: np.ndarray | None = None,
+) -> Validation:
+    """PRBM vs rod under coil currents (:func:`current_cases` by default; coil torques
+    (R m) x B in the configured field, the loads control code applies).
+
+    Parameters
+    ----------
+    currents : ndarray, shape (C, 3 n_coils), optional
+        Currents [A], coil sets in config order.
+    """
+    from ..actuation import Catheter
+
+    currents = current_cases(config) if currents is None else np.asarray(currents, dtype=float)
+    catheter = Catheter(config, parameters, topology, torsion=torsion, joint_type=joint_type)
+    rod = rod or RodModel(config)
+    names = [point.name for point in catheter.prbm.chain.points]
+    positions = np.zeros((len(currents), len(names)))
+    angles = np.zeros((len(currents), len(names)))
+    failed: list[int] = []
+    labels = []
+    for c, vector in enumerate(currents):
+        labels.append(
+            "I = "
+            + "; ".join(
+                f"{name} ({', '.join(f'{v:+.3f}' for v in vector[3 * i : 3 * i + 3])}) A"
+                for i, name in enumerate(catheter.coils)
+            )
+        )
+        dipoles: list[DipoleLoad] = catheter.dipoles(vector)
+        reference = rod.solve(dipoles, gravity=config.gravity.enabled)
+        try:
+            state = catheter.solve(vector)
+        except ConvergenceError:
+            failed.append(c)
+            continue
+        for j, name in enumerate(names):
+            point = catheter.prbm.chain.point(name)
+            positions[c, j] = np.linalg.norm(state.positions[name] - reference.position(point.s))
+            cosine = float(np.clip(state.rotations[name][:, 2] @ reference.tangent(point.s), -1, 1))
+            angles[c, j] = math.acos(cosine)
+    return Validation(tuple(names), labels, positions, angles, failed, config.length)
