@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import CatheterConfig
-from ..loads import DipoleLoad, LoadCase, PointLoad
 from ..errors import ConvergenceError
+from ..loads import DipoleLoad, LoadCase, PointLoad
 from ..prbm import PrbmModel, PrbmParameters
 from ..rod import RodModel
 from .objective import ReferenceData, pose_errors, rod_reference
@@ -112,7 +112,7 @@ def validation_cases(
     cases = [case for item in validation_ranges(config) for case in item.loads(config)]
     labels = [_label(case) for case in cases]
     if azimuth:
-        cases = [turned(case, azimuth) for case in cases]
+        cases = [tuple(turned(case, azimuth)) for case in cases]
         labels = [f"{label} @ {azimuth:g} deg" for label in labels]
     return cases, labels
 
@@ -126,8 +126,9 @@ def turned(case: LoadCase, azimuth: float) -> list[PointLoad]:
     for load in case:
         if load.frame != "world":
             raise ValueError("turned: world-fixed loads only")
-        force = tuple(float(v) for v in rotation @ np.asarray(load.force))
-        moment = tuple(float(v) for v in rotation @ np.asarray(load.moment))
+        fx, fy, fz = (float(v) for v in rotation @ np.asarray(load.force))
+        mx, my, mz = (float(v) for v in rotation @ np.asarray(load.moment))
+        force, moment = (fx, fy, fz), (mx, my, mz)
         result.append(dataclasses.replace(load, force=force, moment=moment))
     return result
 
@@ -271,7 +272,7 @@ def current_cases(config: CatheterConfig, count: int = 24, seed: int = 0) -> np.
     rng = np.random.default_rng(seed)
     rows = []
     for _ in range(count):
-        row = []
+        row: list[float] = []
         for coil in config.coils:
             direction = rng.normal(size=3)
             direction /= np.linalg.norm(direction)
