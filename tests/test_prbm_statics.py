@@ -166,14 +166,14 @@ def test_planar_chain_rejects_out_of_plane_loads(config):
     assert extra.position(0.01)[0] > 0
 
 
-@pytest.mark.parametrize("spatial", [False, True])
-def test_implicit_derivatives_match_finite_differences(config, spatial):
+@pytest.mark.parametrize(("spatial", "torsion"), [(False, False), (True, False), (True, True)])
+def test_implicit_derivatives_match_finite_differences(config, spatial, torsion):
     """d theta / d (r, k, loads) through the rootfinder vs central differences of full solves.
 
     Step 1e-6 (relative for r, k; absolute in N and N m scaled to the loads): truncation
     ~1e-12, rounding ~1e-10 / 1e-6 = 1e-4 of a unit derivative at worst; tolerance 1e-5 rel."""
     parameters = PrbmParameters.table_iii()
-    model = PrbmModel(config, parameters, spatial=spatial)
+    model = PrbmModel(config, parameters, spatial=spatial, torsion=torsion)
     loads = [
         PointLoad.at(config, "tip", force=(3e-3, 1e-3 if spatial else 0, -1e-3)),
         PointLoad.at(config, "coil1", moment=(2e-5 if spatial else 0, -5e-5, 0)),

@@ -118,9 +118,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     export.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
     axes = export.add_mutually_exclusive_group()
     axes.add_argument("--planar", action="store_true", help="one revolute (y) per joint")
-    axes.add_argument(
-        "--spatial", action="store_true", help="bending x and y per joint (default)"
-    )
+    axes.add_argument("--spatial", action="store_true", help="bending x and y per joint (default)")
     export.add_argument(
         "--torsion", action="store_true", help="with --spatial: a twist (z) per joint"
     )
