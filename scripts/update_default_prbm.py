@@ -5,7 +5,7 @@ default catheter, default seed) and copies its outputs to:
 
 - ``urdf/catheter_prbm.urdf`` (spatial chain) and ``urdf/catheter_prbm.params.json``, and the
   packaged copy ``src/catheter_prbm/data/default_params.json``;
-- ``docs/figures/identify_shapes.png``, ``docs/figures/identify_errors.png`` and
+- ``docs/figures/identify_shapes.png``, ``docs/figures/identify_errors.png``, ``docs/figures/identify_azimuth.png`` and
   ``docs/default_report.md`` (the run's report, figure links pointing at docs/figures).
 
 Tests keep the URDF in sync with the params file and the params file with a fresh default run.
@@ -38,9 +38,11 @@ def run() -> int:
         figures = ROOT / "docs" / "figures"
         shutil.copyfile(out / "shapes.png", figures / "identify_shapes.png")
         shutil.copyfile(out / "errors.png", figures / "identify_errors.png")
+        shutil.copyfile(out / "azimuth.png", figures / "identify_azimuth.png")
         report = (out / "report.md").read_text()
         report = report.replace("(shapes.png)", "(figures/identify_shapes.png)")
         report = report.replace("(errors.png)", "(figures/identify_errors.png)")
+        report = report.replace("(azimuth.png)", "(figures/identify_azimuth.png)")
         (ROOT / "docs" / "default_report.md").write_text(report)
     return 0
 

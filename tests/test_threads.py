@@ -61,8 +61,7 @@ def test_prbm_solve_batch_and_derivatives_from_threads(config):
     model = PrbmModel(config, spatial=True, torsion=True)
     rng = np.random.default_rng(2)
     cases = [
-        [PointLoad.at(config, "tip", force=tuple(rng.uniform(-4e-3, 4e-3, 3)))]
-        for _ in range(48)
+        [PointLoad.at(config, "tip", force=tuple(rng.uniform(-4e-3, 4e-3, 3)))] for _ in range(48)
     ]
     batches = [cases[i : i + 6] for i in range(0, len(cases), 6)]
     serial = [model.solve_batch(batch).positions for batch in batches]

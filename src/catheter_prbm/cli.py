@@ -430,22 +430,52 @@ def _identify(args: argparse.Namespace) -> int:
 
 def _validate(args: argparse.Namespace) -> int:
     config = load_config(args.config)
-    from .identify.validate import validate
+    from .identify.validate import validate, validate_currents, validate_planes
     from .prbm import load_params
+    from .rod import RodModel
 
     parameters, topology = load_params(args.params)
-    result = validate(config, parameters, topology or None, joint_type=args.joint_type)
+    rod = RodModel(config)
+    kind = args.joint_type
+    result = validate(config, parameters, topology or None, rod, joint_type=kind)
     metrics = result.metrics()
+    planes = validate_planes(config, parameters, topology or None, rod, joint_types=(kind,))
+    currents = validate_currents(config, parameters, topology or None, rod, kind)
+    plane_rms = planes.rms(kind)
     if args.json:
-        print(
-            json.dumps(
-                {"points": metrics, "cases": len(result.labels), "failed_cases": result.failed},
-                indent=2,
-            )
-        )
+        document = {
+            "joint_type": kind,
+            "points": metrics,
+            "cases": len(result.labels),
+            "failed_cases": result.failed,
+            "planes": {
+                "azimuths_deg": list(planes.azimuths),
+                "position_rms": {
+                    name: plane_rms[:, j].tolist() for j, name in enumerate(result.points)
+                },
+            },
+            "currents": {
+                "cases": len(currents.labels),
+                "failed_cases": currents.failed,
+                "points": currents.metrics(),
+            },
+        }
+        print(json.dumps(document, indent=2))
     else:
-        print(f"validation: {len(result.labels)} load cases, failed: {result.failed or 'none'}")
+        print(
+            f"validation ({kind} joints): {len(result.labels)} load cases, failed: "
+            f"{result.failed or 'none'}"
+        )
         print(_metrics_table(metrics))
+        print("the same loads turned about the base axis, RMS position [mm]:")
+        print(f"{'azimuth':>9} " + " ".join(f"{name:>8}" for name in result.points))
+        for a, azimuth in enumerate(planes.azimuths):
+            print(f"{azimuth:9g} " + " ".join(f"{1e3 * v:8.4f}" for v in plane_rms[a]))
+        print(
+            f"{len(currents.labels)} random coil currents (both coil sets), failed: "
+            f"{currents.failed or 'none'}"
+        )
+        print(_metrics_table(currents.metrics()))
     return 0
 
 

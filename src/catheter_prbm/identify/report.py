@@ -19,7 +19,13 @@ from ..loads import PointLoad
 from ..prbm import PrbmChain, PrbmModel, PrbmParameters, params_to_dict, urdf_from_chain
 from ..rod import RodModel
 from .algorithm import Identification
-from .validate import PAPER_TABLE_V, Validation
+from .validate import (
+    PAPER_TABLE_V,
+    PlaneSweep,
+    Validation,
+    validate_currents,
+    validate_planes,
+)
 
 
 def params_document(
@@ -267,8 +273,15 @@ def write_outputs(
         document = params_document(result, validation, baseline)
         (staging / "params.json").write_text(json.dumps(document, indent=2) + "\n")
         (staging / "prbm.urdf").write_text(urdf_from_chain(spatial))
-        (staging / "report.md").write_text(report_markdown(config, result, validation, baseline))
+        planes = validate_planes(config, result.parameters, result.topology, rod)
+        currents = {
+            kind: validate_currents(config, result.parameters, result.topology, rod, kind)
+            for kind in planes.validations
+        }
+        text = report_markdown(config, result, validation, baseline)
+        (staging / "report.md").write_text(text + planes_markdown(planes, currents))
         draw_figures(staging, config, result.parameters, result.topology, validation, rod)
+        draw_azimuth_figure(staging / "azimuth.png", planes)
         out.mkdir(exist_ok=True)
         written = []
         for path in sorted(staging.iterdir()):
@@ -278,3 +291,78 @@ def write_outputs(
         return written
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def planes_markdown(planes: PlaneSweep, currents: dict[str, Validation]) -> str:
+    """Report section: errors in every bending plane and under coil currents, for the
+    rotation-vector (default) and the gimbal joints."""
+    lines = [
+        "",
+        "## Every bending plane and coil currents",
+        "",
+        "The validation loads turned by an azimuth about the base axis (rod solved at each "
+        "azimuth); RMS position error per point [mm], rotation-vector joints (the model) and "
+        "the earlier gimbal joints, same parameters:",
+        "",
+        "| azimuth [deg] | "
+        + " | ".join(
+            f"{kind} {name}"
+            for kind in planes.validations
+            for name in planes.validations[kind][0].points
+        )
+        + " |",
+        "|---|" + "---|" * sum(len(v[0].points) for v in planes.validations.values()),
+    ]
+    tables = {kind: planes.rms(kind) for kind in planes.validations}
+    for a, azimuth in enumerate(planes.azimuths):
+        cells = [f"{1e3 * value:.4f}" for kind in tables for value in tables[kind][a]]
+        lines.append(f"| {azimuth:g} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f"Combined 3D loads: {len(next(iter(currents.values())).labels)} random currents on "
+        "both coil sets (direction uniform on the sphere, 0.25-1 of the limit, seeded), torsion "
+        "on; RMS / max position error [mm]:",
+        "",
+        "| joints | " + " | ".join(next(iter(currents.values())).points) + " |",
+        "|---|" + "---|" * len(next(iter(currents.values())).points),
+    ]
+    for kind, validation in currents.items():
+        metrics = validation.metrics()
+        cells = [
+            f"{1e3 * row['position_rms']:.4f} / {1e3 * row['position_max']:.4f}"
+            for row in metrics.values()
+        ]
+        failed = f" (failed: {validation.failed})" if validation.failed else ""
+        lines.append(f"| {kind}{failed} | " + " | ".join(cells) + " |")
+    lines += ["", "![error against azimuth](azimuth.png)", ""]
+    return "\n".join(lines)
+
+
+def draw_azimuth_figure(path: Path, planes: PlaneSweep) -> None:
+    """RMS position error per point against the azimuth of the validation loads."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(7, 4.2))
+    styles = {"rotation-vector": "-o", "gimbal": "--s"}
+    for kind, validations in planes.validations.items():
+        rms = planes.rms(kind)
+        for j, name in enumerate(validations[0].points):
+            axes.plot(
+                planes.azimuths,
+                1e3 * rms[:, j],
+                styles.get(kind, "-"),
+                color=f"C{j}",
+                label=f"{name}, {kind}",
+                markersize=4,
+            )
+    axes.set_xlabel("azimuth of the validation loads about the base axis [deg]")
+    axes.set_ylabel("RMS position error vs rod [mm]")
+    axes.set_xticks(planes.azimuths)
+    axes.set_title("Table IV loads turned about the tube axis")
+    axes.legend(fontsize=7, ncol=2)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
