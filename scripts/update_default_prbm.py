@@ -5,7 +5,7 @@ default catheter, default seed) and copies its outputs to:
 
 - ``urdf/catheter_prbm.urdf`` (spatial chain) and ``urdf/catheter_prbm.params.json``, and the
   packaged copy ``src/catheter_prbm/data/default_params.json``;
-- ``docs/figures/identify_shapes.png``, ``docs/figures/identify_errors.png``, ``docs/figures/identify_azimuth.png`` and
+- ``docs/figures/identify_shapes.png``, ``identify_errors.png``, ``identify_azimuth.png`` and
   ``docs/default_report.md`` (the run's report, figure links pointing at docs/figures).
 
 Tests keep the URDF in sync with the params file and the params file with a fresh default run.
