@@ -257,7 +257,14 @@ def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
     assert "[1/3] coil1" in result.stderr and "[3/3] tip" in result.stderr
     assert "validation (3D" in result.stdout
     names = sorted(path.name for path in out.iterdir())
-    assert names == ["errors.png", "params.json", "prbm.urdf", "report.md", "shapes.png"]
+    assert names == [
+        "azimuth.png",
+        "errors.png",
+        "params.json",
+        "prbm.urdf",
+        "report.md",
+        "shapes.png",
+    ]
     parameters, topology = load_params(out / "params.json")
     document = json.loads((out / "params.json").read_text())
     assert document["seed"] == 2 and document["settings"]["pso"]["particles"] == 8
@@ -265,14 +272,21 @@ def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
     assert topology == {"coil1": 2, "coil2": 3, "tip": 4}
     chain = chain_from_urdf((out / "prbm.urdf").read_text())
     assert chain.spatial and chain.parameters.stiffness == pytest.approx(parameters.stiffness)
-    assert "## Validation" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "## Validation" in report and "## Every bending plane" in report
     check = run("validate", "--params", str(out / "params.json"), "--json")
-    metrics = json.loads(check.stdout)["points"]
+    checked = json.loads(check.stdout)
+    metrics = checked["points"]
     assert set(metrics) == {"coil1", "coil2", "tip"}
     for name, row in metrics.items():
         assert row["position_rms"] == pytest.approx(document["validation"][name]["position_rms"])
+        # rotation-vector joints: the same RMS error in every bending plane
+        planes = checked["planes"]["position_rms"][name]
+        assert max(planes) == pytest.approx(min(planes), rel=1e-6)
+    assert checked["planes"]["azimuths_deg"] == [0, 15, 30, 45, 60, 75, 90]
+    assert checked["currents"]["cases"] == 24 and not checked["currents"]["failed_cases"]
     table = run("validate", "--params", str(out / "params.json"))
-    assert "RMS pos [mm]" in table.stdout
+    assert "RMS pos [mm]" in table.stdout and "turned about the base axis" in table.stdout
 
 
 @pytest.mark.parametrize(

@@ -19,6 +19,7 @@ such call holds :data:`CASADI_LOCK`.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import logging
 import os
@@ -39,6 +40,9 @@ _FLAGS = ("-O2", "-fPIC", "-shared")
 _warned = False
 # Held around every CasADi virtual-machine evaluation and IPOPT solve (see the module).
 CASADI_LOCK = threading.RLock()
+# The libraries loaded through ctypes, by path (loaded once, kept for the process).
+_LOADED: dict[str, ctypes.CDLL] = {}
+_LOADED_LOCK = threading.Lock()
 
 
 def cache_directory() -> Path:
@@ -114,13 +118,20 @@ def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, 
     functions : sequence of casadi.Function
         Code-generatable functions with distinct names.
     """
+    return _compile(name, functions)[0]
+
+
+def _compile(
+    name: str, functions: Sequence[ca.Function]
+) -> tuple[dict[str, ca.Function], Path | None]:
+    """:func:`compile_functions` and the library they were loaded from (None: not compiled)."""
     compiler = _compiler()
     if compiler is None:
         _warn_once(
             "no C compiler (or CATHETER_PRBM_COMPILE=0): PRBM statics and NLPs run in CasADi's "
             "virtual machine, ~2-10x slower"
         )
-        return {f.name(): f for f in functions}
+        return {f.name(): f for f in functions}, None
     with tempfile.TemporaryDirectory() as scratch:
         source = Path(scratch) / f"{name}.c"
         generator = ca.CodeGenerator(source.name, {"with_header": False})
@@ -129,8 +140,29 @@ def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, 
         generator.generate(scratch + os.sep)
         library = _cached_library(name, source, compiler, _FLAGS)
     if library is None:
-        return {f.name(): f for f in functions}
-    return {f.name(): ca.external(f.name(), str(library)) for f in functions}
+        return {f.name(): f for f in functions}, None
+    return {f.name(): ca.external(f.name(), str(library)) for f in functions}, library
+
+
+def compile_buffers(name: str, functions: Sequence[ca.Function]) -> dict[str, ThreadBuffers]:
+    """Per-thread callers of compiled ``functions`` (by name): :class:`NativeCall` on the
+    compiled C when a compiler is there, :class:`BufferCall` in the virtual machine otherwise.
+
+    Parameters
+    ----------
+    name : str
+        Stem of the generated C file.
+    functions : sequence of casadi.Function
+        Code-generatable functions with distinct names and dense inputs and outputs.
+    """
+    compiled, path = _compile(name, functions)
+    library = None
+    if path is not None:
+        with _LOADED_LOCK:
+            library = _LOADED.get(str(path))
+            if library is None:
+                library = _LOADED[str(path)] = ctypes.CDLL(str(path))
+    return {key: ThreadBuffers(function, library) for key, function in compiled.items()}
 
 
 # The NLP functions an IPOPT solver of CasADi loads from a compiled library.
@@ -196,16 +228,7 @@ class BufferCall:
     def __init__(self, function: ca.Function, locked: bool = False) -> None:
         self.function = function
         self._locked = locked
-        self.inputs = [
-            np.zeros(function.size2_in(i) * function.size1_in(i)) for i in range(function.n_in())
-        ]
-        self.outputs = [
-            np.zeros(function.size2_out(i) * function.size1_out(i)) for i in range(function.n_out())
-        ]
-        if any(not function.sparsity_in(i).is_dense() for i in range(function.n_in())) or any(
-            not function.sparsity_out(i).is_dense() for i in range(function.n_out())
-        ):
-            raise ValueError(f"{function.name()}: buffer calls need dense inputs and outputs")
+        self.inputs, self.outputs = _dense_arrays(function)
         self._buffer, self._evaluate = function.buffer()
         for i, array in enumerate(self.inputs):
             self._buffer.set_arg(i, memoryview(array))  # type: ignore[arg-type, call-arg]
@@ -221,27 +244,101 @@ class BufferCall:
             self._evaluate()
 
 
+class NativeCall:
+    """Evaluate a compiled function by calling its C entry point through ctypes.
+
+    The generated C function ``int f(const double** arg, double** res, long long* iw,
+    double* w, int mem)`` is called with pointers to this object's own input, output and work
+    arrays; ctypes releases the GIL for the call, so threads evaluate in parallel. The
+    attributes and layout are those of :class:`BufferCall`.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        The compiled (``External``) function: sizes and work sizes.
+    library : ctypes.CDLL
+        The shared library it was loaded from.
+    """
+
+    def __init__(self, function: ca.Function, library: ctypes.CDLL) -> None:
+        name = function.name()
+        self.function = function
+        self.inputs, self.outputs = _dense_arrays(function)
+        entry = getattr(library, name)
+        entry.restype = ctypes.c_int
+        entry.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        self._iw = np.zeros(max(function.sz_iw(), 1), dtype=np.int64)
+        self._w = np.zeros(max(function.sz_w(), 1))
+        self._arg = (ctypes.c_void_p * max(function.sz_arg(), 1))()
+        self._res = (ctypes.c_void_p * max(function.sz_res(), 1))()
+        for i, array in enumerate(self.inputs):
+            self._arg[i] = array.ctypes.data
+        for i, array in enumerate(self.outputs):
+            self._res[i] = array.ctypes.data
+        checkout = getattr(library, f"{name}_checkout")
+        checkout.restype = ctypes.c_int
+        self._release = getattr(library, f"{name}_release")
+        self._release.argtypes = [ctypes.c_int]
+        self._mem = checkout()
+        self._entry = entry
+        self._call_arguments = (
+            ctypes.addressof(self._arg),
+            ctypes.addressof(self._res),
+            self._iw.ctypes.data,
+            self._w.ctypes.data,
+            self._mem,
+        )
+
+    def __call__(self) -> None:
+        """Evaluate: reads :attr:`inputs`, writes :attr:`outputs` in place."""
+        self._entry(*self._call_arguments)
+
+    def __del__(self) -> None:
+        release = getattr(self, "_release", None)
+        if release is not None:
+            release(self._mem)
+
+
+def _dense_arrays(function: ca.Function) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    if any(not function.sparsity_in(i).is_dense() for i in range(function.n_in())) or any(
+        not function.sparsity_out(i).is_dense() for i in range(function.n_out())
+    ):
+        raise ValueError(f"{function.name()}: buffer calls need dense inputs and outputs")
+    inputs = [np.zeros(function.size2_in(i) * function.size1_in(i)) for i in range(function.n_in())]
+    outputs = [
+        np.zeros(function.size2_out(i) * function.size1_out(i)) for i in range(function.n_out())
+    ]
+    return inputs, outputs
+
+
 class ThreadBuffers:
-    """One :class:`BufferCall` of a shared function per thread, made on the thread's first use.
+    """One caller of a shared function per thread, made on the thread's first use.
 
     Parameters
     ----------
     function : casadi.Function
         The function (compiled or not; uncompiled ones are evaluated under
         :data:`CASADI_LOCK`).
+    library : ctypes.CDLL, optional
+        The compiled library of ``function``: calls go straight to its C code
+        (:class:`NativeCall`, without the GIL); else through CasADi (:class:`BufferCall`).
     """
 
-    def __init__(self, function: ca.Function) -> None:
+    def __init__(self, function: ca.Function, library: ctypes.CDLL | None = None) -> None:
         self.function = function
+        self.library = library if function.class_name() == "External" else None
         self._local = threading.local()
-        self._virtual = function.class_name() != "External"
 
     @property
-    def call(self) -> BufferCall:
-        """This thread's buffers."""
+    def call(self) -> BufferCall | NativeCall:
+        """This thread's caller."""
         try:
             return self._local.call
         except AttributeError:
-            call = BufferCall(self.function, locked=self._virtual)
+            call: BufferCall | NativeCall
+            if self.library is not None:
+                call = NativeCall(self.function, self.library)
+            else:
+                call = BufferCall(self.function, locked=self.function.class_name() != "External")
             self._local.call = call
             return call

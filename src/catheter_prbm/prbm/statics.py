@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ConfigError, ConvergenceError
 from ..loads import AnyLoad, DipoleLoad
-from ._compile import CASADI_LOCK, ThreadBuffers, compile_functions
+from ._compile import CASADI_LOCK, ThreadBuffers, compile_buffers
 from .casadi_view import ChainKinematics
 from .chain import PrbmChain
 
@@ -345,14 +345,14 @@ class _Kernel:
         self.sensitivity = ca.Function(
             "sensitivity", [q0, pm], [qs, ca.jacobian(qs, pm)], ["q0", "p"], ["q", "dq_dp"]
         )
-        compiled = compile_functions(
+        compiled = compile_buffers(
             f"prbm_{chain.n_joints}_{chain.structure_name}_{layout}",
             [self.equilibrium.map(_BATCH), self.equilibrium_poses],
         )
         # Shared compiled functions, per-thread buffers. One case: the equilibrium with the
         # frame poses (outputs 0-5 as the batch's).
-        self.single = ThreadBuffers(compiled["equilibrium_poses"])
-        self.batch = ThreadBuffers(compiled[f"map{_BATCH}_equilibrium"])
+        self.single = compiled["equilibrium_poses"]
+        self.batch = compiled[f"map{_BATCH}_equilibrium"]
 
 
 class PrbmStatics:
@@ -385,10 +385,10 @@ class PrbmStatics:
         self.poses = ca.Function(
             "poses", [kin.q, kin.r], [positions, rotations], ["q", "r"], ["p", "R"]
         )
-        compiled = compile_functions(
+        compiled = compile_buffers(
             f"prbm_{chain.n_joints}_{chain.structure_name}_poses", [self.poses.map(_BATCH)]
         )
-        self._pose_batch = ThreadBuffers(compiled[f"map{_BATCH}_poses"])
+        self._pose_batch = compiled[f"map{_BATCH}_poses"]
         self._lock = threading.RLock()  # guards the kernels and functions built on first use
         self._kernels: dict[str, _Kernel] = {}
         self._world_kernel = self.kernel(False)
@@ -759,11 +759,11 @@ class PrbmStatics:
         with self._lock:
             if self._jacobian_buffers is None:
                 function = self.kernel("full").parameter_jacobian
-                compiled = compile_functions(
+                compiled = compile_buffers(
                     f"prbm_{self.chain.n_joints}_{self.chain.structure_name}_jacobians",
                     [function],
                 )
-                self._jacobian_buffers = ThreadBuffers(compiled["parameter_jacobian"])
+                self._jacobian_buffers = compiled["parameter_jacobian"]
             return self._jacobian_buffers
 
     def derivatives(
