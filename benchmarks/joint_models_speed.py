@@ -5,6 +5,8 @@ model (with and without torsion) on the default identified parameters:
 
 - batched spatial statics per case: ``PrbmStatics.solve_arrays`` over N random load cases
   (Table IV ranges, both signs, one component per case, turned to a random azimuth);
+- the same cases, one compiled Newton pass each from the unloaded state (no continuation,
+  no Python bookkeeping: the kernels alone, the steadiest of these figures);
 - one ``Catheter.solve`` under random coil currents (the control-loop call, torsion on).
 
 Figures are medians of R repetitions measured in this one run, with the ratio rotation-vector /
@@ -18,6 +20,7 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 
@@ -50,37 +53,56 @@ def main() -> None:
         for case in random_cases(config, table_iv(config), args.cases, True, 1, 1e-3)
     ]
     currents = [rng.uniform(-0.3, 0.3, 6) for _ in range(200)]
-    batch: dict[tuple[str, bool], float] = {}
-    single: dict[str, float] = {}
+    # Build and warm every model first, then time them interleaved, repetition by repetition,
+    # so that a slow spell of the machine hits all of them alike.
+    batch_work = {}
+    pass_work = {}
+    solve_work = {}
     for joint_type in ("gimbal", "rotation-vector"):
         for torsion in (False, True):
             model = PrbmModel(config, parameters, True, torsion, topology, joint_type=joint_type)
             arrays = np.array([model.loads_array(case).ravel() for case in cases])
             p = model.parameters.to_vector()
             model.statics.solve_arrays(arrays[:64], p)  # compile / load first
-            batch[joint_type, torsion] = median_s(
-                lambda m=model, a=arrays, p=p: m.statics.solve_arrays(a, p), args.repeats
-            ) / len(cases)
+            statics = model.statics
+            batch_work[joint_type, torsion] = partial(statics.solve_arrays, arrays, p)
+            zero = np.zeros((len(cases), statics.n_dofs))
+            inputs = np.hstack([np.broadcast_to(p, (len(cases), len(p))), arrays])
+            pass_work[joint_type, torsion] = partial(
+                statics._evaluate, statics.kernel("world"), zero, inputs
+            )
         catheter = Catheter(joint_type=joint_type)
         catheter.solve(currents[0])
-        per_call = []
-        for _ in range(args.repeats):
-            start = time.perf_counter()
-            for vector in currents:
-                catheter.solve(vector)
-            per_call.append((time.perf_counter() - start) / len(currents))
-        single[joint_type] = statistics.median(per_call)
-    print(f"batched spatial statics, {len(cases)} Table IV cases at random azimuths, per case:")
-    for torsion in (False, True):
-        g, r = batch["gimbal", torsion], batch["rotation-vector", torsion]
-        label = "with torsion   " if torsion else "without torsion"
-        print(
-            f"  {label}  gimbal {1e6 * g:7.2f} us   rotation-vector {1e6 * r:7.2f} us   "
-            f"ratio {r / g:5.2f}"
-        )
+        solve_work[joint_type] = lambda c=catheter: [c.solve(vector) for vector in currents]
+    batch_samples: dict[tuple[str, bool], list[float]] = {key: [] for key in batch_work}
+    pass_samples: dict[tuple[str, bool], list[float]] = {key: [] for key in pass_work}
+    solve_samples: dict[str, list[float]] = {key: [] for key in solve_work}
+    for _ in range(args.repeats):
+        for key, work in batch_work.items():
+            batch_samples[key].append(median_s(work, 1) / len(cases))
+        for key, work in pass_work.items():
+            pass_samples[key].append(median_s(work, 1) / len(cases))
+        for name, work in solve_work.items():
+            solve_samples[name].append(median_s(work, 1) / len(currents))
+    batch = {key: statistics.median(values) for key, values in batch_samples.items()}
+    newton = {key: statistics.median(values) for key, values in pass_samples.items()}
+    single = {key: statistics.median(values) for key, values in solve_samples.items()}
+    for title, figures in (
+        (f"batched spatial statics, {len(cases)} Table IV cases at random azimuths", batch),
+        ("one compiled Newton pass, same cases", newton),
+    ):
+        print(f"{title}, per case:")
+        for torsion in (False, True):
+            g, r = figures["gimbal", torsion], figures["rotation-vector", torsion]
+            label = "with torsion   " if torsion else "without torsion"
+            print(
+                f"  {label}  gimbal {1e6 * g:7.2f} us   rotation-vector {1e6 * r:7.2f} us   "
+                f"ratio {r / g:5.2f}"
+            )
     g, r = single["gimbal"], single["rotation-vector"]
     print(
-        f"one Catheter.solve (random currents, median of {len(currents)}-call means):\n"
+        f"one Catheter.solve (random currents; median of {args.repeats} means of "
+        f"{len(currents)} calls):\n"
         f"  gimbal {1e6 * g:7.2f} us   rotation-vector {1e6 * r:7.2f} us   ratio {r / g:5.2f}"
     )
 

@@ -135,10 +135,13 @@ class JointModel:
                 full[component] = theta[position]
             vector = ca.vertcat(*full)
             hat = skew(vector)
-            hat2 = ca.mtimes(hat, hat)
+            outer = ca.mtimes(vector, vector.T)
             a, b, c = exp_ratios(ca.dot(vector, vector))
-            rotation = ca.SX.eye(3) + a * hat + b * hat2
-            left = ca.SX.eye(3) + b * hat + c * hat2
+            # theta^2 = theta theta^T - t^2 I, 1 - b t^2 = cos t and 1 - c t^2 = a turn the
+            # formulas above into these (fewer operations):
+            cosine = 1 - b * ca.dot(vector, vector)
+            rotation = cosine * ca.SX.eye(3) + a * hat + b * outer
+            left = a * ca.SX.eye(3) + b * hat + c * outer
             axes = ca.horzcat(*[left[:, component] for component in self.coordinates])
             return rotation, axes
         # planar and gimbal: revolutes about the coordinate axes, in order.
