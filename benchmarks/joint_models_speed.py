@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
-from collections.abc import Callable
 from functools import partial
 
 import numpy as np
@@ -28,16 +26,7 @@ from catheter_prbm import Catheter, default_config, table_iv
 from catheter_prbm.actuation import default_parameters
 from catheter_prbm.identify.validate import turned
 from catheter_prbm.prbm import PrbmModel
-from prbm_speed import random_cases
-
-
-def median_s(function: Callable[[], object], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+from prbm_speed import median_s, random_cases
 
 
 def main() -> None:

@@ -46,16 +46,23 @@ def mujoco_rest(model, loads, max_steps=200_000):
         joint.damping = [2e-4, 0.0, 0.0]
         joint.springref = 0.0
     compiled = spec.compile()
+    data = run_to_rest(compiled, chain, loads, max_steps)
+    addresses = [
+        compiled.jnt_qposadr[mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, name)]
+        for name in chain.dof_names()
+    ]
+    return data.qpos[addresses].copy()
+
+
+def run_to_rest(compiled, chain, loads, max_steps=200_000):
+    """Damped MuJoCo run under the point loads (``mj_applyFT`` at the reference bodies'
+    origins every step) until |qdot| < 1e-12 rad/s; returns the MjData at rest."""
     data = mujoco.MjData(compiled)
     bodies = [
         mujoco.mj_name2id(
             compiled, mujoco.mjtObj.mjOBJ_BODY, chain.points[chain.point_index(load.s)].name
         )
         for load in loads
-    ]
-    addresses = [
-        compiled.jnt_qposadr[mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, name)]
-        for name in chain.dof_names()
     ]
     for step in range(max_steps):
         mujoco.mj_step1(compiled, data)  # kinematics at the current state
@@ -72,7 +79,7 @@ def mujoco_rest(model, loads, max_steps=200_000):
             )
         mujoco.mj_step2(compiled, data)
         if step > 100 and np.abs(data.qvel).max() < 1e-12:
-            return data.qpos[addresses].copy()
+            return data
     raise AssertionError("MuJoCo did not come to rest")
 
 
@@ -138,31 +145,7 @@ def test_mujoco_ball_joints_match_the_rotation_vector_statics(config):
     ours, *_ = statics.solve_pose(loads_array(chain, loads), parameters.to_vector())
     assert np.abs(ours).max() > 0.1
     compiled = mujoco.MjModel.from_xml_string(ball_chain_mjcf(chain))
-    data = mujoco.MjData(compiled)
-    bodies = [
-        mujoco.mj_name2id(
-            compiled, mujoco.mjtObj.mjOBJ_BODY, chain.points[chain.point_index(load.s)].name
-        )
-        for load in loads
-    ]
-    for step in range(200_000):
-        mujoco.mj_step1(compiled, data)
-        data.qfrc_applied[:] = 0.0
-        for load, body in zip(loads, bodies, strict=True):
-            mujoco.mj_applyFT(
-                compiled,
-                data,
-                np.asarray(load.force, dtype=float),
-                np.asarray(load.moment, dtype=float),
-                data.xpos[body].copy(),
-                body,
-                data.qfrc_applied,
-            )
-        mujoco.mj_step2(compiled, data)
-        if step > 100 and np.abs(data.qvel).max() < 1e-12:
-            break
-    else:
-        raise AssertionError("MuJoCo did not come to rest")
+    data = run_to_rest(compiled, chain, loads)
     theirs = np.zeros(chain.n_dofs)
     for j in range(chain.n_joints):
         address = compiled.jnt_qposadr[j]
