@@ -80,9 +80,13 @@ def test_catheter_solve_and_jacobian_from_threads(catheter, currents):
     serial = [catheter.solve(c).tip_position for c in currents]
     states = [catheter.solve(c) for c in currents]
     serial_jacobians = [catheter.actuation_jacobian(s) for s in states]
+    serial_frames = [catheter.frame_jacobians(s)["tip"] for s in states]
     for _ in range(REPETITIONS):
         assert_same(serial, concurrently(lambda c: catheter.solve(c).tip_position, currents))
         assert_same(serial_jacobians, concurrently(catheter.actuation_jacobian, states))
+        assert_same(
+            serial_frames, concurrently(lambda s: catheter.frame_jacobians(s)["tip"], states)
+        )
 
 
 def test_currents_for_from_threads(catheter, currents):
