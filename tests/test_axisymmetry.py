@@ -57,11 +57,17 @@ def test_turned_loads_turn_the_prbm_solution(config, phi, torsion):
     )
 
 
+@pytest.fixture(scope="module")
+def catheters():
+    return {"prbm": Catheter(), "rod": Catheter(model="rod")}
+
+
+@pytest.mark.parametrize("model", ["prbm", "rod"])
 @pytest.mark.parametrize("phi", ANGLES)
-def test_turned_currents_turn_the_catheter(phi):
+def test_turned_currents_turn_the_catheter(catheters, model, phi):
     """Currents of the side coils turned by phi (the field along the axis): m turns with them,
     m x B turns, and so does the solution; the axial coil's current is unchanged."""
-    catheter = Catheter()
+    catheter = catheters[model]
     currents = np.array([0.21, -0.12, 0.15, -0.05, 0.25, -0.2])
     turned_currents = currents.copy()
     for c in range(2):
