@@ -406,11 +406,13 @@ def _identify(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     seed = _count("--seed", args.seed, 0)
     joints = _count("--joints", args.joints, 1)
+    from ._io import check_output_directory
     from .identify import identify
-    from .identify.report import write_outputs
+    from .identify.report import OUTPUTS, write_outputs
     from .identify.validate import validate_with_baseline
     from .rod import RodModel
 
+    check_output_directory(args.out, OUTPUTS)  # before the work, not after it
     rod = RodModel(config)
     result = identify(config, seed=seed, joints=joints, progress=_stderr, rod=rod)
     _stderr("validation: rod reference and PRBM under the validation loads")

@@ -17,12 +17,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ._io import parse_toml, read_text
 from .errors import ConfigError
 
 if sys.version_info >= (3, 11):
-    import tomllib
+    pass
 else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+    pass
 
 ROD_MODELS = ("kirchhoff", "cosserat")
 
@@ -830,17 +831,9 @@ def load_config(path: str | Path | None = None) -> CatheterConfig:
         text = resources.files("catheter_prbm").joinpath("data/default.toml").read_text("utf-8")
         source = "embedded default"
     else:
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except OSError as error:
-            raise ConfigError(
-                f"config file {str(path)!r}: cannot be read ({error.strerror})"
-            ) from None
+        text = read_text(path, "config file")
         source = str(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"config file {source!r}: not valid TOML ({error})") from None
+    data = parse_toml(text, f"config file {source!r}")
     return config_from_dict(data)
 
 

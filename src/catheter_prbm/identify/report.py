@@ -5,16 +5,13 @@ is complete (never a half-written output)."""
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._io import write_directory
 from ..config import CatheterConfig
-from ..errors import ConfigError
 from ..loads import PointLoad
 from ..prbm import PrbmChain, PrbmModel, PrbmParameters, params_to_dict, urdf_from_chain
 from ..rod import RodModel
@@ -244,6 +241,10 @@ def draw_figures(
     plt.close(figure)
 
 
+# The files ``catheter-prbm identify`` writes into its output directory.
+OUTPUTS = ("azimuth.png", "errors.png", "params.json", "prbm.urdf", "report.md", "shapes.png")
+
+
 def write_outputs(
     out: str | Path,
     config: CatheterConfig,
@@ -252,21 +253,15 @@ def write_outputs(
     baseline: Validation | None,
     rod: RodModel,
 ) -> list[Path]:
-    """Write params.json, prbm.urdf (spatial), report.md and the figures into ``out``.
+    """Write params.json, prbm.urdf (spatial), report.md and the figures as the directory
+    ``out``.
 
-    Everything is produced in a staging directory next to ``out`` and moved in only when all
-    files are complete; a failure leaves ``out`` as it was.
+    Everything is produced in a new directory next to ``out``, which replaces ``out`` only when
+    all files are complete (:func:`catheter_prbm._io.write_directory`); a failure or an
+    interrupt leaves ``out`` as it was. ``out`` may hold only the files of :data:`OUTPUTS`.
     """
-    out = Path(out)
-    parent = out.parent if str(out.parent) else Path(".")
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {str(out)!r}: exists and is not a directory")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    except OSError as error:
-        raise ConfigError(f"--out {str(out)!r}: cannot be written ({error.strerror})") from None
-    try:
+
+    def fill(staging: Path) -> None:
         spatial = PrbmChain.from_config(
             config, result.parameters, spatial=True, topology=result.topology
         )
@@ -282,15 +277,8 @@ def write_outputs(
         (staging / "report.md").write_text(text + planes_markdown(planes, currents))
         draw_figures(staging, config, result.parameters, result.topology, validation, rod)
         draw_azimuth_figure(staging / "azimuth.png", planes)
-        out.mkdir(exist_ok=True)
-        written = []
-        for path in sorted(staging.iterdir()):
-            target = out / path.name
-            os.replace(path, target)
-            written.append(target)
-        return written
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+
+    return write_directory(out, OUTPUTS, fill)
 
 
 def planes_markdown(planes: PlaneSweep, currents: dict[str, Validation]) -> str:

@@ -11,10 +11,7 @@ many joints precede each point (the topology) is part of the description.
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from .._io import parse_json, read_text
+from .._io import write_text_atomic as _write_text_atomic
 from ..config import CatheterConfig
 from ..errors import ConfigError
 from .joints import JOINT_TYPES, JointModel, joint_model
@@ -492,31 +491,13 @@ def params_from_dict(data: object, source: str = "params") -> tuple[PrbmParamete
 def load_params(path: str | Path) -> tuple[PrbmParameters, dict[str, int]]:
     """Read ``params.json``; see :func:`params_from_dict`."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ConfigError(f"params file {str(path)!r}: cannot be read ({error.strerror})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise ConfigError(
-            f"params file {str(path)!r}: not valid JSON (line {error.lineno}: {error.msg})"
-        ) from None
+    text = read_text(path, "params file")
+    data = parse_json(text, f"params file {str(path)!r}")
     return params_from_dict(data, f"params file {str(path)!r}")
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` whole or not at all (temporary file, then rename)."""
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    try:
-        handle, temporary = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as error:
-        raise ConfigError(f"output {str(path)!r}: cannot be written ({error.strerror})") from None
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    """Write ``text`` to ``path`` whole or not at all, mode 0644; a symbolic link is written
+    through, a special file or a directory refused (:func:`catheter_prbm._io.write_text_atomic`).
+    """
+    _write_text_atomic(path, text)

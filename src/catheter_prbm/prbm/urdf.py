@@ -30,6 +30,7 @@ from pathlib import Path
 from xml.parsers import expat
 
 from .. import __version__
+from .._io import read_text
 from ..errors import ConfigError
 from .chain import PrbmChain, PrbmParameters, ReferencePoint
 from .joints import JOINT_TYPES
@@ -177,10 +178,7 @@ def parse_urdf(text: str, source: str = "URDF") -> ET.Element:
 def read_urdf(path: str | Path) -> str:
     """The text of a URDF file, checked by :func:`parse_urdf`."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ConfigError(f"URDF {str(path)!r}: cannot be read ({error.strerror})") from None
+    text = read_text(path, "URDF")
     parse_urdf(text, f"URDF {str(path)!r}")
     return text
 
