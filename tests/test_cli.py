@@ -292,8 +292,10 @@ def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--joints", "0"], "--joints '0': expected an integer >= 1"),
-        (["--seed", "-1"], "--seed '-1': expected an integer >= 0"),
+        (["--joints", "0"], "--joints '0': expected an integer >= 1 and <= 20"),
+        (["--joints", "100"], "--joints '100': expected an integer >= 1 and <= 20"),
+        (["--seed", str(2**32)], "expected an integer >= 0 and <= 4294967295"),
+        (["--seed", "-1"], "--seed '-1': expected an integer >= 0 and <= 4294967295"),
         (["--seed", "x"], "--seed 'x': expected an integer"),
         (["--config", "missing.toml"], "cannot be read"),
     ],

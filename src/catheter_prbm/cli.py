@@ -15,7 +15,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from .config import CatheterConfig, load_config
+from ._signals import interrupt_guard
+from .config import MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
 from .errors import CatheterPrbmError, ConvergenceError
 from .loads import PointLoad, gravity_loads
 from .prbm.joints import JOINT_TYPES
@@ -373,15 +374,18 @@ def _export_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
-def _count(option: str, text: str | None, minimum: int) -> int | None:
+def _count(option: str, text: str | None, minimum: int, maximum: int) -> int | None:
     if text is None:
         return None
+    expected = f"expected an integer >= {minimum} and <= {maximum}"
+    if len(text) > 40:
+        raise CatheterPrbmError(f"{option} {text[:20]!r}...: {expected}")
     try:
         value = int(text)
     except ValueError:
-        raise CatheterPrbmError(f"{option} {text!r}: expected an integer >= {minimum}") from None
-    if value < minimum:
-        raise CatheterPrbmError(f"{option} {text!r}: expected an integer >= {minimum}")
+        raise CatheterPrbmError(f"{option} {text!r}: {expected}") from None
+    if not minimum <= value <= maximum:
+        raise CatheterPrbmError(f"{option} {text!r}: {expected}")
     return value
 
 
@@ -404,8 +408,8 @@ def _metrics_table(metrics: dict[str, dict[str, float]]) -> str:
 
 def _identify(args: argparse.Namespace) -> int:
     config = load_config(args.config)
-    seed = _count("--seed", args.seed, 0)
-    joints = _count("--joints", args.joints, 1)
+    seed = _count("--seed", args.seed, 0, MAX_SEED)
+    joints = _count("--joints", args.joints, 1, MAX_JOINTS)
     from ._io import check_output_directory
     from .identify import identify
     from .identify.report import OUTPUTS, write_outputs
@@ -504,7 +508,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = get_argument_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.handler(args))
+        with interrupt_guard():
+            return int(args.handler(args))
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; outputs left as they were", file=sys.stderr)
+        return 130
     except ConvergenceError as error:
         print(f"{PROG}: solver failed: {error}", file=sys.stderr)
         return 3

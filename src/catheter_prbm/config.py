@@ -56,11 +56,27 @@ def _non_negative(name: str, value: object, unit: str) -> float:
     return result
 
 
-def _integer(name: str, value: object, minimum: int) -> int:
+# Documented limits, checked when a configuration is made, so that no input runs without bound
+# (docs/configuration.md, "Limits").
+MAX_JOINTS = 20  # PRBM joints: the first spatial solve at 20 joints compiles for minutes
+MAX_ROD_STEPS = 100_000  # rod RK4 steps: ~1 s per rod solve at the limit
+MAX_ITERATIONS = 100_000  # any iteration or step count (rod Newton and continuation, PSO, IPOPT)
+MAX_PARTICLES = 10_000  # PSO swarm size
+MAX_LOAD_CASES = 100_000  # load cases in the training or the validation set
+MAX_SEED = 2**32 - 1  # NumPy's legacy generator, which pyswarms draws from, takes < 2^32
+
+
+def _integer(name: str, value: object, minimum: int, maximum: int | None = None) -> int:
+    expected = f"an integer >= {minimum}" + (f" and <= {maximum}" if maximum is not None else "")
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name} = {value!r}: expected an integer >= {minimum}")
-    if value < minimum:
-        raise ConfigError(f"{name} = {value!r}: expected an integer >= {minimum}")
+        raise ConfigError(f"{name} = {value!r}: expected {expected}")
+    if value < minimum or (maximum is not None and value > maximum):
+        shown = (
+            repr(value)
+            if abs(value) < 10**30
+            else f"{str(value)[:12]}... ({len(str(value))} digits)"
+        )
+        raise ConfigError(f"{name} = {shown}: expected {expected}")
     return value
 
 
@@ -256,7 +272,7 @@ class CoilSpec:
                 f"coils.{self.name}.turns = {self.turns!r}: expected 3 integers (x, y, z coils)"
             )
         turns = tuple(
-            _integer(f"coils.{self.name}.turns[{i}]", v, 0) for i, v in enumerate(self.turns)
+            _integer(f"coils.{self.name}.turns[{i}]", v, 0, 10**9) for i, v in enumerate(self.turns)
         )
         area = _vector3(f"coils.{self.name}.area", self.area, "m^2")
         for i, value in enumerate(area):
@@ -362,10 +378,10 @@ class RodSolverSpec:
             raise ConfigError(
                 f"rod.model = {self.model!r}: expected one of {', '.join(ROD_MODELS)}"
             )
-        _integer("rod.steps", self.steps, 8)
+        _integer("rod.steps", self.steps, 8, MAX_ROD_STEPS)
         _positive("rod.tolerance", self.tolerance, "unitless")
-        _integer("rod.max_iterations", self.max_iterations, 1)
-        _integer("rod.max_continuation_steps", self.max_continuation_steps, 1)
+        _integer("rod.max_iterations", self.max_iterations, 1, MAX_ITERATIONS)
+        _integer("rod.max_continuation_steps", self.max_continuation_steps, 1, MAX_ITERATIONS)
 
 
 @dataclass(frozen=True)
@@ -421,8 +437,8 @@ class PsoSpec:
     inertia: float = 0.7
 
     def __post_init__(self) -> None:
-        _integer("identify.pso.particles", self.particles, 2)
-        _integer("identify.pso.iterations", self.iterations, 1)
+        _integer("identify.pso.particles", self.particles, 2, MAX_PARTICLES)
+        _integer("identify.pso.iterations", self.iterations, 1, MAX_ITERATIONS)
         for key in ("cognitive", "social", "inertia"):
             _non_negative(f"identify.pso.{key}", getattr(self, key), "unitless")
 
@@ -450,8 +466,8 @@ class IpoptSpec:
     smoothing: float = 1e-9
 
     def __post_init__(self) -> None:
-        _integer("identify.ipopt.candidates", self.candidates, 0)
-        _integer("identify.ipopt.max_iterations", self.max_iterations, 1)
+        _integer("identify.ipopt.candidates", self.candidates, 0, MAX_PARTICLES)
+        _integer("identify.ipopt.max_iterations", self.max_iterations, 1, MAX_ITERATIONS)
         _positive("identify.ipopt.tolerance", self.tolerance, "unitless")
         _positive("identify.ipopt.smoothing", self.smoothing, "unitless")
 
@@ -502,8 +518,8 @@ class IdentifySpec:
     ipopt: IpoptSpec = field(default_factory=IpoptSpec)
 
     def __post_init__(self) -> None:
-        _integer("identify.joints", self.joints, 1)
-        _integer("identify.seed", self.seed, 0)
+        _integer("identify.joints", self.joints, 1, MAX_JOINTS)
+        _integer("identify.seed", self.seed, 0, MAX_SEED)
         low, high = self.link_length_bounds
         if not 0.0 <= low < high <= 1.0:
             raise ConfigError(
@@ -558,6 +574,12 @@ class CatheterConfig:
                     f"tube.length = {self.tube.length!r} [m] (the coil is beyond the tip)"
                 )
         object.__setattr__(self, "coils", tuple(sorted(self.coils, key=lambda coil: coil.position)))
+        for first, second in zip(self.coils, self.coils[1:], strict=False):
+            if first.position == second.position:
+                raise ConfigError(
+                    f"coils.{second.name}.position = {second.position!r}: the same as "
+                    f"coils.{first.name}.position; expected distinct coil positions [m]"
+                )
 
     @property
     def length(self) -> float:
@@ -804,7 +826,7 @@ def config_from_dict(data: dict[str, Any]) -> CatheterConfig:
     field_table = _table("field", data.get("field", {}))
     _no_unknown_keys("field", field_table, _FIELD_KEYS)
     magnetic_field = FieldSpec(**field_table)
-    return CatheterConfig(
+    config = CatheterConfig(
         tube=tube,
         coils=tuple(coils),
         gravity=gravity,
@@ -812,6 +834,10 @@ def config_from_dict(data: dict[str, Any]) -> CatheterConfig:
         identify=identify,
         magnetic_field=magnetic_field,
     )
+    from .identify.plan import check_plan
+
+    check_plan(config)  # [identify] problems now, not after the rod reference or PSO
+    return config
 
 
 def load_config(path: str | Path | None = None) -> CatheterConfig:

@@ -248,6 +248,11 @@ class LoadRange:
                 f"load range increment = {self.increment!r}: expected a positive number"
             )
 
+    @property
+    def count(self) -> int:
+        """Number of values, without making them."""
+        return math.floor(abs(self.stop - self.start) / self.increment + 1e-9) + 1
+
     def values(self) -> np.ndarray:
         """The swept values from ``start`` to ``stop`` inclusive [N or N m], shape (n,)."""
         span = self.stop - self.start

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._signals import check_interrupt, guarded
 from ..config import CatheterConfig, IdentifySpec
 from ..errors import ConfigError, ConvergenceError
 from ..loads import LoadCase
@@ -113,6 +114,7 @@ def _extend(
     return np.concatenate([r, k])
 
 
+@guarded
 def identify(
     config: CatheterConfig,
     seed: int | None = None,
@@ -218,6 +220,7 @@ def identify(
             if evaluation.failed[0] or evaluation.violation[0] > 0:
                 continue
             x, info = problem.refine(candidate, evaluation.angles[0], spec.ipopt)
+            check_interrupt()  # IPOPT swallows a Ctrl-C; raise it here
             after = problem.evaluate(x[None])
             exact = float(after.objective[0])
             refinements.append({"start": float(evaluation.objective[0]), "end": exact, **info})

@@ -202,3 +202,41 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
         )
         done = count
     return stages
+
+
+def check_plan(config: CatheterConfig) -> None:
+    """Check the ``[identify]`` settings that only the identification would otherwise meet:
+    every training and validation range (point, quantity, axis, numbers), the number of load
+    cases (at most :data:`~catheter_prbm.config.MAX_LOAD_CASES` per set), the topology and the
+    subproblem plan, and link-length bounds that n + 1 links summing to 1 can meet.
+
+    The default Table II / IV sets are checked only where they apply (coils named coil1 and
+    coil2); a catheter without them needs explicit loads only when it is identified.
+    """
+    from ..config import MAX_LOAD_CASES
+
+    spec = config.identify
+    sets = {"identify.training": list(spec.training), "identify.validation": list(spec.validation)}
+    for name, specs in sets.items():
+        total = 0
+        for item in specs:
+            try:
+                total += _range(config, item).count
+            except ConfigError as error:
+                raise ConfigError(
+                    f"{name} ({item.at} {item.quantity} {item.axis}): {error}"
+                ) from None
+        if total > MAX_LOAD_CASES:
+            raise ConfigError(
+                f"{name}: {total} load cases: expected at most {MAX_LOAD_CASES} (larger increments)"
+            )
+    n = spec.joints
+    low, high = spec.link_length_bounds
+    if low * (n + 1) > 1.0 + 1e-12 or high * (n + 1) < 1.0 - 1e-12:
+        raise ConfigError(
+            f"identify.link_length_bounds = {[low, high]!r}: {n + 1} link lengths in these bounds "
+            f"cannot sum to 1 (need r_min <= {1 / (n + 1):.6g} <= r_max)"
+        )
+    if (spec.training or _has_paper_coils(config)) and config.coils:
+        topology = topology_for(config, n)
+        stages_for(config, n, topology)

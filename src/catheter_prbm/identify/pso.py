@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .._signals import check_interrupt
 from ..config import PsoSpec
 
 
@@ -108,6 +109,7 @@ def run_pso(
     best = [np.inf]
 
     def unit_cost(unit: np.ndarray) -> np.ndarray:
+        check_interrupt()
         values = np.asarray(cost(lower + unit * span), dtype=float)
         best[0] = min(best[0], float(values.min()))
         history.append(best[0])

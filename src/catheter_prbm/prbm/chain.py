@@ -21,7 +21,7 @@ import numpy as np
 
 from .._io import parse_json, read_text
 from .._io import write_text_atomic as _write_text_atomic
-from ..config import CatheterConfig
+from ..config import MAX_JOINTS, CatheterConfig
 from ..errors import ConfigError
 from .joints import JOINT_TYPES, JointModel, joint_model
 
@@ -65,6 +65,11 @@ class PrbmParameters:
         k = _finite_tuple("stiffness", self.stiffness)
         if len(k) < 1:
             raise ConfigError("stiffness = []: expected at least one joint")
+        if len(k) > MAX_JOINTS:
+            raise ConfigError(
+                f"stiffness has {len(k)} values: expected at most {MAX_JOINTS} joints "
+                "(the limit of docs/configuration.md)"
+            )
         if len(r) != len(k) + 1:
             raise ConfigError(
                 f"link_lengths has {len(r)} values for {len(k)} joints: expected "
@@ -469,8 +474,10 @@ def params_from_dict(data: object, source: str = "params") -> tuple[PrbmParamete
         if key not in data:
             raise ConfigError(f"{source}: missing {key!r}")
     n = data["n_joints"]
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ConfigError(f"{source}: n_joints = {n!r}: expected an integer >= 1")
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_JOINTS:
+        raise ConfigError(
+            f"{source}: n_joints = {n!r}: expected an integer >= 1 and <= {MAX_JOINTS}"
+        )
     try:
         parameters = PrbmParameters(data["link_lengths"], data["stiffness"])
     except ConfigError as error:
