@@ -51,6 +51,17 @@ REACH_TOLERANCE = 1e-8
 Currents = Mapping[str, Sequence[float] | np.ndarray] | np.ndarray
 
 
+def _real_vector(name: str, value: object, unit: str) -> np.ndarray:
+    """``value`` as 3 finite real numbers, or a :class:`ConfigError` naming ``name``."""
+    raw = np.asarray(value) if not isinstance(value, (str, bytes)) else np.array([])
+    if raw.dtype.kind not in "fiu" or raw.size != 3:
+        raise ConfigError(f"{name} = {value!r}: expected 3 finite real numbers [{unit}]")
+    vector = raw.astype(float).reshape(3)
+    if not np.isfinite(vector).all():
+        raise ConfigError(f"{name} = {value!r}: expected 3 finite real numbers [{unit}]")
+    return vector
+
+
 def default_parameters() -> tuple[PrbmParameters, dict[str, int]]:
     """The default catheter's identified PRBM (the packaged copy of
     ``urdf/catheter_prbm.params.json``, the default ``catheter-prbm identify`` run)."""
@@ -299,11 +310,23 @@ class Catheter:
             Unknown coil set, not three finite numbers, or beyond the limit.
         """
         limits = self._limits if limits is None else limits
-        if isinstance(currents, np.ndarray):  # fast path: already one vector, config order
-            vector = np.asarray(currents, dtype=float)
-            if vector.shape != (3 * len(self.coils),):
+        if currents is not None and not isinstance(currents, Mapping):
+            # one vector (3 per coil set, config order): the fast path for control loops
+            if isinstance(currents, (str, bytes)):
                 raise ConfigError(
-                    f"currents: array of shape {vector.shape}: expected ({3 * len(self.coils)},)"
+                    f"currents = {currents!r}: expected a mapping of coil set to 3 currents or "
+                    f"{3 * len(self.coils)} numbers [A]"
+                )
+            raw = np.asarray(currents)
+            if np.iscomplexobj(raw) or raw.dtype == object or raw.dtype.kind not in "fiu":
+                raise ConfigError(
+                    f"currents: array of {raw.dtype}: expected real numbers [A] (x, y, z of each "
+                    "coil set in config order)"
+                )
+            vector = raw.astype(float).reshape(-1)
+            if raw.shape != (3 * len(self.coils),):
+                raise ConfigError(
+                    f"currents: array of shape {raw.shape}: expected ({3 * len(self.coils)},)"
                     " (x, y, z of each coil set in config order) [A]"
                 )
             return self._check_limits(vector, limits)
@@ -316,12 +339,12 @@ class Catheter:
                 raise ConfigError(
                     f"currents: unknown coil set {name!r}; expected one of {', '.join(self.coils)}"
                 )
-            try:
-                triple = np.asarray(values, dtype=float).reshape(3)
-            except (TypeError, ValueError):
+            raw = np.asarray(values) if not isinstance(values, (str, bytes)) else np.array([])
+            if np.iscomplexobj(raw) or raw.dtype.kind not in "fiu" or raw.size != 3:
                 raise ConfigError(
-                    f"currents[{name!r}] = {values!r}: expected 3 numbers (x, y, z coils) [A]"
-                ) from None
+                    f"currents[{name!r}] = {values!r}: expected 3 real numbers (x, y, z coils) [A]"
+                )
+            triple = raw.astype(float).reshape(3)
             vector[3 * c : 3 * c + 3] = triple
         return self._check_limits(vector, limits)
 
@@ -563,30 +586,40 @@ class Catheter:
         """
         if self.model != "prbm":
             raise ConfigError("currents_for: uses the PRBM; create Catheter(model='prbm')")
-        target = np.asarray(target_tip_position, dtype=float).reshape(-1)
-        if target.shape != (3,) or not np.isfinite(target).all():
-            raise ConfigError(
-                f"target_tip_position = {target_tip_position!r}: expected 3 finite numbers [m]"
-            )
+        target = _real_vector("target_tip_position", target_tip_position, "m")
         if target_direction is None:
             direction, weight = np.array([0.0, 0.0, 1.0]), 0.0
         else:
-            direction = np.asarray(target_direction, dtype=float).reshape(-1)
-            norm = float(np.linalg.norm(direction)) if direction.shape == (3,) else 0.0
+            direction = _real_vector("target_direction", target_direction, "unitless")
+            norm = float(np.linalg.norm(direction))
             if not (math.isfinite(norm) and norm > 0):
                 raise ConfigError(
                     f"target_direction = {target_direction!r}: expected a nonzero 3-vector"
                 )
+            if (
+                isinstance(direction_weight, bool)
+                or not isinstance(direction_weight, (int, float, np.floating, np.integer))
+                or not math.isfinite(float(direction_weight))
+                or direction_weight < 0
+            ):
+                raise ConfigError(
+                    f"direction_weight = {direction_weight!r}: expected a finite number >= 0"
+                )
             direction, weight = direction / norm, float(direction_weight)
         bound = self._limits.copy()
+        if limits is not None and not isinstance(limits, Mapping):
+            raise ConfigError(f"limits = {limits!r}: expected a mapping of coil set to a current")
         for name, value in dict(limits or {}).items():
             if name not in self.coils:
                 raise ConfigError(
                     f"limits: unknown coil set {name!r}; expected one of {', '.join(self.coils)}"
                 )
             c = self.coils.index(name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ConfigError(f"limits[{name!r}] = {value!r}: expected a current >= 0 [A]")
+            number = isinstance(value, (int, float, np.floating, np.integer))
+            if isinstance(value, bool) or not number or not math.isfinite(value) or value < 0:
+                raise ConfigError(
+                    f"limits[{name!r}] = {value!r}: expected a finite current >= 0 [A]"
+                )
             bound[3 * c : 3 * c + 3] = np.minimum(bound[3 * c : 3 * c + 3], value)
         start = self.current_vector(initial, bound)
         solver, n_dofs, _ = self._inverse_solver

@@ -74,11 +74,14 @@ def topology_for(config: CatheterConfig, joints: int) -> dict[str, int]:
     lengths = np.array([s - start for (_, s), start in zip(ordered, starts, strict=True)])
     share = joints * lengths / lengths.sum()
     counts = np.floor(share).astype(int)
-    if joints >= len(counts):
-        counts = np.maximum(counts, 1)
+    # An interval of zero length (a coil at the tip) holds no joint; the others at least one
+    # while joints last.
+    open_interval = lengths > 0
+    if joints >= np.count_nonzero(open_interval):
+        counts = np.where(open_interval, np.maximum(counts, 1), 0)
     while counts.sum() > joints:  # minimum of one overshot: take from the largest
         counts[int(np.argmax(counts - share))] -= 1
-    remainder = share - counts
+    remainder = np.where(open_interval, share - counts, -np.inf)
     for index in np.argsort(-remainder, kind="stable")[: joints - counts.sum()]:
         counts[index] += 1
     cumulative = np.cumsum(counts)
@@ -176,7 +179,8 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
     done = 0
     for spec in specs:
         s = config.named_points[spec.point]
-        compared = tuple(name for name in order if config.named_points[name] <= s)
+        # the points up to this one in arc-length order (a coil at the tip comes before it)
+        compared = tuple(order[: order.index(spec.point) + 1])
         stage_ranges = tuple(r for r in ranges if config.arc_length(r.at) <= s)
         if not stage_ranges:
             raise ConfigError(

@@ -37,6 +37,9 @@ import numpy as np
 logger = logging.getLogger("catheter_prbm")
 
 _FLAGS = ("-O2", "-fPIC", "-shared")
+# Compiled libraries kept in the cache (least recently used removed first): one per chain
+# structure, load layout and set of point positions, ~50-500 kB each.
+MAX_CACHE_ENTRIES = 200
 _warned = False
 # Held around every CasADi virtual-machine evaluation and IPOPT solve (see the module).
 CASADI_LOCK = threading.RLock()
@@ -70,13 +73,46 @@ def _warn_once(message: str) -> None:
         _warned = True
 
 
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _valid_entry(library: Path) -> bool:
+    """A cached library is used only if it is a regular file whose SHA-256 matches the sidecar
+    written with it (a truncated, overwritten or replaced entry is rebuilt)."""
+    sidecar = library.with_suffix(".sha256")
+    try:
+        return (
+            library.is_file()
+            and not library.is_symlink()
+            and sidecar.is_file()
+            and sidecar.read_text().strip() == _digest(library)
+        )
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def _evict(directory: Path) -> None:
+    """Keep at most :data:`MAX_CACHE_ENTRIES` libraries: remove the least recently used."""
+    try:
+        entries = [(p.stat().st_atime, p) for p in directory.glob("*.so") if p.is_file()]
+    except OSError:
+        return
+    entries.sort()
+    for _, path in entries[: max(0, len(entries) - MAX_CACHE_ENTRIES)]:
+        for stale in (path, path.with_suffix(".sha256")):
+            stale.unlink(missing_ok=True)
+
+
 def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]) -> Path | None:
     """The shared library built from ``source`` (generated C), from the cache or compiled into
     it; None (after one warning) if compilation fails.
 
     The cache key hashes the CasADi version, the compiler, the flags and the code, so a changed
     function never loads a stale library. The library is compiled in the scratch directory and
-    moved into the cache whole (concurrent processes may race to the same file).
+    moved into the cache whole, with a SHA-256 sidecar (concurrent processes may race to the
+    same file; a corrupt entry fails the check and is rebuilt). The cache keeps the
+    :data:`MAX_CACHE_ENTRIES` most recently used libraries.
     """
     code = source.read_text()
     key = hashlib.sha256(
@@ -84,10 +120,16 @@ def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]
     ).hexdigest()[:20]
     directory = cache_directory()
     library = directory / f"{name}_{key}.so"
-    if library.exists():
+    if _valid_entry(library):
+        try:
+            os.utime(library)  # recently used
+        except OSError:
+            pass
         return library
     try:
         directory.mkdir(parents=True, exist_ok=True)
+        if library.is_dir() and not library.is_symlink():
+            shutil.rmtree(library)
         partial = source.parent / library.name
         subprocess.run(
             [compiler, *flags, str(source), "-o", str(partial), "-lm"],
@@ -95,9 +137,13 @@ def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]
             capture_output=True,
             text=True,
         )
-        staged = directory / f".{library.name}.{os.getpid()}"
+        staged = directory / f".{library.name}.{os.getpid()}.{threading.get_ident()}"
         shutil.copyfile(partial, staged)
+        sidecar = staged.with_name(staged.name + ".sha256")
+        sidecar.write_text(_digest(staged) + "\n")
         os.replace(staged, library)
+        os.replace(sidecar, library.with_suffix(".sha256"))
+        _evict(directory)
     except (OSError, subprocess.CalledProcessError) as error:
         detail = getattr(error, "stderr", "") or str(error)
         _warn_once(

@@ -380,8 +380,9 @@ class PrbmStatics:
         self.n_parameters = 2 * chain.n_joints + 1
         self.n_loads = LOAD_WIDTH * self.n_points
         self.kinematics = kin = ChainKinematics(chain)
-        positions = ca.horzcat(*[pose.position for pose in kin.points])
-        rotations = ca.horzcat(*[pose.rotation for pose in kin.points])
+        # dense: a point on the base link has constant (structurally sparse) pose entries
+        positions = ca.densify(ca.horzcat(*[pose.position for pose in kin.points]))
+        rotations = ca.densify(ca.horzcat(*[pose.rotation for pose in kin.points]))
         self.poses = ca.Function(
             "poses", [kin.q, kin.r], [positions, rotations], ["q", "r"], ["p", "R"]
         )

@@ -31,6 +31,7 @@ from xml.parsers import expat
 
 from .. import __version__
 from .._io import read_text
+from ..config import MAX_JOINTS
 from ..errors import ConfigError
 from .chain import PrbmChain, PrbmParameters, ReferencePoint
 from .joints import JOINT_TYPES
@@ -193,24 +194,57 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
     Raises
     ------
     ConfigError
-        The document is not a catheter-prbm URDF, or its parameters are invalid.
+        The document is not a catheter-prbm URDF (naming the element at fault), or its
+        parameters are invalid.
     """
     root = parse_urdf(text, source)
 
     def fail(message: str) -> ConfigError:
         return ConfigError(f"{source}: {message} (expected a URDF written by catheter-prbm)")
 
+    def attribute(element: ET.Element, name: str) -> str:
+        value = element.attrib.get(name)
+        if value is None:
+            label = element.attrib.get("name") or element.attrib.get("link") or ""
+            raise fail(f"<{element.tag}{' ' + repr(label) if label else ''}> has no {name!r}")
+        return value
+
+    def number(value: str | None, what: str, positive: bool = False) -> float:
+        try:
+            result = float(value if value is not None else "")
+        except ValueError:
+            raise fail(f"{what} = {value!r}: expected a number") from None
+        if not math.isfinite(result) or (positive and result <= 0.0):
+            raise fail(
+                f"{what} = {value!r}: expected a finite{' positive' if positive else ''} number"
+            )
+        return result
+
+    def child_link(joint: ET.Element, tag: str = "child") -> str:
+        element = joint.find(tag)
+        if element is None:
+            raise fail(f"joint {joint.attrib.get('name')!r} without <{tag}>")
+        return attribute(element, "link")
+
     meta = root.find(META_TAG)
     if meta is None:
         raise fail(f"no <{META_TAG}> element")
-    try:
-        length = float(meta.attrib["length"])
-        bending = float(meta.attrib["bending_stiffness"])
-        torsional = float(meta.attrib["torsional_stiffness"])
-        spatial = meta.attrib["spatial"] == "true"
-        torsion = meta.attrib["torsion"] == "true"
-    except (KeyError, ValueError) as error:
-        raise fail(f"<{META_TAG}> attribute {error}") from None
+    length = number(meta.attrib.get("length"), f"<{META_TAG}> length", positive=True)
+    bending = number(
+        meta.attrib.get("bending_stiffness"), f"<{META_TAG}> bending_stiffness", positive=True
+    )
+    torsional = number(
+        meta.attrib.get("torsional_stiffness"), f"<{META_TAG}> torsional_stiffness", positive=True
+    )
+    flags = {}
+    for key in ("spatial", "torsion"):
+        value = meta.attrib.get(key)
+        if value not in ("true", "false"):
+            raise fail(f"<{META_TAG}> {key} = {value!r}: expected true or false")
+        flags[key] = value == "true"
+    spatial, torsion = flags["spatial"], flags["torsion"]
+    if torsion and not spatial:
+        raise fail(f"<{META_TAG}> torsion = true with spatial = false")
     joint_type = meta.attrib.get("joint_type", "gimbal" if spatial else "planar")
     if joint_type not in ("planar", *JOINT_TYPES) or (joint_type == "planar") == spatial:
         raise fail(f"<{META_TAG}> joint_type = {joint_type!r} with spatial = {spatial}")
@@ -218,19 +252,21 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
     for gazebo in root.findall("gazebo"):
         value = gazebo.findtext("springStiffness")
         if value is not None:
-            springs[gazebo.attrib.get("reference", "")] = float(value)
+            reference = gazebo.attrib.get("reference", "")
+            springs[reference] = number(value, f"springStiffness of {reference!r}", positive=True)
     children: dict[str, list[ET.Element]] = {}
     for joint in root.findall("joint"):
-        parent = joint.find("parent")
-        if parent is None:
-            raise fail(f"joint {joint.attrib.get('name')!r} without <parent>")
-        children.setdefault(parent.attrib["link"], []).append(joint)
+        attribute(joint, "name")
+        children.setdefault(child_link(joint, "parent"), []).append(joint)
     axes = (0, 1, 2) if torsion else (0, 1) if spatial else (1,)
 
     def offset(joint: ET.Element) -> float:
         origin = joint.find("origin")
         text = "0 0 0" if origin is None else origin.attrib.get("xyz", "0 0 0")
-        xyz = [float(v) for v in text.split()]
+        parts = text.split()
+        if len(parts) != 3:
+            raise fail(f"joint {joint.attrib['name']!r} origin xyz = {text!r}: expected 3 numbers")
+        xyz = [number(v, f"joint {joint.attrib['name']!r} origin xyz") for v in parts]
         if abs(xyz[0]) > 0.0 or abs(xyz[1]) > 0.0:
             raise fail(f"joint {joint.attrib['name']!r} is off the z axis")
         return xyz[2]
@@ -239,13 +275,20 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
     stiffness: list[float] = []
     points: list[tuple[str, float, int, float]] = []
     link, j, start = "link_0", 0, 0.0
+    visited = set()
     while True:
+        if link in visited:
+            raise fail(f"link {link!r} is reached twice: the joints form a loop")
+        visited.add(link)
         revolutes = [jt for jt in children.get(link, []) if jt.attrib.get("type") == "revolute"]
         for fixed in (jt for jt in children.get(link, []) if jt.attrib.get("type") == "fixed"):
-            child = fixed.find("child")
-            name = "" if child is None else child.attrib["link"]
+            name = child_link(fixed)
             mass_element = root.find(f"link[@name='{name}']/inertial/mass")
-            mass = 0.0 if mass_element is None else float(mass_element.attrib["value"])
+            mass = 0.0
+            if mass_element is not None:
+                mass = number(mass_element.attrib.get("value"), f"mass of link {name!r}")
+                if mass < 0.0:
+                    raise fail(f"mass of link {name!r} = {mass!r}: expected >= 0 [kg]")
             s = start + offset(fixed)
             # Sums of link lengths round: snap to the tip within 1e-12 L.
             points.append((name, length if abs(s - length) <= 1e-12 * length else s, j, mass))
@@ -253,6 +296,8 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
             break
         if len(revolutes) != 1:
             raise fail(f"link {link!r} has {len(revolutes)} revolute children")
+        if j >= MAX_JOINTS:
+            raise fail(f"more than {MAX_JOINTS} joints (the limit of docs/configuration.md)")
         j += 1
         joint = revolutes[0]
         step = offset(joint)
@@ -268,8 +313,7 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
             if expected not in springs:
                 raise fail(f"no springStiffness for {expected!r}")
             values.append(springs[expected] * length / (torsional if axis == 2 else bending))
-            child = joint.find("child")
-            link = "" if child is None else child.attrib["link"]
+            link = child_link(joint)
             if position < len(axes) - 1:
                 nxt = [jt for jt in children.get(link, []) if jt.attrib.get("type") == "revolute"]
                 if len(nxt) != 1:
@@ -280,15 +324,20 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
         if max(values) - min(values) > 1e-12 * max(values):
             raise fail(f"the revolutes of joint {j} have different normalised stiffness {values}")
         stiffness.append(values[0])
+    if j == 0:
+        raise fail("no revolute joint after 'link_0'")
     lengths.append(length - start)
-    parameters = PrbmParameters(tuple(v / length for v in lengths), tuple(stiffness))
-    return PrbmChain(
-        parameters=parameters,
-        length=length,
-        bending_stiffness=bending,
-        torsional_stiffness=torsional,
-        spatial=spatial,
-        torsion=torsion,
-        points=tuple(ReferencePoint(n, s, b, m) for n, s, b, m in points),
-        joint_type=joint_type if spatial else "rotation-vector",
-    )
+    try:
+        parameters = PrbmParameters(tuple(v / length for v in lengths), tuple(stiffness))
+        return PrbmChain(
+            parameters=parameters,
+            length=length,
+            bending_stiffness=bending,
+            torsional_stiffness=torsional,
+            spatial=spatial,
+            torsion=torsion,
+            points=tuple(ReferencePoint(n, s, b, m) for n, s, b, m in points),
+            joint_type=joint_type if spatial else "rotation-vector",
+        )
+    except ConfigError as error:
+        raise ConfigError(f"{source}: {error}") from None
