@@ -186,7 +186,7 @@ def test_prbm_and_rod_agree_within_validation_accuracy(catheter, rod_catheter):
     ("currents", "message"),
     [
         ({"coil9": [0, 0, 0]}, "unknown coil set 'coil9'"),
-        ({"coil1": [0.1, 0.2]}, "expected 3 numbers"),
+        ({"coil1": [0.1, 0.2]}, "expected 3 real numbers"),
         ({"coil1": [float("nan"), 0, 0]}, r"currents\['coil1'\]\[x\] = nan: expected a finite"),
         ({"coil1": [0, 0.31, 0]}, r"\[y\] = 0.31: beyond the limit 0.3 A of coil set coil1"),
         (np.zeros(5), r"array of shape \(5,\)"),
