@@ -367,13 +367,9 @@ def test_deflect_with_currents_reports_field_and_loads(model):
         else:
             assert entry["force"] == [1e-3, 0.0, 0.0]
     from catheter_prbm import Catheter
-    from catheter_prbm.prbm import PrbmParameters
 
-    catheter = (
-        Catheter(parameters=PrbmParameters.table_iii())
-        if model == "prbm"
-        else Catheter(model="rod")
-    )
+    # one default everywhere: deflect --model prbm and Catheter() use the identified PRBM
+    catheter = Catheter() if model == "prbm" else Catheter(model="rod")
     from catheter_prbm import PointLoad
 
     state = catheter.solve(

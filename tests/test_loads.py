@@ -59,7 +59,8 @@ def test_gravity_loads(config):
     assert gravity_loads(config) == ()
     weights = gravity_loads(config, force_enabled=True)
     assert [w.name for w in weights] == ["coil1", "coil2"]
-    np.testing.assert_allclose(weights[0].force, [0.0, 0.0, -9.81e-3])
+    # default gravity: -x, perpendicular to the horizontal bore and the catheter base (+z)
+    np.testing.assert_allclose(weights[0].force, [-9.81e-3, 0.0, 0.0])
 
 
 @pytest.mark.parametrize(

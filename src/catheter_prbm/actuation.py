@@ -19,14 +19,12 @@ as the tube bends, a configuration-dependent (and conservative) load.
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
 from functools import cached_property
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -36,9 +34,12 @@ import numpy as np
 from .config import CatheterConfig, default_config
 from .errors import ConfigError, ConvergenceError
 from .loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads
-from .prbm import PrbmModel, PrbmParameters, params_from_dict
+from .prbm import PrbmModel, PrbmParameters
 from .prbm._compile import CASADI_LOCK
 from .prbm.casadi_view import ChainKinematics
+from .prbm.chain import default_parameters, parameters_for
+
+__all__ = ["ActuatedState", "Catheter", "Reach", "default_parameters", "world_wrenches"]
 from .prbm.statics import DIPOLE_BODY, FIELD, LOAD_WIDTH, residual_expression
 
 MODELS = ("prbm", "rod")
@@ -60,13 +61,6 @@ def _real_vector(name: str, value: object, unit: str) -> np.ndarray:
     if not np.isfinite(vector).all():
         raise ConfigError(f"{name} = {value!r}: expected 3 finite real numbers [{unit}]")
     return vector
-
-
-def default_parameters() -> tuple[PrbmParameters, dict[str, int]]:
-    """The default catheter's identified PRBM (the packaged copy of
-    ``urdf/catheter_prbm.params.json``, the default ``catheter-prbm identify`` run)."""
-    text = resources.files("catheter_prbm").joinpath("data/default_params.json").read_text()
-    return params_from_dict(json.loads(text), "packaged default parameters")
 
 
 def world_wrenches(solution: Any, applied: Sequence[AnyLoad]) -> list[dict[str, Any]]:
@@ -230,14 +224,9 @@ class Catheter:
 
             topology = topology_for(self.config, self.config.identify.joints)
             parameters = initial_parameters(self.config, topology, self.config.identify.joints)
-        if parameters is None:
-            if config is not None and config != default_config():
-                raise ConfigError(
-                    "parameters: required for a catheter other than the default (identify it "
-                    "with `catheter-prbm identify` and load its params.json)"
-                )
-            parameters, default_topology = default_parameters()
-            topology = topology or default_topology
+        if parameters is None or isinstance(parameters, str):
+            parameters, default_topology = parameters_for(self.config, parameters)
+            topology = topology or default_topology or None
         self.model = model
         self.prbm = PrbmModel(
             self.config,

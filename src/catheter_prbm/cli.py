@@ -22,6 +22,12 @@ from .loads import PointLoad, gravity_loads
 from .prbm.joints import JOINT_TYPES
 
 PROG = "catheter-prbm"
+PARAMS_HELP = (
+    "params.json, or 'table-iii' (the paper's Table III) (default: the default catheter's "
+    "identified PRBM)"
+)
+
+
 JOINT_TYPE_HELP = (
     "spatial joint model: rotation-vector (axisymmetric, default) or gimbal (revolutes x, y "
     "[, z] in sequence; the earlier model)"
@@ -31,13 +37,16 @@ JOINT_TYPE_HELP = (
 class _Parser(argparse.ArgumentParser):
     """Argument parser whose errors are one line, without the usage block.
 
-    Negative numbers in scientific notation (``-8e-3``) are values, not options: argparse's
-    own pattern only knows ``-8`` and ``-0.008``, so it is widened here.
+    Negative numbers in scientific notation (``-8e-3``) and ``-inf``/``-nan`` are values, not
+    options: argparse's own pattern only knows ``-8`` and ``-0.008``, so it is widened here (the
+    value checks then say what is wrong with a non-finite one).
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+        self._negative_number_matcher = re.compile(
+            r"^-((\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|inf(inity)?|nan)$", re.IGNORECASE
+        )
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -59,12 +68,17 @@ def get_argument_parser() -> argparse.ArgumentParser:
     deflect.add_argument(
         "--params",
         metavar="FILE",
-        help="PRBM parameters params.json (--model prbm; default: the paper's Table III)",
+        help="--model prbm: " + PARAMS_HELP,
     )
     deflect.add_argument(
         "--spatial",
         action="store_true",
         help="--model prbm: two bending coordinates per joint (needed for out-of-plane loads)",
+    )
+    deflect.add_argument(
+        "--torsion",
+        action="store_true",
+        help="--model prbm --spatial: a twist coordinate per joint (as under --current)",
     )
     deflect.add_argument(
         "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
@@ -115,7 +129,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         help="write the PRBM as URDF",
         description="Write the PRBM chain as URDF (joint stiffness as Gazebo springStiffness).",
     )
-    export.add_argument("--params", metavar="FILE", help="params.json (default: Table III)")
+    export.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
     export.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
     axes = export.add_mutually_exclusive_group()
     axes.add_argument("--planar", action="store_true", help="one revolute (y) per joint")
@@ -141,9 +155,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     reach.add_argument(
         "--direction", nargs=3, metavar=("UX", "UY", "UZ"), help="target tip direction"
     )
-    reach.add_argument(
-        "--params", metavar="FILE", help="params.json (default: the default identification)"
-    )
+    reach.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
     reach.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
     reach.add_argument("--json", action="store_true", help="print JSON (SI units)")
     reach.set_defaults(handler=_reach)
@@ -165,7 +177,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         help="validation metrics (Table V layout) of a params.json",
         description="Errors of the spatial PRBM against the rod under the validation loads.",
     )
-    check.add_argument("--params", metavar="FILE", required=True, help="params.json")
+    check.add_argument("--params", metavar="FILE", required=True, help=PARAMS_HELP)
     check.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
     check.add_argument(
         "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
@@ -244,16 +256,17 @@ def _deflect(args: argparse.Namespace) -> int:
     loads = _parse_loads(config, args)
     points = _report_points(config, args.at)
     currents = _parse_currents(args)
-    if args.model == "rod" and (args.params or args.spatial):
-        raise CatheterPrbmError("--params and --spatial apply to --model prbm only")
+    if args.model == "rod" and (args.params or args.spatial or args.torsion):
+        raise CatheterPrbmError("--params, --spatial and --torsion apply to --model prbm only")
+    if args.torsion and not args.spatial and not currents:
+        raise CatheterPrbmError("--torsion needs --spatial (a planar chain has no twist)")
     from .actuation import Catheter, world_wrenches
 
     applied: list[Any]
     if args.model == "prbm":
-        from .prbm import PrbmModel, PrbmParameters, load_params
+        from .prbm import PrbmModel
 
-        parameters, topology = load_params(args.params) if args.params else (None, {})
-        parameters = parameters or PrbmParameters.table_iii()
+        parameters, topology = _parameters(config, args.params)
         extra = [load.s for load in loads] + [s for s, _ in points]
         if currents:
             catheter = Catheter(
@@ -273,6 +286,7 @@ def _deflect(args: argparse.Namespace) -> int:
                 config,
                 parameters,
                 spatial=args.spatial,
+                torsion=args.torsion,
                 topology=topology or None,
                 extra_points=extra,
                 joint_type=args.joint_type,
@@ -328,7 +342,8 @@ def _reach(args: argparse.Namespace) -> int:
     from .actuation import Catheter
 
     if args.params:
-        catheter = Catheter.from_params(args.params, config)
+        parameters, topology = _parameters(config, args.params)
+        catheter = Catheter(config, parameters, topology or None)
     else:
         catheter = Catheter(config)
     result = catheter.currents_for(target, target_direction=direction)
@@ -356,14 +371,14 @@ def _reach(args: argparse.Namespace) -> int:
 
 def _export_urdf(args: argparse.Namespace) -> int:
     config = load_config(args.config)
-    from .prbm import PrbmChain, PrbmParameters, load_params, urdf_from_chain, write_text_atomic
+    from .prbm import PrbmChain, urdf_from_chain, write_text_atomic
 
     if args.torsion and args.planar:
         raise CatheterPrbmError("--torsion needs --spatial (a planar chain has no twist)")
-    parameters, topology = load_params(args.params) if args.params else (None, {})
+    parameters, topology = _parameters(config, args.params)
     chain = PrbmChain.from_config(
         config,
-        parameters or PrbmParameters.table_iii(),
+        parameters,
         spatial=not args.planar,
         torsion=args.torsion,
         topology=topology or None,
@@ -372,6 +387,16 @@ def _export_urdf(args: argparse.Namespace) -> int:
     write_text_atomic(args.output, urdf_from_chain(chain))
     print(f"wrote {args.output}: {chain.n_joints} joints, {chain.n_dofs} revolutes")
     return 0
+
+
+def _parameters(config: CatheterConfig, text: str | None) -> tuple[Any, dict[str, int]]:
+    """``--params``: a params.json path, ``table-iii``, or (None) the identified default."""
+    from .prbm import load_params
+    from .prbm.chain import parameters_for
+
+    if text is None or text in ("table-iii", "default"):
+        return parameters_for(config, text)
+    return load_params(text)
 
 
 def _count(option: str, text: str | None, minimum: int, maximum: int) -> int | None:

@@ -299,11 +299,14 @@ class GravitySpec:
         Gravitational acceleration [m/s^2], >= 0.
     direction : tuple of 3 float
         Direction of gravity in the world frame [unitless]; normalised, must not be zero.
+        Default -x: perpendicular to the base axis, in the xz-plane, as in a closed-bore
+        scanner whose bore (and field, and catheter base) is horizontal (along the tube, the
+        two coil weights would be about five times the tube's buckling load).
     """
 
     enabled: bool = False
     magnitude: float = 9.81
-    direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    direction: tuple[float, float, float] = (-1.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         _boolean("gravity.enabled", self.enabled)

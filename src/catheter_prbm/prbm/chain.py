@@ -219,7 +219,7 @@ class PrbmChain:
     def from_config(
         cls,
         config: CatheterConfig,
-        parameters: PrbmParameters | None = None,
+        parameters: PrbmParameters | str | None = None,
         spatial: bool = False,
         torsion: bool = False,
         topology: Mapping[str, int] | None = None,
@@ -232,8 +232,9 @@ class PrbmChain:
         ----------
         config : CatheterConfig
             Tube and coils (coils and the tip become reference points; coil masses are carried).
-        parameters : PrbmParameters, optional
-            Default: the paper's Table III.
+        parameters : PrbmParameters or "table-iii", optional
+            Default: the default catheter's identified PRBM (:func:`parameters_for`), with its
+            topology unless ``topology`` is given.
         spatial, torsion : bool
             Joint axes, see the class.
         topology : mapping of str to int, optional
@@ -244,8 +245,8 @@ class PrbmChain:
         joint_type : {"rotation-vector", "gimbal"}
             Spatial joint model, see the class.
         """
-        parameters = parameters or PrbmParameters.table_iii()
-        topology = dict(topology or {})
+        parameters, default_topology = parameters_for(config, parameters)
+        topology = dict(topology or default_topology)
         named = config.named_points
         unknown = sorted(set(topology) - set(named))
         if unknown:
@@ -372,6 +373,57 @@ class PrbmChain:
     def topology(self) -> dict[str, int]:
         """Joints preceding each reference point."""
         return {point.name: point.joints_before for point in self.points}
+
+
+def default_parameters() -> tuple[PrbmParameters, dict[str, int]]:
+    """The default catheter's identified PRBM and its topology (the packaged copy of
+    ``urdf/catheter_prbm.params.json``, the default ``catheter-prbm identify`` run)."""
+    from importlib import resources
+
+    text = resources.files("catheter_prbm").joinpath("data/default_params.json").read_text()
+    return params_from_dict(parse_json(text, "packaged default parameters"), "packaged defaults")
+
+
+def fits_default(config: CatheterConfig) -> bool:
+    """Whether the default identified PRBM describes ``config``'s catheter: the default tube
+    and coils at the default positions (other settings, solver or identification, may
+    differ)."""
+    from ..config import default_config
+
+    default = default_config()
+    positions = [(coil.name, coil.position) for coil in config.coils]
+    return config.tube == default.tube and positions == [
+        (coil.name, coil.position) for coil in default.coils
+    ]
+
+
+def parameters_for(
+    config: CatheterConfig, parameters: PrbmParameters | str | None
+) -> tuple[PrbmParameters, dict[str, int]]:
+    """The PRBM parameters (and topology, possibly empty) to use for ``config``.
+
+    Parameters
+    ----------
+    parameters : PrbmParameters, "table-iii", "default" or None
+        Given parameters; ``"table-iii"`` the paper's Table III; None or ``"default"`` the
+        default catheter's identified PRBM, which is the one default everywhere (library,
+        command line, URDF) and fits only the default tube and coils.
+    """
+    if isinstance(parameters, PrbmParameters):
+        return parameters, {}
+    if parameters == "table-iii":
+        return PrbmParameters.table_iii(), {}
+    if parameters in (None, "default"):
+        if not fits_default(config):
+            raise ConfigError(
+                "parameters: required for a catheter other than the default tube and coils "
+                "(identify it with `catheter-prbm identify` and use its params.json, or name "
+                "'table-iii')"
+            )
+        return default_parameters()
+    raise ConfigError(
+        f"parameters = {parameters!r}: expected PrbmParameters, 'table-iii' or 'default'"
+    )
 
 
 def joints_before(parameters: PrbmParameters, length: float, s: float) -> int:

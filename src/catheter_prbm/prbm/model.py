@@ -71,8 +71,9 @@ class PrbmModel:
     ----------
     config : CatheterConfig
         The catheter.
-    parameters : PrbmParameters, optional
-        Default: the paper's Table III.
+    parameters : PrbmParameters or "table-iii", optional
+        Default: the default catheter's identified PRBM (with its topology), the one default
+        everywhere; ``"table-iii"`` the paper's Table III.
     spatial : bool
         Two bending coordinates (x, y) per joint instead of one revolute (y).
     torsion : bool
@@ -92,7 +93,7 @@ class PrbmModel:
     def __init__(
         self,
         config: CatheterConfig,
-        parameters: PrbmParameters | None = None,
+        parameters: PrbmParameters | str | None = None,
         spatial: bool = False,
         torsion: bool = False,
         topology: Mapping[str, int] | None = None,

@@ -317,6 +317,7 @@ def newton(  # type: ignore[no-untyped-def]
     res = np.empty(6)
     jac = np.empty((6, 6))
     norm = np.inf
+    previous = np.inf
     for it in range(max_iter + 1):
         shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, res, jac, traj)
         norm = 0.0
@@ -327,6 +328,13 @@ def newton(  # type: ignore[no-untyped-def]
             return 3, it, norm
         if norm <= tol:
             return 0, it, norm
+        # At the rounding floor: under very large loads (P L^2 / E I ~ 1e2-1e3) the shooting
+        # map amplifies rounding by exp(L sqrt(P / E I)) and the residual stalls just above
+        # tol; within 100 tol (a tip-wrench mismatch ~1e-12 of E I / L^2) a stalled Newton
+        # has converged as far as doubles allow.
+        if it > 0 and norm <= 100.0 * tol and norm > 0.5 * previous:
+            return 0, it, norm
+        previous = norm
         if it == max_iter:
             break
         # Solve in scaled variables for conditioning: J_s = S J S^-1 with S = diag(scale).
@@ -400,12 +408,62 @@ def jacobi_fields(y_tip, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, 
                 T[12 + i, d] = dF[i, d]
                 T[15 + i, d] = dM[i, d]
     _record(y, T, ys, zs, last)
+    zscale = nodes[last] * binv[0]  # L / (E I): z in units of y
     for k in range(last, 0, -1):
         _rk4(y, T, nd, nodes[k - 1] - nodes[k], binv, cinv, cosserat, work, workT)
         idx = load_index[k - 1]
         if k - 1 > 0 and idx >= 0:
             _jump(y, T, nd, idx, -1.0, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
         _record(y, T, ys, zs, k - 1)
+        _orthonormalise(T, ys, zs, k - 1, zscale)
+
+
+@njit(cache=True, nogil=True)
+def _orthonormalise(T, ys, zs, k, zscale):  # type: ignore[no-untyped-def]
+    """Replace the three fields by combinations with orthonormal columns of [y; zscale z].
+
+    Any real basis change T -> T M (here M = R^-1 of a QR with positive diagonal, det M > 0)
+    spans the same Lagrangian plane: Omega = (Y + iZ)(Y - iZ)^-1, its conjugate points and
+    arg det(Y + iZ) (moved by arg det M = 0) are unchanged. Under tension or large lateral loads
+    the fields grow like exp(s sqrt(P / E I)) and align with the growing mode; keeping them
+    orthonormal keeps the phase test well conditioned.
+    """
+    a = np.empty((6, 3))
+    for i in range(3):
+        for d in range(3):
+            a[i, d] = ys[k, i, d]
+            a[3 + i, d] = zscale * zs[k, i, d]
+    r = np.zeros((3, 3))
+    for d in range(3):  # modified Gram-Schmidt: a = Q r
+        for e in range(d):
+            dot = 0.0
+            for i in range(6):
+                dot += a[i, e] * a[i, d]
+            r[e, d] = dot
+            for i in range(6):
+                a[i, d] -= dot * a[i, e]
+        norm = 0.0
+        for i in range(6):
+            norm += a[i, d] * a[i, d]
+        norm = np.sqrt(norm)
+        r[d, d] = norm
+        for i in range(6):
+            a[i, d] /= norm
+    inverse = np.linalg.inv(r)
+    rows = T.shape[0]
+    scratch = np.empty(3)
+    for i in range(rows):
+        for d in range(3):
+            total = 0.0
+            for e in range(3):
+                total += T[i, e] * inverse[e, d]
+            scratch[d] = total
+        for d in range(3):
+            T[i, d] = scratch[d]
+    for i in range(3):
+        for d in range(3):
+            ys[k, i, d] = a[i, d]
+            zs[k, i, d] = a[3 + i, d] / zscale
 
 
 @njit(cache=True, nogil=True)

@@ -8,9 +8,12 @@ check so that only stable equilibria are returned. See ``docs/rod.md`` for the e
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Literal, overload
 
 import numpy as np
 
@@ -31,6 +34,15 @@ _NEWTON_STATUS = {
 _CRITICAL_MARGIN = 1e-12
 # Largest change of arg det(Omega) between two nodes that the crossing count trusts [rad].
 _MAX_PHASE_STEP = 2.0
+# Largest cross-section rotation accepted in one continuation step (or from a warm start)
+# [rad]: a longer step may land on a stable branch not connected to the loading path (seen:
+# a coil torque with a strong compression, solved in one step, 95 mm from the path's
+# solution). The PRBM statics use the same bound on joint angles.
+_MAX_STEP_ROTATION = 0.5
+# Grid refinements of the stability test when the phase moves too fast between nodes.
+_REFINEMENTS = (1, 4, 16, 64)
+# Scales of Z (times L / (E I)) tried by the stability test, see RodModel.stability.
+_Z_SCALES = (1.0, 1e-1, 1e-2, 1e-3, 1e-4)
 
 
 @dataclass(frozen=True)
@@ -310,26 +322,49 @@ class RodModel:
             Load factor the equilibrium was solved for [unitless].
         """
         y_tip = states[-1].copy()  # n(L-), m(L-): no jump is applied at the tip node
-        ys = np.empty((len(layout.nodes), 3, 3))
-        zs = np.empty((len(layout.nodes), 3, 3))
-        _kernels.jacobi_fields(
-            y_tip,
-            layout.nodes,
-            layout.load_index,
-            *layout.loads(factor),
-            self._binv,
-            self._cinv,
-            self.model == "cosserat",
-            ys,
-            zs,
-        )
         conservative = not (
             np.any(layout.Mw) or np.any(layout.Mb) or np.any(layout.Fb) or np.any(layout.Db)
         )
-        if conservative:
-            return cayley_crossings(ys, zs * (self.length / self.bending_stiffness), layout.nodes)
-        det = float(np.linalg.det(ys[0]))
-        return Stability(det > _CRITICAL_MARGIN, 0 if det > 0.0 else 1, None, det, "divergence")
+        # Large benign loads (tension, strong lateral forces) turn the Cayley phase fast; a step
+        # over _MAX_PHASE_STEP cannot be read as (no) crossing, so the Jacobi fields are
+        # integrated again on a grid refined by 4, 16, 64 before the test gives up.
+        for refine in _REFINEMENTS:
+            grid = layout if refine == 1 else _refined(layout, refine)
+            ys = np.empty((len(grid.nodes), 3, 3))
+            zs = np.empty((len(grid.nodes), 3, 3))
+            _kernels.jacobi_fields(
+                y_tip,
+                grid.nodes,
+                grid.load_index,
+                *grid.loads(factor),
+                self._binv,
+                self._cinv,
+                self.model == "cosserat",
+                ys,
+                zs,
+            )
+            if not conservative:
+                det = float(np.linalg.det(ys[0]))
+                return Stability(
+                    det > _CRITICAL_MARGIN, 0 if det > 0.0 else 1, None, det, "divergence"
+                )
+            # Any positive scale c of Z gives a Lagrangian frame with the same conjugate
+            # points; under tension Z dominates Y and Omega's eigenvalues crowd at -1 for
+            # c = L / (E I), where the wrapped phase is ill-conditioned. Smaller c move them
+            # away; the first well-separated reading (base margin >= 1e-3) is taken.
+            readings = []
+            for c in _Z_SCALES:
+                scale = c * self.length / self.bending_stiffness
+                result = cayley_crossings(ys, zs * scale, grid.nodes, resolved_only=True)
+                if result is None:  # too coarse at this scale
+                    continue
+                if result.margin >= 1e-3:
+                    return result
+                readings.append(result)
+            if readings:  # resolved, but close to critical at every scale
+                return readings[0]
+        # still too coarse: report as not shown stable
+        return cayley_crossings(ys, zs * (self.length / self.bending_stiffness), grid.nodes)
 
     # ------------------------------------------------------------------------------------------
 
@@ -370,7 +405,9 @@ class RodModel:
         if warm_start is not None:
             w = -warm_start.base_wrench
             status, iterations, residual, warm_states = self._newton(w, layout, 1.0)
-            if status == 0:
+            warm_rotations = np.array([warm_start.rotation(x) for x in layout.nodes])
+            near = _max_rotation_change(warm_states, warm_rotations) <= _MAX_STEP_ROTATION
+            if status == 0 and near:
                 warm_stability = self.stability(warm_states, layout)
                 if warm_stability.stable:
                     return self._solution(
@@ -388,6 +425,8 @@ class RodModel:
 
         lam = 0.0
         w = np.zeros(6)
+        # cross-section rotations of the last accepted state (the unloaded tube: identity)
+        reference = np.broadcast_to(np.eye(3), (len(layout.nodes), 3, 3))
         previous: tuple[float, np.ndarray] | None = None
         dlam = 1.0
         steps = 0
@@ -416,13 +455,21 @@ class RodModel:
             status, iterations, residual, trial_states = self._newton(guess, layout, target)
             total_iterations += iterations
             accepted = False
-            if status == 0:
+            change = _max_rotation_change(trial_states, reference) if status == 0 else np.inf
+            if status == 0 and change > _MAX_STEP_ROTATION:
+                # a step this long may have left the loading path for a remote branch
+                last_failure = (
+                    f"step to load fraction {target:.6g} turned a cross-section by "
+                    f"{change:.3g} rad (> {_MAX_STEP_ROTATION})"
+                )
+            elif status == 0:
                 trial_stab = self.stability(trial_states, layout, target)
                 if trial_stab.stable:
                     accepted = True
                     previous = (lam, w)
                     lam, w = target, guess
                     states, stab = trial_states, trial_stab
+                    reference = _rotations(trial_states)
                     dlam = min(2.0 * dlam, 1.0)
                 else:
                     last_failure = (
@@ -490,7 +537,45 @@ class RodModel:
         return [self.solve(case) for case in cases]
 
 
-def cayley_crossings(ys: np.ndarray, zs: np.ndarray, nodes: np.ndarray) -> Stability:
+def _rotations(states: np.ndarray) -> np.ndarray:
+    """Cross-section rotations R (N+1, 3, 3) of node states (as :meth:`RodSolution.rotation`
+    reads them, before the polar correction)."""
+    return states[:, 3:12].reshape(-1, 3, 3)
+
+
+def _max_rotation_change(states: np.ndarray, rotations: np.ndarray) -> float:
+    """Largest rotation angle between the cross-sections of ``states`` and ``rotations``
+    (N+1, 3, 3) over the nodes [rad]."""
+    trace = np.einsum("nij,nij->n", _rotations(states), rotations)
+    return float(np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0)).max())
+
+
+def _refined(layout: _Layout, factor: int) -> _Layout:
+    """The layout on a grid with every step split into ``factor`` (loads at the same nodes)."""
+    nodes = layout.nodes
+    fine = np.concatenate(
+        [np.linspace(a, b, factor + 1)[:-1] for a, b in itertools.pairwise(nodes)] + [nodes[-1:]]
+    )
+    load_index = np.full(len(fine), -1, dtype=np.int64)
+    load_index[::factor] = layout.load_index
+    return dataclasses.replace(layout, nodes=fine, load_index=load_index)
+
+
+@overload
+def cayley_crossings(
+    ys: np.ndarray, zs: np.ndarray, nodes: np.ndarray, resolved_only: Literal[False] = ...
+) -> Stability: ...
+
+
+@overload
+def cayley_crossings(
+    ys: np.ndarray, zs: np.ndarray, nodes: np.ndarray, resolved_only: bool
+) -> Stability | None: ...
+
+
+def cayley_crossings(
+    ys: np.ndarray, zs: np.ndarray, nodes: np.ndarray, resolved_only: bool = False
+) -> Stability | None:
     """Count conjugate points of a Lagrangian frame (Y, Z) sampled at nodes.
 
     Parameters
@@ -519,6 +604,8 @@ def cayley_crossings(ys: np.ndarray, zs: np.ndarray, nodes: np.ndarray) -> Stabi
     wrapped, margin = wrapped_at(0)
     total = round(abs(phase[0] - wrapped) / (2.0 * np.pi))
     if max_step > _MAX_PHASE_STEP:
+        if resolved_only:
+            return None  # the caller refines the grid
         # too coarse to count reliably: report as not shown stable
         return Stability(False, max(total, 1), None, margin)
     first = None
