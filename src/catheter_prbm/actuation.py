@@ -19,6 +19,7 @@ as the tube bends, a configuration-dependent (and conservative) load.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 from collections.abc import Mapping, Sequence
@@ -31,6 +32,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ._signals import check_interrupt
 from .config import CatheterConfig, default_config
 from .errors import ConfigError, ConvergenceError
 from .loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads
@@ -38,9 +40,9 @@ from .prbm import PrbmModel, PrbmParameters
 from .prbm._compile import CASADI_LOCK
 from .prbm.casadi_view import ChainKinematics
 from .prbm.chain import default_parameters, parameters_for
+from .prbm.statics import DIPOLE_BODY, FIELD, LOAD_WIDTH, residual_expression
 
 __all__ = ["ActuatedState", "Catheter", "Reach", "default_parameters", "world_wrenches"]
-from .prbm.statics import DIPOLE_BODY, FIELD, LOAD_WIDTH, residual_expression
 
 MODELS = ("prbm", "rod")
 AXES = "xyz"
@@ -164,7 +166,11 @@ class Reach:
     reached : bool
         ``error <= REACH_TOLERANCE`` (and, with a direction, its error below 1e-6 rad).
     diagnostics : dict
-        IPOPT's status and iterations.
+        IPOPT's status and iterations of the run returned, ``starts`` (how many runs were
+        made) and ``runs`` (status, iterations, forward error of each). Zero currents are the
+        first start; on a miss, four symmetry-breaking starts follow and the closest forward
+        solve is returned. A miss is the closest of these local solutions, not a proven
+        global optimum.
     """
 
     currents: dict[str, np.ndarray]
@@ -611,9 +617,54 @@ class Catheter:
                 )
             bound[3 * c : 3 * c + 3] = np.minimum(bound[3 * c : 3 * c + 3], value)
         start = self.current_vector(initial, bound)
+        starts = [start]
+        if not np.any(start):
+            # Zero currents are a stationary point of the objective for targets on the tube's
+            # axis (every side-coil direction is alike there), where IPOPT stops at once; the
+            # extra starts break that symmetry, each coil set's side coils at half the limit in
+            # one of four directions. They are tried only if the first start does not reach.
+            for angle in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi):
+                other = np.zeros_like(start)
+                for c in range(len(self.coils)):
+                    turn = angle + c * 0.5 * math.pi  # coil sets bent crosswise
+                    other[3 * c] = 0.5 * bound[3 * c] * math.cos(turn)
+                    other[3 * c + 1] = 0.5 * bound[3 * c + 1] * math.sin(turn)
+                starts.append(other)
+        best: Reach | None = None
+        runs = []
+        for index, currents in enumerate(starts):
+            reach, info = self._currents_from(
+                currents, bound, target, direction, weight, target_direction
+            )
+            runs.append({"start": index, **info, "error": None if reach is None else reach.error})
+            if reach is not None and (best is None or reach.error < best.error):
+                best = reach
+            if best is not None and best.reached:
+                break
+        if best is None:
+            raise ConvergenceError(
+                "currents_for: the currents found have no stable equilibrium", {"runs": runs}
+            )
+        diagnostics = {**best.diagnostics, "starts": len(runs), "runs": runs}
+        return dataclasses.replace(best, diagnostics=diagnostics)
+
+    def _currents_from(
+        self,
+        start: np.ndarray,
+        bound: np.ndarray,
+        target: np.ndarray,
+        direction: np.ndarray,
+        weight: float,
+        target_direction: Sequence[float] | None,
+    ) -> tuple[Reach | None, dict[str, object]]:
+        """One IPOPT run of :meth:`currents_for` from ``start`` [A] and the forward solve of
+        its result (None when that has no stable equilibrium), with IPOPT's status."""
         solver, n_dofs, _ = self._inverse_solver
         extra = self._base_loads.ravel()
-        warm = self.solve(self._as_dict(start)) if np.any(start) else None
+        try:
+            warm = self.solve(start) if np.any(start) else None
+        except ConvergenceError:
+            warm = None
         x0 = np.concatenate([warm.angles if warm is not None else np.zeros(n_dofs), start])
         lbx = np.concatenate([np.full(n_dofs, -np.inf), -bound])
         ubx = np.concatenate([np.full(n_dofs, np.inf), bound])
@@ -627,6 +678,7 @@ class Catheter:
                 ubg=0.0,
             )
             stats = solver.stats()
+        check_interrupt()
         x = np.asarray(result["x"]).ravel()
         found = np.clip(x[n_dofs:], -bound, bound)
         diagnostics: dict[str, object] = {
@@ -635,10 +687,8 @@ class Catheter:
         }
         try:
             state = self.solve(self._as_dict(found))
-        except ConvergenceError as error:
-            raise ConvergenceError(
-                "currents_for: the currents found have no stable equilibrium", diagnostics
-            ) from error
+        except ConvergenceError:
+            return None, diagnostics
         remaining = float(np.linalg.norm(state.tip_position - target))
         direction_error = None
         if target_direction is not None:
@@ -647,4 +697,5 @@ class Catheter:
         reached = remaining <= REACH_TOLERANCE and (
             direction_error is None or direction_error < 1e-6
         )
-        return Reach(self._as_dict(found), state, remaining, direction_error, reached, diagnostics)
+        reach = Reach(self._as_dict(found), state, remaining, direction_error, reached, diagnostics)
+        return reach, diagnostics

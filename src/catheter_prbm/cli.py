@@ -12,8 +12,11 @@ import json
 import math
 import re
 import sys
+import warnings
 from collections.abc import Sequence
 from typing import Any, NoReturn
+
+import numpy as np
 
 from ._signals import interrupt_guard
 from .config import MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
@@ -352,6 +355,11 @@ def _reach(args: argparse.Namespace) -> int:
         "tip_position": result.state.tip_position.tolist(),
         "error": result.error,
         "reached": result.reached,
+        "solver": {
+            "return_status": result.diagnostics.get("return_status"),
+            "iterations": result.diagnostics.get("iterations"),
+            "starts": result.diagnostics.get("starts"),
+        },
     }
     if direction is not None:
         document["direction_error"] = result.direction_error
@@ -364,7 +372,9 @@ def _reach(args: argparse.Namespace) -> int:
         print(f"error: {result.error:.3e} m ({'reached' if result.reached else 'NOT reached'})")
     if not result.reached:
         _stderr(
-            f"target not reached: the best currents within the limits leave {result.error:.3e} m"
+            f"target not reached: the closest of {result.diagnostics.get('starts')} local "
+            f"solutions within the limits leaves {result.error:.3e} m (IPOPT: "
+            f"{result.diagnostics.get('return_status')})"
         )
     return 0
 
@@ -533,7 +543,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = get_argument_parser()
     args = parser.parse_args(argv)
     try:
-        with interrupt_guard():
+        # Failures are reported as one line (exit 3 for solvers); NumPy's RuntimeWarnings from
+        # the non-finite trial states on the way would only print noise before it.
+        with interrupt_guard(), np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
             return int(args.handler(args))
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; outputs left as they were", file=sys.stderr)
