@@ -422,3 +422,31 @@ def test_reach_on_the_axis_breaks_the_symmetry():
     assert any(abs(v) > 0 for values in document["currents"].values() for v in values)
     assert document["solver"]["starts"] == 5 and document["solver"]["return_status"]
     assert "closest of 5 local solutions" in result.stderr
+
+
+def test_identify_with_gravity_on_the_default(tmp_path):
+    """The coil weights (perpendicular to the bore by default) enter the PRBM's training loads
+    as they enter the rod reference."""
+    import json
+
+    text = default_toml().replace("enabled = false", "enabled = true")
+    text += "\n[identify.pso]\nparticles = 12\niterations = 20\n[identify.ipopt]\ncandidates = 1\n"
+    path = tmp_path / "gravity.toml"
+    path.write_text(text)
+    result = cli("identify", "--config", path, "--out", tmp_path / "out")
+    assert result.returncode == 0, result.stderr
+    validation = json.loads((tmp_path / "out" / "params.json").read_text())["validation"]
+    assert validation["tip"]["position_rms"] < 2e-3  # [m]; without the weights in the PRBM: 47 mm
+
+
+def test_compile_cache_is_bounded(tmp_path, monkeypatch):
+    from catheter_prbm.prbm import _compile
+
+    for i in range(7):
+        (tmp_path / f"lib{i}.so").write_bytes(b"x")
+        (tmp_path / f"lib{i}.sha256").write_text("y")
+        os.utime(tmp_path / f"lib{i}.so", (1000 + i, 1000 + i))
+    monkeypatch.setattr(_compile, "MAX_CACHE_ENTRIES", 3)
+    _compile._evict(tmp_path)
+    assert sorted(p.name for p in tmp_path.glob("*.so")) == ["lib4.so", "lib5.so", "lib6.so"]
+    assert len(list(tmp_path.glob("*.sha256"))) == 3
