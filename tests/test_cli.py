@@ -395,7 +395,8 @@ def test_reach_json(tmp_path):
     target = Catheter().solve({"coil1": [0.1, 0.05, 0.0], "coil2": [-0.05, 0.1, 0.0]})
     x, y, z = (repr(float(v)) for v in target.tip_position)
     data = json.loads(run("reach", x, y, z, "--json").stdout)
-    assert set(data) == {"currents", "tip_position", "error", "reached"}
+    assert set(data) == {"currents", "tip_position", "error", "reached", "solver"}
+    assert data["solver"]["starts"] == 1 and data["solver"]["return_status"]
     assert data["reached"] and data["error"] <= 1e-8
     assert set(data["currents"]) == {"coil1", "coil2"}
     far = run("reach", "0.05", "0.05", "0", check=False)
