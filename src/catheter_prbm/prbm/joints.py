@@ -36,9 +36,9 @@ Three models (:data:`JOINT_TYPES`):
     ``R_x e_y`` (, ``R_x R_y e_z``). Not axisymmetric: a bend in the 45 deg plane is not
     ``R_x(a / sqrt 2) R_y(a / sqrt 2)`` and is not stored with the same energy.
 
-The trigonometric ratios a, b, c are evaluated by their Taylor series in ``s = t^2`` below
-:data:`SERIES_BELOW`, and the exact branch at a clamped ``s``, so neither the values nor the
-derivatives CasADi takes of them ever meet 0/0 (Newton starts at theta = 0).
+The trigonometric ratios are evaluated so that neither the values nor the derivatives CasADi
+takes of them ever meet 0/0 (Newton starts at theta = 0): a and b at a regularised
+``t = sqrt(|theta|^2 + EPSILON^2)``, c by its series for small angles (:func:`exp_ratios`).
 """
 
 from __future__ import annotations
@@ -49,9 +49,9 @@ import casadi as ca
 
 JOINT_TYPES = ("rotation-vector", "gimbal")
 
-# Below this t^2 = |theta|^2 [rad^2] the ratios a, b, c use their Taylor series (through s^4):
-# the first omitted term is below 3e-18 relative there, and above it the exact formulas lose at
-# most ~1e-13 relative to cancellation (c at t = 0.1).
+# Regularisation of |theta| in the ratios a and b [rad], and the switch of c to its series
+# [rad^2] (see exp_ratios).
+EPSILON = 1e-16
 SERIES_BELOW = 1e-2
 
 
@@ -76,25 +76,24 @@ def skew(vector: ca.SX) -> ca.SX:
 def exp_ratios(s: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     """``a = sin t / t``, ``b = (1 - cos t) / t^2``, ``c = (t - sin t) / t^3`` of ``s = t^2``.
 
-    Series below :data:`SERIES_BELOW`, exact formulas (``b = 2 sin^2(t/2) / t^2`` to avoid the
-    cancellation of ``1 - cos t``) at ``max(s, SERIES_BELOW)`` above it.
+    a and b are evaluated at ``t = sqrt(s + EPSILON^2)``: no branch, and neither they nor their
+    derivatives meet 0/0 at theta = 0, where Newton starts (shifting s by 1e-32 moves them by
+    ~1e-33); ``b = 2 (sin(t/2) / t)^2`` avoids the cancellation of ``1 - cos t``. c, which
+    ``(1 - a) / t^2`` would give with a cancellation that its derivative amplifies like
+    1 / t^3, is its Taylor series below :data:`SERIES_BELOW` (error below 3e-18 there) and
+    ``(1 - a) / t^2`` above (~1e-13 relative at the switch).
     """
-    small = s < SERIES_BELOW
-    a_series = 1 - s / 6 + s**2 / 120 - s**3 / 5040 + s**4 / 362880
-    b_series = 0.5 - s / 24 + s**2 / 720 - s**3 / 40320 + s**4 / 3628800
-    c_series = 1.0 / 6 - s / 120 + s**2 / 5040 - s**3 / 362880 + s**4 / 39916800
-    clamped = ca.fmax(s, SERIES_BELOW)
-    t = ca.sqrt(clamped)
-    sine = ca.sin(t)
-    half = ca.sin(0.5 * t)
-    a_exact = sine / t
-    b_exact = 2 * half**2 / clamped
-    c_exact = (t - sine) / (clamped * t)
-    return (
-        ca.if_else(small, a_series, a_exact),
-        ca.if_else(small, b_series, b_exact),
-        ca.if_else(small, c_series, c_exact),
-    )
+    t2 = s + EPSILON**2
+    t = ca.sqrt(t2)
+    a = ca.sin(t) / t
+    half = ca.sin(0.5 * t) / t
+    b = 2 * half**2
+    series = 1.0 / 6 - s / 120 + s**2 / 5040 - s**3 / 362880 + s**4 / 39916800
+    clamped = ca.fmax(t2, SERIES_BELOW)
+    root = ca.sqrt(clamped)
+    exact = (1 - ca.sin(root) / root) / clamped
+    c = ca.if_else(s < SERIES_BELOW, series, exact)
+    return a, b, c
 
 
 @dataclass(frozen=True)

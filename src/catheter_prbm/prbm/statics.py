@@ -221,7 +221,7 @@ class _Root(NamedTuple):
     margin: float
     symmetric: bool
     jump: float  # largest joint-angle change from the start [rad]
-    on_path: bool  # stable start under the full load, root on the side of the first step
+    on_path: bool  # the root lies on the side the start's generalized forces push to
     positions: np.ndarray  # (n_points, 3) [m]
     rotations: np.ndarray  # (n_points, 3, 3)
 
@@ -246,8 +246,8 @@ class BatchResult:
         Residual within tolerance and stable.
     continued : ndarray of bool, shape (N,)
         Solved by load continuation: the direct Newton root failed, was unstable, moved
-        more than :data:`DIRECT_TRUST_ANGLE` from its start, or started from a state that is
-        unstable under the full load.
+        more than :data:`DIRECT_TRUST_ANGLE` from its start, or lay against the start's
+        generalized forces (off the loading path).
     """
 
     angles: np.ndarray
@@ -312,32 +312,31 @@ class _Kernel:
             "checks", [t], [ldl_pivots(t), ca.mmax(ca.fabs(t - t.T))], {"cse": True}
         )
         pivots_s, asymmetry_s = checks(tangent_s)
-        # The start's stability under the full load: a direct root is on the loading path only
-        # if the start itself is stable (a straight column beyond its buckling load is not, and
-        # Newton from it may take the mirror branch against the imperfection).
-        rho_0, tangent_0 = self.residual_tangent(q0, pm)
-        pivots_0, asymmetry_0 = checks(tangent_0)
-        # Conservative loads (a symmetric tangent): its smallest pivot. Others (moments in 3D,
-        # followers): a symmetric part that is not positive definite proves nothing, so the
-        # alignment test below decides alone.
-        symmetric_0 = asymmetry_0 <= 1e-10 * ca.fmax(ca.mmax(ca.fabs(tangent_0)), 1.0)
-        start_margin = ca.if_else(symmetric_0, ca.mmin(pivots_0), 1.0)
-        # ... and the root lies on the side the start's linearisation points to: under a load
-        # near a bifurcation the first Newton step is long and can carry Newton to the mirror
-        # branch, against the imperfection; its direction is the loading path's at the start.
-        first_step = -ca.solve(tangent_0, rho_0)
+        # A root is on the loading path only if it lies on the side the start's generalized
+        # forces push to: moved . K^-1 (-rho(q0)) > 0. Near a bifurcation (a column close to or
+        # beyond its buckling load) Newton's first step is long and can carry it to the mirror
+        # branch, against the imperfection, whose generalized force at the start decides the
+        # side. One residual evaluation at q0 (no tangent: the check costs ~5 % of a solve).
+        rho_0 = self.residual(q0, pm)
+        ratio = chain.torsional_stiffness / chain.bending_stiffness
+        k_dofs = ca.vertcat(
+            *[
+                pm[chain.n_joints + 1 + revolute.joint]
+                * (ratio if revolute.component == 2 else 1.0)
+                for revolute in kin.revolutes
+            ]
+        )
+        push = -rho_0 / k_dofs
         moved = qs - q0
-        alignment = ca.dot(moved, first_step) / (ca.norm_2(moved) * ca.norm_2(first_step) + 1e-300)
+        alignment = ca.dot(moved, push) / (ca.norm_2(moved) * ca.norm_2(push) + 1e-300)
         # Scalars for the single-call path (no NumPy reductions in Python): |rho|_inf,
         # |tangent|_max, the smallest pivot, the largest joint-angle change from q0 and the
-        # smallest pivot of the symmetric part of the tangent at q0, and the cosine between
-        # the root's displacement and the first Newton step.
+        # cosine between the root's displacement and the start's push.
         summary = ca.vertcat(
             ca.mmax(ca.fabs(rho_s)),
             ca.mmax(ca.fabs(tangent_s)),
             ca.mmin(pivots_s),
             ca.mmax(ca.fabs(qs - q0)),
-            start_margin,
             alignment,
         )
         self.equilibrium = ca.Function(
@@ -470,8 +469,8 @@ class PrbmStatics:
         """Newton from q0 (M, n_dofs) with p (M, width).
 
         Returns angles (M, n_dofs), |rho|_inf (M,), stable (M,), margin (M,) and on_path (M,):
-        the start is stable under the full load and the root lies on the side of its first
-        Newton step (see :meth:`solve_pose`).
+        the root lies on the side the start's generalized forces push to (see
+        :meth:`solve_pose`).
         """
         count = len(q0)
         nd = self.n_dofs
@@ -487,7 +486,6 @@ class PrbmStatics:
         q_in = call.inputs[0].reshape(chunk, nd)
         p_in = call.inputs[1].reshape(chunk, width)
         out = [call.outputs[i].reshape(chunk, -1) for i in range(6)]
-        start_margin = np.empty(count)
         alignment = np.empty(count)
         for begin in range(0, count, chunk):
             end = min(begin + chunk, count)
@@ -503,14 +501,13 @@ class PrbmStatics:
             tangent[begin:end] = out[2][:size].reshape(size, nd, nd)
             pivots[begin:end] = out[3][:size]
             asymmetry[begin:end] = out[4][:size, 0]
-            start_margin[begin:end] = out[5][:size, 4]
-            alignment[begin:end] = out[5][:size, 5]
+            alignment[begin:end] = out[5][:size, 4]
         tangent = np.swapaxes(tangent, 1, 2)  # column-major blocks
         residual[~np.isfinite(residual)] = np.inf
         stable, margin, _ = stability_from_pivots(tangent, pivots, asymmetry)
         moved = np.abs(angles - q0).max(axis=1)
         with np.errstate(invalid="ignore"):
-            on_path = (start_margin > STABILITY_MARGIN) & ((alignment > 0.0) | (moved <= 1e-12))
+            on_path = (alignment > 0.0) | (moved <= 1e-12)
         return angles, residual, stable, margin, on_path
 
     def solve_arrays(
@@ -618,7 +615,7 @@ class PrbmStatics:
         call.inputs[1][self.n_parameters :] = loads.ravel()
         call()
         angles, _, flat, _, asymmetry, summary, positions, rotations = call.outputs
-        residual, size, margin, jump, start_margin, alignment = summary.tolist()
+        residual, size, margin, jump, alignment = summary.tolist()
         tangent = flat.reshape(self.n_dofs, self.n_dofs).T
         symmetric = asymmetry[0] <= 1e-10 * max(size, 1.0)
         stable = margin > STABILITY_MARGIN  # NaN compares False
@@ -634,7 +631,7 @@ class PrbmStatics:
             margin=margin if math.isfinite(margin) else -math.inf,
             symmetric=bool(symmetric),
             jump=jump if math.isfinite(jump) else math.inf,
-            on_path=start_margin > STABILITY_MARGIN and (alignment > 0.0 or jump <= 1e-12),
+            on_path=alignment > 0.0 or jump <= 1e-12,
             positions=positions.reshape(n, 3).copy(),
             rotations=rotations.reshape(n, 3, 3).transpose(0, 2, 1).copy(),
         )
@@ -646,8 +643,8 @@ class PrbmStatics:
 
         All cases advance together (one batched Newton per round), each with its own load step:
         a step is accepted if Newton converges to a stable equilibrium within
-        ``_MAX_STEP_ANGLE`` of the secant prediction, from a prediction stable under the new
-        load and on the side its first Newton step points to, and then doubles (up to 0.5);
+        ``_MAX_STEP_ANGLE`` of the secant prediction and on the side the prediction's
+        generalized forces push to, and then doubles (up to 0.5);
         otherwise it halves, and the case fails below ``_MIN_LOAD_STEP``.
 
         Parameters
@@ -684,8 +681,8 @@ class PrbmStatics:
             angles, rho, stable, margins, on_path = self._evaluate(kernel, guess, p)
             with np.errstate(invalid="ignore"):
                 jump = np.abs(angles - guess).max(axis=1)
-            # on_path: the step starts from a state stable under the new load and lands on the
-            # side its linearisation points to (no jump to a mirror branch near a bifurcation)
+            # on_path: the step lands on the side the prediction's generalized forces push to
+            # (no jump to a mirror branch near a bifurcation)
             ok = (rho <= RESIDUAL_TOLERANCE) & stable & (jump <= _MAX_STEP_ANGLE) & on_path
             steps[index] += 1
             good, bad = index[ok], index[~ok]
@@ -724,12 +721,11 @@ class PrbmStatics:
         """One case, raising :class:`ConvergenceError` if no stable solution is found.
 
         Newton from the warm start (default: the unloaded state); if that root is not
-        converged, not stable, more than :data:`DIRECT_TRUST_ANGLE` from its start, not on the
-        loading path (the start not stable under the full load, as a column beyond its
-        buckling load, or the root on the other side of the first Newton step than the
-        start's linearisation points to, as the mirror branch of a column near buckling), load
-        continuation from the unloaded state, which follows the loading path and so the side
-        of the imperfection.
+        converged, not stable, more than :data:`DIRECT_TRUST_ANGLE` from its start, or not on
+        the loading path (the root on the other side than the start's generalized forces push
+        to, ``(q - q0) . K^-1 (-rho(q0)) <= 0``, as the mirror branch of a column near or beyond
+        buckling, against its imperfection), load continuation from the unloaded state, which
+        follows the loading path and so the side of the imperfection.
 
         Parameters
         ----------
