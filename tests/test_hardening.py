@@ -115,6 +115,14 @@ def test_unreadable_configs_give_one_line(tmp_path, content, message):
     assert_one_line_error(cli("deflect", "--config", path), match=message)
 
 
+def identify_small(tmp_path, text, particles, iterations):
+    """``identify`` on the config ``text`` with a small PSO budget, into tmp_path / "out"."""
+    budget = f"particles = {particles}\niterations = {iterations}\n"
+    path = tmp_path / "small.toml"
+    path.write_text(text + "\n[identify.pso]\n" + budget + "[identify.ipopt]\ncandidates = 1\n")
+    return cli("identify", "--config", path, "--out", tmp_path / "out")
+
+
 def default_toml():
     from importlib import resources
 
@@ -284,10 +292,7 @@ def test_points_on_the_base_link_and_coil_at_the_tip(tmp_path):
     result = cli("deflect", "--model", "prbm", "--at", "0", "--at", "0.001")
     assert result.returncode == 0, result.stderr
     text = default_toml().replace("position = 37.5e-3", "position = 60.0e-3")
-    text += "\n[identify.pso]\nparticles = 6\niterations = 3\n[identify.ipopt]\ncandidates = 1\n"
-    path = tmp_path / "tip_coil.toml"
-    path.write_text(text)
-    result = cli("identify", "--config", path, "--out", tmp_path / "out")
+    result = identify_small(tmp_path, text, particles=6, iterations=3)
     assert result.returncode == 0, result.stderr
 
 
@@ -430,10 +435,7 @@ def test_identify_with_gravity_on_the_default(tmp_path):
     import json
 
     text = default_toml().replace("enabled = false", "enabled = true")
-    text += "\n[identify.pso]\nparticles = 12\niterations = 20\n[identify.ipopt]\ncandidates = 1\n"
-    path = tmp_path / "gravity.toml"
-    path.write_text(text)
-    result = cli("identify", "--config", path, "--out", tmp_path / "out")
+    result = identify_small(tmp_path, text, particles=12, iterations=20)
     assert result.returncode == 0, result.stderr
     validation = json.loads((tmp_path / "out" / "params.json").read_text())["validation"]
     assert validation["tip"]["position_rms"] < 2e-3  # [m]; without the weights in the PRBM: 47 mm
