@@ -44,7 +44,8 @@ def main() -> None:
     limits = np.repeat([catheter.config.coil(n).max_current for n in catheter.coils], 3)
     currents = rng.uniform(-0.5, 0.5, 6) * limits
     state = catheter.solve(currents)  # compiles or loads the kernels
-    kernel = catheter.prbm.statics.kernel("magnetic").single  # equilibrium with poses
+    # equilibrium with poses, on this thread's buffers (inputs of the last solve)
+    kernel = catheter.prbm.statics.kernel("magnetic").single.call
     cold = median_us(lambda: catheter.solve(currents), args.repeats)
     warm = median_us(lambda: catheter.solve(currents, warm_start=state.angles), args.repeats)
     raw = median_us(kernel, args.repeats)
