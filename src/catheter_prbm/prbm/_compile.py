@@ -41,9 +41,10 @@ logger = logging.getLogger("catheter_prbm")
 # (measured: the rotation-vector Newton pass ~12 % faster than -O2). Strict IEEE arithmetic:
 # no -ffast-math (NaN and infinity tests keep their meaning) and no contraction into fused
 # multiply-adds (-ffp-contract=off), so every CPU computes the same bits as -O2 does and the
-# identification, which amplifies last-bit differences, gives the same parameters everywhere. The cache key includes the CPU's signature, so a cache
-# shared between machines (a cluster's home directory) never loads a library built for another
-# CPU; $CATHETER_PRBM_CFLAGS replaces the optimisation flags (e.g. "-O2" for portable builds).
+# identification, which amplifies last-bit differences, gives the same parameters everywhere.
+# The cache key includes the CPU's signature, so a cache shared between machines (a cluster's
+# home directory) never loads a library built for another CPU; $CATHETER_PRBM_CFLAGS replaces
+# the optimisation flags (e.g. "-O2" for portable builds).
 _PORTABLE_FLAGS = ("-O2", "-fPIC", "-shared")
 _NATIVE_FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fPIC", "-shared")
 
