@@ -70,6 +70,8 @@ class ChainKinematics:
         # Pose at the start of each link (after its joint): index m = joints before.
         link_frames = [(rotation, position, start)]
         self.revolutes: list[Revolute] = []
+        # per PRBM joint: (parent link rotation (3, 3), its coordinates, the joint point)
+        self.joints: list[tuple[ca.SX, ca.SX, ca.SX]] = []
         dof = 0
         joint = chain.joint_model
         width = joint.n_coordinates
@@ -78,6 +80,7 @@ class ChainKinematics:
             start = start + self.r[j] * length
             relative, axes = joint.rotation_and_axes(self.q[dof : dof + width])
             world_axes = ca.mtimes(rotation, axes)
+            self.joints.append((rotation, self.q[dof : dof + width], position))
             for c, component in enumerate(joint.coordinates):
                 self.revolutes.append(Revolute(world_axes[:, c], position, j, component))
             dof += width

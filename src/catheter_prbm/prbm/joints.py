@@ -129,10 +129,7 @@ class JointModel:
             The joint's coordinates, shape (n_coordinates,) [rad].
         """
         if self.kind == "rotation-vector":
-            full = [ca.SX(0), ca.SX(0), ca.SX(0)]
-            for position, component in enumerate(self.coordinates):
-                full[component] = theta[position]
-            vector = ca.vertcat(*full)
+            vector = self._full(theta)
             hat = skew(vector)
             outer = ca.mtimes(vector, vector.T)
             a, b, c = exp_ratios(ca.dot(vector, vector))
@@ -144,6 +141,30 @@ class JointModel:
             axes = ca.horzcat(*[left[:, component] for component in self.coordinates])
             return rotation, axes
         # planar and gimbal: revolutes about the coordinate axes, in order.
+        return self._revolutes(theta)
+
+    def generalized_forces(self, theta: ca.SX, moment: ca.SX) -> list[ca.SX]:
+        """``A(theta)^T m``: the generalized force of each coordinate under a moment ``m``
+        about the joint point, given in the parent frame (n_coordinates SX scalars) [N m].
+
+        For rotation-vector joints ``J_l^T m = a m - b theta x m + c theta (theta . m)``,
+        without forming J_l (fewer operations for the statics and their derivatives).
+        """
+        if self.kind != "rotation-vector":
+            _, axes = self._revolutes(theta)
+            return [ca.dot(axes[:, c], moment) for c in range(self.n_coordinates)]
+        vector = self._full(theta)
+        a, b, c = exp_ratios(ca.dot(vector, vector))
+        force = a * moment - b * ca.cross(vector, moment) + c * ca.dot(vector, moment) * vector
+        return [force[component] for component in self.coordinates]
+
+    def _full(self, theta: ca.SX) -> ca.SX:
+        full = [ca.SX(0), ca.SX(0), ca.SX(0)]
+        for position, component in enumerate(self.coordinates):
+            full[component] = theta[position]
+        return ca.vertcat(*full)
+
+    def _revolutes(self, theta: ca.SX) -> tuple[ca.SX, ca.SX]:
         rotation = ca.SX.eye(3)
         columns = []
         for position, component in enumerate(self.coordinates):

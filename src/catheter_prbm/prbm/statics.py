@@ -115,14 +115,23 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
         sum_force[m] = sum_force[m] + sum_force[m + 1]
         sum_moment[m] = sum_moment[m] + sum_moment[m + 1]
     terms = []
-    for d, revolute in enumerate(kin.revolutes):
-        # Spring of the joint energy 1/2 k_j (theta_x^2 + theta_y^2) + 1/2 k_j (G J / E I)
-        # theta_z^2, normalised by E I / L (module docstring of prbm.joints).
-        stiffness = k[revolute.joint] * (ratio if revolute.component == 2 else 1.0)
-        # Loads distal to PRBM joint j (0-based) are those with joints_before >= j + 1.
-        distal = revolute.joint + 1
-        wrench = sum_moment[distal] - ca.cross(revolute.origin, sum_force[distal])
-        terms.append(stiffness * kin.q[d] - scale * ca.dot(revolute.axis, wrench))
+    joint = chain.joint_model
+    for j, (parent, theta, origin) in enumerate(kin.joints):
+        # Loads distal to PRBM joint j (0-based) are those with joints_before >= j + 1; their
+        # moment about the joint point gives the generalized forces: a_d . W for revolutes
+        # (world axes), J_l^T (R_parent^T W) for rotation-vector joints (prbm.joints).
+        wrench = sum_moment[j + 1] - ca.cross(origin, sum_force[j + 1])
+        if joint.kind == "rotation-vector":
+            forces = joint.generalized_forces(theta, ca.mtimes(parent.T, wrench))
+        else:
+            width = joint.n_coordinates
+            axes = kin.revolutes[j * width : (j + 1) * width]
+            forces = [ca.dot(revolute.axis, wrench) for revolute in axes]
+        for c, component in enumerate(joint.coordinates):
+            # Spring of the joint energy 1/2 k_j (theta_x^2 + theta_y^2) + 1/2 k_j (G J / E I)
+            # theta_z^2, normalised by E I / L (module docstring of prbm.joints).
+            stiffness = k[j] * (ratio if component == 2 else 1.0)
+            terms.append(stiffness * theta[c] - scale * forces[c])
     return ca.vertcat(*terms)
 
 
