@@ -81,7 +81,7 @@ def exp_ratios(s: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     ~1e-33); ``b = 2 (sin(t/2) / t)^2`` avoids the cancellation of ``1 - cos t``. c, which
     ``(1 - a) / t^2`` would give with a cancellation that its derivative amplifies like
     1 / t^3, is its Taylor series below :data:`SERIES_BELOW` (error below 3e-18 there) and
-    ``(1 - a) / t^2`` above (~1e-13 relative at the switch).
+    ``(1 - a) / t^2`` above (~1e-13 relative at the switch, and no second sine).
     """
     t2 = s + EPSILON**2
     t = ca.sqrt(t2)
@@ -89,10 +89,10 @@ def exp_ratios(s: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     half = ca.sin(0.5 * t) / t
     b = 2 * half**2
     series = 1.0 / 6 - s / 120 + s**2 / 5040 - s**3 / 362880 + s**4 / 39916800
-    clamped = ca.fmax(t2, SERIES_BELOW)
-    root = ca.sqrt(clamped)
-    exact = (1 - ca.sin(root) / root) / clamped
-    c = ca.if_else(s < SERIES_BELOW, series, exact)
+    # (1 - a) / t^2 from the same a: used only above the switch, where it is well conditioned;
+    # below it, it and its derivative stay finite (t^2 >= 1e-32), so the branch not taken
+    # contributes exactly zero.
+    c = ca.if_else(s < SERIES_BELOW, series, (1 - a) / t2)
     return a, b, c
 
 
