@@ -470,7 +470,10 @@ class RodModel:
                     lam, w = target, guess
                     states, stab = trial_states, trial_stab
                     reference = _rotations(trial_states)
-                    dlam = min(2.0 * dlam, 1.0)
+                    # next step: double, but aim at ~0.8 of the rotation bound (rotations grow
+                    # about in proportion to the load step)
+                    aim = 0.8 * _MAX_STEP_ROTATION / max(change, 1e-12)
+                    dlam = min(2.0 * dlam, aim * dlam, 1.0)
                 else:
                     last_failure = (
                         f"unstable equilibrium at load fraction {target:.6g} "
@@ -480,7 +483,11 @@ class RodModel:
                 last_failure = f"Newton {_NEWTON_STATUS[status]} at load fraction {target:.6g}"
             last_residual = residual
             if not accepted:
-                dlam *= 0.5
+                if status == 0 and math.isfinite(change) and change > _MAX_STEP_ROTATION:
+                    # too long a step: shorten it to aim at ~0.8 of the bound at once
+                    dlam *= min(0.5, max(0.05, 0.8 * _MAX_STEP_ROTATION / change))
+                else:
+                    dlam *= 0.5
                 if dlam < 1e-9:
                     raise ConvergenceError(
                         "rod equilibrium: no stable solution reached by continuation",
