@@ -6,7 +6,7 @@
   <joint name="joint_1_x" type="revolute">
     <parent link="link_0" />
     <child link="gimbal_1_x" />
-    <origin xyz="0 0 0.004760880606649905" rpy="0 0 0" />
+    <origin xyz="0 0 0.004671444691659664" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
   </joint>
@@ -22,7 +22,7 @@
   <joint name="joint_2_x" type="revolute">
     <parent link="link_1" />
     <child link="gimbal_2_x" />
-    <origin xyz="0 0 0.014579751924525451" rpy="0 0 0" />
+    <origin xyz="0 0 0.014385546772368422" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
   </joint>
@@ -38,7 +38,7 @@
   <joint name="joint_3_x" type="revolute">
     <parent link="link_2" />
     <child link="gimbal_3_x" />
-    <origin xyz="0 0 0.010574654136890469" rpy="0 0 0" />
+    <origin xyz="0 0 0.01084238690923751" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
   </joint>
@@ -54,7 +54,7 @@
   <joint name="joint_4_x" type="revolute">
     <parent link="link_3" />
     <child link="gimbal_4_x" />
-    <origin xyz="0 0 0.01581866470529368" rpy="0 0 0" />
+    <origin xyz="0 0 0.015895704356760704" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
   </joint>
@@ -70,7 +70,7 @@
   <joint name="coil1_joint" type="fixed">
     <parent link="link_2" />
     <child link="coil1" />
-    <origin xyz="0 0 0.003159367468824642" rpy="0 0 0" />
+    <origin xyz="0 0 0.0034430085359719136" rpy="0 0 0" />
   </joint>
   <link name="coil1">
     <inertial>
@@ -82,7 +82,7 @@
   <joint name="coil2_joint" type="fixed">
     <parent link="link_3" />
     <child link="coil2" />
-    <origin xyz="0 0 0.007584713331934171" rpy="0 0 0" />
+    <origin xyz="0 0 0.007600621626734402" rpy="0 0 0" />
   </joint>
   <link name="coil2">
     <inertial>
@@ -94,39 +94,39 @@
   <joint name="tip_joint" type="fixed">
     <parent link="link_4" />
     <child link="tip" />
-    <origin xyz="0 0 0.014266048626640486" rpy="0 0 0" />
+    <origin xyz="0 0 0.0142049172699737" rpy="0 0 0" />
   </joint>
   <link name="tip" />
   <gazebo reference="joint_1_x">
-    <springStiffness>0.0004734223301823273</springStiffness>
+    <springStiffness>0.000482603276780557</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_1_y">
-    <springStiffness>0.0004734223301823273</springStiffness>
+    <springStiffness>0.000482603276780557</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_2_x">
-    <springStiffness>0.0005896702514667058</springStiffness>
+    <springStiffness>0.0005760235890719945</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_2_y">
-    <springStiffness>0.0005896702514667058</springStiffness>
+    <springStiffness>0.0005760235890719945</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_3_x">
-    <springStiffness>0.0003938949486147623</springStiffness>
+    <springStiffness>0.0003938935370391081</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_3_y">
-    <springStiffness>0.0003938949486147623</springStiffness>
+    <springStiffness>0.0003938935370391081</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_4_x">
-    <springStiffness>0.0003210985537689031</springStiffness>
+    <springStiffness>0.00032029543776749024</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_4_y">
-    <springStiffness>0.0003210985537689031</springStiffness>
+    <springStiffness>0.00032029543776749024</springStiffness>
     <springReference>0</springReference>
   </gazebo>
 </robot>

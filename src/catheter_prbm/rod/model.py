@@ -401,12 +401,17 @@ class RodModel:
             all_loads += gravity_loads(self.config, force_enabled=True)
         layout = self._layout(all_loads)
         spec = self.config.rod
+        bounded = _may_branch(layout)
 
         if warm_start is not None:
             w = -warm_start.base_wrench
             status, iterations, residual, warm_states = self._newton(w, layout, 1.0)
-            warm_rotations = np.array([warm_start.rotation(x) for x in layout.nodes])
-            near = _max_rotation_change(warm_states, warm_rotations) <= _MAX_STEP_ROTATION
+            near = not bounded or (
+                _max_rotation_change(
+                    warm_states, np.array([warm_start.rotation(x) for x in layout.nodes])
+                )
+                <= _MAX_STEP_ROTATION
+            )
             if status == 0 and near:
                 warm_stability = self.stability(warm_states, layout)
                 if warm_stability.stable:
@@ -455,7 +460,11 @@ class RodModel:
             status, iterations, residual, trial_states = self._newton(guess, layout, target)
             total_iterations += iterations
             accepted = False
-            change = _max_rotation_change(trial_states, reference) if status == 0 else np.inf
+            change = (
+                _max_rotation_change(trial_states, reference)
+                if status == 0 and bounded
+                else (0.0 if status == 0 else np.inf)
+            )
             if status == 0 and change > _MAX_STEP_ROTATION:
                 # a step this long may have left the loading path for a remote branch
                 last_failure = (
@@ -542,6 +551,15 @@ class RodModel:
             Load cases.
         """
         return [self.solve(case) for case in cases]
+
+
+def _may_branch(layout: _Layout) -> bool:
+    """Whether the loads can have stable equilibria off the loading path: a world force with a
+    compressive (-z) component, a follower force, or a coil dipole (which can flip against the
+    field). Steps are then limited to :data:`_MAX_STEP_ROTATION`; moments, tension and forces
+    across the base axis alone solve in one step as before (the tip-moment arc and the
+    perpendicular-load elastica have one stable solution)."""
+    return bool(np.any(layout.Fw[:, 2] < 0.0) or np.any(layout.Fb) or np.any(layout.Db))
 
 
 def _rotations(states: np.ndarray) -> np.ndarray:
