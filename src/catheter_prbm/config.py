@@ -10,6 +10,7 @@ wherever an arc length is, see :meth:`CatheterConfig.arc_length`.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from dataclasses import dataclass, field
@@ -866,6 +867,8 @@ def load_config(path: str | Path | None = None) -> CatheterConfig:
     return config_from_dict(data)
 
 
+@functools.lru_cache(maxsize=1)
 def default_config() -> CatheterConfig:
-    """The embedded default catheter (Table I of the seed paper)."""
+    """The embedded default catheter (Table I of the seed paper); read once, and shared (the
+    configuration is frozen)."""
     return load_config(None)
