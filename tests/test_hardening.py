@@ -452,3 +452,19 @@ def test_compile_cache_is_bounded(tmp_path, monkeypatch):
     _compile._evict(tmp_path)
     assert sorted(p.name for p in tmp_path.glob("*.so")) == ["lib4.so", "lib5.so", "lib6.so"]
     assert len(list(tmp_path.glob("*.sha256"))) == 3
+
+
+def test_validate_takes_the_paper_parameters_by_name_and_survives_a_closed_pipe():
+    import json
+
+    result = cli("validate", "--params", "table-iii", "--json")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["points"]["tip"]["position_rms"] > 1e-3  # Table III: 1.45 mm
+    shell = subprocess.run(
+        f"{COMMAND} validate --params table-iii | head -1",
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert shell.returncode == 0 and "Traceback" not in shell.stderr, shell.stderr

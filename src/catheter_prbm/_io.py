@@ -76,26 +76,30 @@ def read_text(path: str | Path, what: str) -> str:
 
 def parse_json(text: str, source: str) -> Any:
     """JSON content, with every parser failure as one :class:`ConfigError`."""
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as error:
-        raise ConfigError(f"{source}: not valid JSON (line {error.lineno}: {error.msg})") from None
-    except RecursionError:
-        raise ConfigError(f"{source}: nested too deeply to be read as JSON") from None
-    except ValueError as error:  # e.g. an integer beyond Python's digit limit
-        raise ConfigError(f"{source}: not valid JSON ({error})") from None
+    return _parse(json.loads, json.JSONDecodeError, "JSON", text, source)
 
 
 def parse_toml(text: str, source: str) -> dict[str, Any]:
     """TOML content, with every parser failure as one :class:`ConfigError`."""
+    return _parse(tomllib.loads, tomllib.TOMLDecodeError, "TOML", text, source)
+
+
+def _parse(
+    loads: Callable[[str], Any], syntax: type[ValueError], kind: str, text: str, source: str
+) -> Any:
     try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"{source}: not valid TOML ({error})") from None
+        return loads(text)
+    except syntax as error:
+        detail = (
+            f"line {error.lineno}: {error.msg}"
+            if isinstance(error, json.JSONDecodeError)
+            else str(error)
+        )
+        raise ConfigError(f"{source}: not valid {kind} ({detail})") from None
     except RecursionError:
-        raise ConfigError(f"{source}: nested too deeply to be read as TOML") from None
-    except ValueError as error:
-        raise ConfigError(f"{source}: not valid TOML ({error})") from None
+        raise ConfigError(f"{source}: nested too deeply to be read as {kind}") from None
+    except ValueError as error:  # e.g. an integer beyond Python's digit limit
+        raise ConfigError(f"{source}: not valid {kind} ({error})") from None
 
 
 def _writable_target(path: Path, what: str) -> Path:
@@ -156,7 +160,11 @@ def check_output_directory(out: str | Path, owned: Iterable[str]) -> Path:
     if out.exists():
         if not out.is_dir():
             raise ConfigError(f"{label}: exists and is not a directory")
-        others = sorted(p.name for p in out.iterdir() if p.name not in set(owned))
+        known = set(owned)
+        try:
+            others = sorted(p.name for p in out.iterdir() if p.name not in known)
+        except OSError as error:
+            raise ConfigError(f"{label}: cannot be read ({error.strerror or error})") from None
         if others:
             raise ConfigError(
                 f"{label}: holds files this command does not write ({', '.join(others[:3])}); "

@@ -54,15 +54,21 @@ REACH_TOLERANCE = 1e-8
 Currents = Mapping[str, Sequence[float] | np.ndarray] | np.ndarray
 
 
+def _real_numbers(value: object) -> np.ndarray | None:
+    """``value`` as a float array if it holds real numbers (not text, complex, bool or
+    objects), else None."""
+    if isinstance(value, (str, bytes)):
+        return None
+    raw = np.asarray(value)
+    return raw.astype(float) if raw.dtype.kind in "fiu" else None
+
+
 def _real_vector(name: str, value: object, unit: str) -> np.ndarray:
     """``value`` as 3 finite real numbers, or a :class:`ConfigError` naming ``name``."""
-    raw = np.asarray(value) if not isinstance(value, (str, bytes)) else np.array([])
-    if raw.dtype.kind not in "fiu" or raw.size != 3:
+    vector = _real_numbers(value)
+    if vector is None or vector.size != 3 or not np.isfinite(vector).all():
         raise ConfigError(f"{name} = {value!r}: expected 3 finite real numbers [{unit}]")
-    vector = raw.astype(float).reshape(3)
-    if not np.isfinite(vector).all():
-        raise ConfigError(f"{name} = {value!r}: expected 3 finite real numbers [{unit}]")
-    return vector
+    return vector.reshape(3)
 
 
 def world_wrenches(solution: Any, applied: Sequence[AnyLoad]) -> list[dict[str, Any]]:
@@ -307,21 +313,15 @@ class Catheter:
         limits = self._limits if limits is None else limits
         if currents is not None and not isinstance(currents, Mapping):
             # one vector (3 per coil set, config order): the fast path for control loops
-            if isinstance(currents, (str, bytes)):
+            vector = _real_numbers(currents)
+            if vector is None:
                 raise ConfigError(
                     f"currents = {currents!r}: expected a mapping of coil set to 3 currents or "
-                    f"{3 * len(self.coils)} numbers [A]"
+                    f"{3 * len(self.coils)} real numbers [A] (complex, text or objects are not)"
                 )
-            raw = np.asarray(currents)
-            if np.iscomplexobj(raw) or raw.dtype == object or raw.dtype.kind not in "fiu":
+            if vector.shape != (3 * len(self.coils),):
                 raise ConfigError(
-                    f"currents: array of {raw.dtype}: expected real numbers [A] (x, y, z of each "
-                    "coil set in config order)"
-                )
-            vector = raw.astype(float).reshape(-1)
-            if raw.shape != (3 * len(self.coils),):
-                raise ConfigError(
-                    f"currents: array of shape {raw.shape}: expected ({3 * len(self.coils)},)"
+                    f"currents: array of shape {vector.shape}: expected ({3 * len(self.coils)},)"
                     " (x, y, z of each coil set in config order) [A]"
                 )
             return self._check_limits(vector, limits)
@@ -334,13 +334,12 @@ class Catheter:
                 raise ConfigError(
                     f"currents: unknown coil set {name!r}; expected one of {', '.join(self.coils)}"
                 )
-            raw = np.asarray(values) if not isinstance(values, (str, bytes)) else np.array([])
-            if np.iscomplexobj(raw) or raw.dtype.kind not in "fiu" or raw.size != 3:
+            triple = _real_numbers(values)
+            if triple is None or triple.size != 3:
                 raise ConfigError(
                     f"currents[{name!r}] = {values!r}: expected 3 real numbers (x, y, z coils) [A]"
                 )
-            triple = raw.astype(float).reshape(3)
-            vector[3 * c : 3 * c + 3] = triple
+            vector[3 * c : 3 * c + 3] = triple.reshape(3)
         return self._check_limits(vector, limits)
 
     def _check_limits(self, vector: np.ndarray, limits: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 import warnings
@@ -471,16 +472,15 @@ def _identify(args: argparse.Namespace) -> int:
 
 def _validate(args: argparse.Namespace) -> int:
     config = load_config(args.config)
-    from .identify.validate import validate, validate_currents, validate_planes
-    from .prbm import load_params
+    from .identify.validate import validate_currents, validate_planes
     from .rod import RodModel
 
-    parameters, topology = load_params(args.params)
+    parameters, topology = _parameters(config, args.params)
     rod = RodModel(config)
     kind = args.joint_type
-    result = validate(config, parameters, topology or None, rod, joint_type=kind)
-    metrics = result.metrics()
     planes = validate_planes(config, parameters, topology or None, rod, joint_types=(kind,))
+    result = planes.validations[kind][0]  # azimuth 0: the validation loads as given
+    metrics = result.metrics()
     currents = validate_currents(config, parameters, topology or None, rod, kind)
     plane_rms = planes.rms(kind)
     if args.json:
@@ -557,6 +557,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CatheterPrbmError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # stdout closed early (`| head`): stop quietly, as cat does
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 128 + 13  # SIGPIPE
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import functools
 import math
-import sys
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -20,11 +19,6 @@ from typing import Any
 
 from ._io import parse_toml, read_text
 from .errors import ConfigError
-
-if sys.version_info >= (3, 11):
-    pass
-else:  # pragma: no cover - exercised on Python 3.10 only
-    pass
 
 ROD_MODELS = ("kirchhoff", "cosserat")
 

@@ -255,10 +255,8 @@ class LoadRange:
 
     def values(self) -> np.ndarray:
         """The swept values from ``start`` to ``stop`` inclusive [N or N m], shape (n,)."""
-        span = self.stop - self.start
-        count = math.floor(abs(span) / self.increment + 1e-9) + 1
-        direction = 1.0 if span >= 0.0 else -1.0
-        return self.start + direction * self.increment * np.arange(count)
+        direction = 1.0 if self.stop >= self.start else -1.0
+        return self.start + direction * self.increment * np.arange(self.count)
 
     def loads(self, config: CatheterConfig) -> list[LoadCase]:
         """One load case per value: the varied component plus ``extra`` loads."""

@@ -3,23 +3,25 @@
 CasADi's virtual machine evaluates the PRBM equilibrium in ~15 us (planar) to ~140 us
 (spatial) per load case, and converting NumPy arrays to ``DM`` costs ~70 ns per number: both
 dwarf the arithmetic. So the hot functions are code-generated, compiled once with the system C
-compiler into a cache directory (keyed by a hash of the generated code), loaded with
-``casadi.external``, and evaluated through ``Function.buffer`` on NumPy arrays in place.
+compiler into a cache directory (keyed by a hash of the generated code), and evaluated on NumPy
+arrays in place: the statics through their C entry points (:class:`NativeCall`), other
+functions through ``Function.buffer`` (:class:`BufferCall`).
 
 Without a working C compiler, or with ``CATHETER_PRBM_COMPILE=0``, the same functions run in the
 virtual machine (same results, slower); a warning says so once.
 
 Threads: a compiled function is shared, its call buffers are not. :class:`ThreadBuffers` hands
-each thread its own :class:`BufferCall` (arrays and CasADi work memory) of one shared function,
-as Pinocchio hands out a ``Data`` per ``Model``. The compiled C runs in CasADi's buffer call,
-which releases the GIL, so threads solve in parallel. CasADi's virtual machine and IPOPT (with
-MUMPS, which keeps global state) are not safe to enter from several threads at once: every
-such call holds :data:`CASADI_LOCK`.
+each thread its own caller (arrays and work memory) of one shared function, as Pinocchio hands
+out a ``Data`` per ``Model``. Compiled C is called on its entry point through ctypes
+(:class:`NativeCall`), which releases the GIL, so threads solve in parallel. CasADi's virtual
+machine and IPOPT (with MUMPS, which keeps global state) are not safe to enter from several
+threads at once: every such call holds :data:`CASADI_LOCK`.
 """
 
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import logging
 import os
@@ -56,6 +58,7 @@ def _flags() -> tuple[str, ...]:
     return _NATIVE_FLAGS
 
 
+@functools.lru_cache(maxsize=1)
 def _cpu_signature() -> str:
     """The CPU's model and instruction-set flags (Linux), else the platform's processor."""
     try:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .._io import parse_json, read_text
-from .._io import write_text_atomic as _write_text_atomic
+from .._io import write_text_atomic as write_text_atomic  # re-exported: prbm.write_text_atomic
 from ..config import MAX_JOINTS, CatheterConfig
 from ..errors import ConfigError
 from .joints import JOINT_TYPES, JointModel, joint_model
@@ -553,10 +553,3 @@ def load_params(path: str | Path) -> tuple[PrbmParameters, dict[str, int]]:
     text = read_text(path, "params file")
     data = parse_json(text, f"params file {str(path)!r}")
     return params_from_dict(data, f"params file {str(path)!r}")
-
-
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` whole or not at all, mode 0644; a symbolic link is written
-    through, a special file or a directory refused (:func:`catheter_prbm._io.write_text_atomic`).
-    """
-    _write_text_atomic(path, text)

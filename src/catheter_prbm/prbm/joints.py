@@ -144,15 +144,14 @@ class JointModel:
         return self._revolutes(theta)
 
     def generalized_forces(self, theta: ca.SX, moment: ca.SX) -> list[ca.SX]:
-        """``A(theta)^T m``: the generalized force of each coordinate under a moment ``m``
-        about the joint point, given in the parent frame (n_coordinates SX scalars) [N m].
-
-        For rotation-vector joints ``J_l^T m = a m - b theta x m + c theta (theta . m)``,
-        without forming J_l (fewer operations for the statics and their derivatives).
+        """Rotation-vector joints: ``J_l^T m = a m - b theta x m + c theta (theta . m)``, the
+        generalized force of each coordinate under a moment ``m`` about the joint point, given
+        in the parent frame (n_coordinates SX scalars) [N m], without forming J_l (fewer
+        operations for the statics and their derivatives; revolutes take ``a_d . m`` on their
+        world axes instead).
         """
         if self.kind != "rotation-vector":
-            _, axes = self._revolutes(theta)
-            return [ca.dot(axes[:, c], moment) for c in range(self.n_coordinates)]
+            raise ValueError(f"generalized_forces: for rotation-vector joints, not {self.kind}")
         vector = self._full(theta)
         a, b, c = exp_ratios(ca.dot(vector, vector))
         force = a * moment - b * ca.cross(vector, moment) + c * ca.dot(vector, moment) * vector

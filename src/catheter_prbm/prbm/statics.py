@@ -21,7 +21,7 @@ import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -81,12 +81,25 @@ def world_wrench(rotation: ca.SX, load: ca.SX) -> tuple[ca.SX, ca.SX]:
     return force, moment
 
 
+def coordinate_stiffness(chain: PrbmChain, k: Any) -> list[Any]:
+    """Normalised spring of every coordinate, in configuration order: ``k_j`` for bending,
+    ``k_j G J / E I`` for twist (the joint energy of :mod:`~catheter_prbm.prbm.joints`, in
+    units of E I / L)."""
+    ratio = chain.torsional_stiffness / chain.bending_stiffness
+    return [
+        k[j] * (ratio if component == 2 else 1.0)
+        for j in range(chain.n_joints)
+        for component in chain.axes
+    ]
+
+
 def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
     """Normalised equilibrium residual rho(q; r, k, loads), SX of shape (n_dofs,).
 
     Coordinate d (axis a_d through o_d: a revolute's axis, or a column of a rotation-vector
     joint's left Jacobian in world axes) carries the moment of every load distal to it:
-    ``tau_d = a_d . sum_i (M_i + (p_i - o_d) x F_i) = a_d . (S_M - o_d x S_F)`` with the
+    ``tau_d = a_d . sum_i (M_i + (p_i - o_d) x F_i) = a_d . (S_M - o_d x S_F)`` (computed for
+    rotation-vector joints as ``J_l^T (R_parent^T W)``, without forming the axes) with the
     distal sums ``S_F = sum_i F_i`` and ``S_M = sum_i (M_i + p_i x F_i)``, accumulated from the
     tip (this is ``J_i^T W_i`` summed, without forming J; it keeps the expression, and the
     Jacobian CasADi derives from it, small).
@@ -102,7 +115,6 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
     """
     chain = kin.chain
     scale = chain.length / chain.bending_stiffness
-    ratio = chain.torsional_stiffness / chain.bending_stiffness
     # Distal sums after each PRBM joint j (loads on links j+1..n): index by joints_before.
     sum_force = [ca.SX.zeros(3) for _ in range(chain.n_joints + 1)]
     sum_moment = [ca.SX.zeros(3) for _ in range(chain.n_joints + 1)]
@@ -116,6 +128,7 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
         sum_moment[m] = sum_moment[m] + sum_moment[m + 1]
     terms = []
     joint = chain.joint_model
+    springs = coordinate_stiffness(chain, k)
     for j, (parent, theta, origin) in enumerate(kin.joints):
         # Loads distal to PRBM joint j (0-based) are those with joints_before >= j + 1; their
         # moment about the joint point gives the generalized forces: a_d . W for revolutes
@@ -127,11 +140,8 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
             width = joint.n_coordinates
             axes = kin.revolutes[j * width : (j + 1) * width]
             forces = [ca.dot(revolute.axis, wrench) for revolute in axes]
-        for c, component in enumerate(joint.coordinates):
-            # Spring of the joint energy 1/2 k_j (theta_x^2 + theta_y^2) + 1/2 k_j (G J / E I)
-            # theta_z^2, normalised by E I / L (module docstring of prbm.joints).
-            stiffness = k[j] * (ratio if component == 2 else 1.0)
-            terms.append(stiffness * theta[c] - scale * forces[c])
+        for c in range(joint.n_coordinates):
+            terms.append(springs[j * joint.n_coordinates + c] * theta[c] - scale * forces[c])
     return ca.vertcat(*terms)
 
 
@@ -327,14 +337,7 @@ class _Kernel:
         # branch, against the imperfection, whose generalized force at the start decides the
         # side. One residual evaluation at q0 (no tangent: the check costs ~5 % of a solve).
         rho_0 = self.residual(q0, pm)
-        ratio = chain.torsional_stiffness / chain.bending_stiffness
-        k_dofs = ca.vertcat(
-            *[
-                pm[chain.n_joints + 1 + revolute.joint]
-                * (ratio if revolute.component == 2 else 1.0)
-                for revolute in kin.revolutes
-            ]
-        )
+        k_dofs = ca.vertcat(*coordinate_stiffness(chain, pm[chain.n_joints + 1 :]))
         push = -rho_0 / k_dofs
         moved = qs - q0
         alignment = ca.dot(moved, push) / (ca.norm_2(moved) * ca.norm_2(push) + 1e-300)
@@ -803,15 +806,18 @@ class PrbmStatics:
     def _parameter_jacobian_buffers(self) -> ThreadBuffers:
         """The compiled residual Jacobians (built on first use: control code needs them,
         the identification does not)."""
-        with self._lock:
-            if self._jacobian_buffers is None:
-                function = self.kernel("full").parameter_jacobian
-                compiled = compile_buffers(
-                    f"prbm_{self.chain.n_joints}_{self.chain.structure_name}_jacobians",
-                    [function],
-                )
-                self._jacobian_buffers = compiled["parameter_jacobian"]
-            return self._jacobian_buffers
+        buffers = self._jacobian_buffers
+        if buffers is None:
+            with self._lock:
+                if self._jacobian_buffers is None:
+                    function = self.kernel("full").parameter_jacobian
+                    compiled = compile_buffers(
+                        f"prbm_{self.chain.n_joints}_{self.chain.structure_name}_jacobians",
+                        [function],
+                    )
+                    self._jacobian_buffers = compiled["parameter_jacobian"]
+                buffers = self._jacobian_buffers
+        return buffers
 
     def derivatives(
         self, angles: np.ndarray, parameters: np.ndarray, loads: np.ndarray
