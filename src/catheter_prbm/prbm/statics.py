@@ -63,9 +63,12 @@ _MAX_STEP_ANGLE = 0.5
 # path never reaches; such cases are solved by continuation, which defines the branch.
 DIRECT_TRUST_ANGLE = 1.0
 _MIN_LOAD_STEP = 1e-6
-# Cases per compiled map call: small enough that padding a short batch (continuation rounds)
-# wastes little, large enough that the Python loop over chunks costs < 0.3 us per case.
+# Cases per compiled map call: large enough that the Python loop over chunks costs < 0.3 us per
+# case. Remainders and short batches (continuation rounds of a few dozen cases) go in maps of
+# _SMALL_BATCH, so padding wastes at most _SMALL_BATCH - 1 evaluations per call, not 63 (this
+# halved the continuation's share of a random Table IV batch).
 _BATCH = 64
+_SMALL_BATCH = 8
 
 
 def world_wrench(rotation: ca.SX, load: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -380,12 +383,17 @@ class _Kernel:
         )
         compiled = compile_buffers(
             f"prbm_{chain.n_joints}_{chain.structure_name}_{layout}",
-            [self.equilibrium.map(_BATCH), self.equilibrium_poses],
+            [
+                self.equilibrium.map(_BATCH),
+                self.equilibrium.map(_SMALL_BATCH),
+                self.equilibrium_poses,
+            ],
         )
         # Shared compiled functions, per-thread buffers. One case: the equilibrium with the
         # frame poses (outputs 0-5 as the batch's).
         self.single = compiled["equilibrium_poses"]
         self.batch = compiled[f"map{_BATCH}_equilibrium"]
+        self.small_batch = compiled[f"map{_SMALL_BATCH}_equilibrium"]
 
 
 class PrbmStatics:
@@ -491,29 +499,36 @@ class PrbmStatics:
         tangent = np.empty((count, nd, nd))
         pivots = np.empty((count, nd))
         asymmetry = np.empty(count)
-        single = count <= 4  # a few cases: the single function, no padding to a full map
-        call = (kernel.single if single else kernel.batch).call
-        chunk = 1 if single else _BATCH
         width = p.shape[1]
-        q_in = call.inputs[0].reshape(chunk, nd)
-        p_in = call.inputs[1].reshape(chunk, width)
-        out = [call.outputs[i].reshape(chunk, -1) for i in range(6)]
         alignment = np.empty(count)
-        for begin in range(0, count, chunk):
+        begin = 0
+        while begin < count:
+            remaining = count - begin
+            if count <= 4:  # a few cases: the single function, no padding
+                buffers, chunk = kernel.single, 1
+            elif remaining > _BATCH - _SMALL_BATCH:
+                buffers, chunk = kernel.batch, _BATCH
+            else:
+                buffers, chunk = kernel.small_batch, _SMALL_BATCH
+            call = buffers.call
             end = min(begin + chunk, count)
             size = end - begin
+            q_in = call.inputs[0].reshape(chunk, nd)
+            p_in = call.inputs[1].reshape(chunk, width)
             q_in[:size] = q0[begin:end]
             p_in[:size] = p[begin:end]
             if size < chunk:  # pad with the last case
                 q_in[size:] = q_in[size - 1]
                 p_in[size:] = p_in[size - 1]
             call()
+            out = [call.outputs[i].reshape(chunk, -1) for i in range(6)]
             angles[begin:end] = out[0][:size]
             residual[begin:end] = np.abs(out[1][:size]).max(axis=1)
             tangent[begin:end] = out[2][:size].reshape(size, nd, nd)
             pivots[begin:end] = out[3][:size]
             asymmetry[begin:end] = out[4][:size, 0]
             alignment[begin:end] = out[5][:size, 4]
+            begin = end
         tangent = np.swapaxes(tangent, 1, 2)  # column-major blocks
         residual[~np.isfinite(residual)] = np.inf
         stable, margin, _ = stability_from_pivots(tangent, pivots, asymmetry)
