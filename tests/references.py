@@ -33,17 +33,37 @@ def elastica_tip(force: float, angle: float, bending_stiffness: float, length: f
     lam = np.sqrt(force / bending_stiffness)
     k_low = np.sin((np.pi - angle) / 2.0)
 
-    def mismatch(k: float) -> float:
-        m = k * k
+    # The root is found for k (k^2 <= 1/2) or for the complementary parameter p = 1 - k^2 on a
+    # log scale (p <= 1/2): under large loads (lambda L ~ 20, a 0.4 N lateral force on the
+    # default tube) k is within 1e-17 of 1, which k itself cannot resolve; K = ellipkm1(p) can,
+    # and the incomplete integrals at omega_0 < pi/2 are smooth in m up to m = 1.
+    def mismatch(k: float, p: float) -> float:
         omega0 = np.arcsin(np.clip(k_low / k, -1.0, 1.0))
-        return special.ellipk(m) - special.ellipkinc(omega0, m) - lam * length
+        return special.ellipkm1(p) - special.ellipkinc(omega0, k * k) - lam * length
 
-    k = optimize.brentq(
-        mismatch, k_low * (1.0 + 1e-15) + 1e-300, 1.0 - 1e-16, xtol=1e-16, rtol=1e-15
-    )
+    middle = np.sqrt(0.5)
+    if mismatch(middle, 0.5) >= 0.0:
+        k = optimize.brentq(
+            lambda k: mismatch(k, 1.0 - k * k),
+            k_low * (1.0 + 1e-15) + 1e-300,
+            middle,
+            xtol=1e-16,
+            rtol=1e-15,
+        )
+        p = 1.0 - k * k
+    else:
+        log_p = optimize.brentq(
+            lambda q: mismatch(np.sqrt(-np.expm1(q)), np.exp(q)),
+            np.log(1e-300),
+            np.log(0.5),
+            xtol=1e-15,
+            rtol=1e-15,
+        )
+        p = np.exp(log_p)
+        k = np.sqrt(-np.expm1(log_p))
     m = k * k
-    omega0 = np.arcsin(k_low / k)
-    incomplete_f = special.ellipk(m) - special.ellipkinc(omega0, m)
+    omega0 = np.arcsin(np.clip(k_low / k, -1.0, 1.0))
+    incomplete_f = special.ellipkm1(p) - special.ellipkinc(omega0, m)
     incomplete_e = special.ellipe(m) - special.ellipeinc(omega0, m)
     along = (2.0 * incomplete_e - incomplete_f) / lam
     across = 2.0 * k * np.cos(omega0) / lam

@@ -231,12 +231,24 @@ def test_rod_follows_the_loading_path_under_torque_and_compression(config, rod):
 
 
 @pytest.mark.parametrize(
-    "force", [(0, 0, 1.0), (0, 0, 100.0), (0.1, 0, 0), (0.3, 0, 0), (0.1, 0.15, 0.3)]
+    "force",
+    [
+        (0, 0, 1.0),
+        (0, 0, 100.0),
+        (0.1, 0, 0),
+        (0.3, 0, 0),
+        (0.1, 0.15, 0.3),
+        (1.0, 0, 0),
+        (0, -1.0, 0),
+        (0.6, -0.8, 0),
+        (0.5, 0.5, 0.5),
+        (0.7, 0.0, -0.7),
+    ],
 )
 def test_rod_large_benign_loads_are_stable(config, rod, force):
-    """Tension and strong lateral forces used to fail the phase test ("conjugate point").
-    Lateral forces much beyond 0.3 N (P L^2 / E I ~ 200) are out of reach of the single
-    shooting itself (its Newton stalls at 1e-9), a limit stated in docs/rod.md."""
+    """Tension and strong lateral forces used to fail the phase test ("conjugate point"), and
+    lateral forces beyond 0.34 N did not converge (single shooting stalled at 1e-9; multiple
+    shooting now). Up to 1 N in any direction that does not buckle the tube."""
     from catheter_prbm import PointLoad
 
     solution = rod.solve([PointLoad.at(config, "tip", force=force)])

@@ -29,7 +29,12 @@ def test_end_moment_gives_circular_arc(config):
         )
 
 
-@pytest.mark.parametrize("load_parameter", [0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0])
+# P L^2 / E I up to 609: a 1 N lateral tip force on the default tube (multiple shooting from
+# P L^2 / E I = 64 on). RK4 with 96 steps across the boundary layer of width sqrt(E I / P) keeps
+# the tip within 7e-7 L of the closed form there.
+@pytest.mark.parametrize(
+    "load_parameter", [0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 100.0, 300.0, 609.0]
+)
 def test_perpendicular_tip_force_matches_bisshopp_drucker(config, rod, load_parameter):
     L, EI = config.length, config.tube.bending_stiffness
     force = load_parameter * EI / L**2
@@ -199,3 +204,28 @@ def test_cosserat_shear_adds_timoshenko_deflection(config):
     assert difference == pytest.approx(force * L / shear, rel=1e-3)
     # of the order P / (E A) relative to the tube length, as expected
     assert 0.1 < (difference / L) / (force / config.tube.axial_stiffness) < 10.0
+
+
+@pytest.mark.parametrize("force", [(0.1, 0.0, 0.0), (0.06, -0.05, 0.04), (-0.02, 0.03, -0.001)])
+def test_multiple_shooting_agrees_with_single_shooting(config, monkeypatch, force):
+    """Where single shooting is well conditioned (sum of forces' P L^2 / E I up to 61 here),
+    splitting the rod into 2 to 8 segments gives the same equilibrium to the integrator's
+    accuracy: positions within 1e-6 L (measured: up to 3e-7 L; each segment restarts from an
+    orthonormal frame, which removes part of RK4's drift of R off SO(3)) and internal wrenches
+    within 1e-9 N (measured: 3e-11 N)."""
+    from catheter_prbm.rod import model as rod_model
+
+    half = tuple(0.5 * value for value in force)
+    load = [PointLoad.at(config, "tip", force=half), PointLoad.at(config, "coil1", force=half)]
+    single = RodModel(config).solve(load)
+    assert single.diagnostics.get("segments", 1) == 1
+    for growth in (4.0, 1.0):
+        monkeypatch.setattr(rod_model, "_SINGLE_SHOOTING_GROWTH", 0.0)
+        monkeypatch.setattr(rod_model, "_SEGMENT_GROWTH", growth)
+        split = RodModel(config).solve(load)
+        assert split.diagnostics["segments"] > 1
+        np.testing.assert_allclose(
+            split.states[:, :3], single.states[:, :3], rtol=0, atol=1e-6 * config.length
+        )
+        np.testing.assert_allclose(split.states[:, 12:], single.states[:, 12:], rtol=0, atol=1e-9)
+        assert split.stability.stable

@@ -14,8 +14,9 @@ def _straight_column(rod, config, ratio):
     """The straight (trivial) equilibrium under an axial compression ratio * P_E."""
     force = ratio * config.tube.euler_load
     layout = rod._layout([PointLoad.at(config, "tip", force=(0.0, 0.0, -force))])
-    w = np.array([0.0, 0.0, -force, 0.0, 0.0, 0.0])
-    status, _, _, states = rod._newton(w, layout, 1.0)
+    unknowns = rod._unloaded(layout)
+    unknowns.wrenches[:] = [0.0, 0.0, -force, 0.0, 0.0, 0.0]
+    status, _, _, states = rod._newton(unknowns, layout, 1.0)
     assert status == 0
     return states, layout, force
 

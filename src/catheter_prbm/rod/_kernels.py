@@ -548,3 +548,347 @@ def cayley_phase(ys, zs, zscale):  # type: ignore[no-untyped-def]
             max_step = max(max_step, abs(step))
         previous = d
     return phase, max_step
+
+
+@njit(cache=True, nogil=True)
+def _hat(k):  # type: ignore[no-untyped-def]
+    """``e_k^`` (3, 3)."""
+    h = np.zeros((3, 3))
+    if k == 0:
+        h[1, 2] = -1.0
+        h[2, 1] = 1.0
+    elif k == 1:
+        h[0, 2] = 1.0
+        h[2, 0] = -1.0
+    else:
+        h[0, 1] = -1.0
+        h[1, 0] = 1.0
+    return h
+
+
+@njit(cache=True, nogil=True)
+def _exp_rotation(phi):  # type: ignore[no-untyped-def]
+    """``exp(phi^)`` (3, 3) by Rodrigues' formula (series below 1e-8 rad)."""
+    t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    t = np.sqrt(t2)
+    if t < 1e-8:
+        a = 1.0 - t2 / 6.0
+        b = 0.5 - t2 / 24.0
+    else:
+        a = np.sin(t) / t
+        b = (1.0 - np.cos(t)) / t2
+    h = np.zeros((3, 3))
+    h[0, 1] = -phi[2]
+    h[0, 2] = phi[1]
+    h[1, 0] = phi[2]
+    h[1, 2] = -phi[0]
+    h[2, 0] = -phi[1]
+    h[2, 1] = phi[0]
+    return np.eye(3) + a * h + b * (h @ h)
+
+
+@njit(cache=True, nogil=True)
+def _vee_skew(A):  # type: ignore[no-untyped-def]
+    """The axial vector of the skew part of A (3, 3): zero iff A is symmetric; e for
+    A = I + e^ + O(e^2)."""
+    v = np.empty(3)
+    v[0] = 0.5 * (A[2, 1] - A[1, 2])
+    v[1] = 0.5 * (A[0, 2] - A[2, 0])
+    v[2] = 0.5 * (A[1, 0] - A[0, 1])
+    return v
+
+
+@njit(cache=True, nogil=True)
+def traj_rotation(traj, node, a, c):  # type: ignore[no-untyped-def]
+    """R[a, c] of the stored state at ``node``."""
+    return traj[node, 3 + 3 * a + c]
+
+
+@njit(cache=True, nogil=True)
+def shoot_segments(  # type: ignore[no-untyped-def]
+    bounds,
+    rotations,
+    wrenches,
+    nodes,
+    load_index,
+    Fw,
+    Mw,
+    Fb,
+    Mb,
+    Db,
+    Bf,
+    binv,
+    cinv,
+    cosserat,
+    res,
+    jac,
+    traj,
+):
+    """Residual ``res`` (6 + 9 (S - 1),) and its Jacobian ``jac`` (square) of the multiple
+    shooting unknowns, unscaled, in the layout of :func:`newton_segments`: rows per inner
+    boundary (rotation, force, moment mismatch), then the tip; columns the base wrench, then
+    per further segment (phi, n, m). ``traj`` as in :func:`shoot`."""
+    S = bounds.shape[0] - 1
+    n = 6 + 9 * (S - 1)
+    last = nodes.shape[0] - 1
+    y = np.zeros(18)
+    T9 = np.zeros((18, 9))
+    work = np.empty((5, 18))
+    workT = np.empty((5, 18, 9))
+    F = np.empty(3)
+    M = np.empty(3)
+    dF = np.empty((3, 9))
+    dM = np.empty((3, 9))
+    A = np.empty((3, 3))
+    dA = np.empty((3, 3))
+    Rn = np.empty((3, 3))
+    for i in range(n):
+        for j in range(n):
+            jac[i, j] = 0.0
+    position = np.zeros(3)
+    for seg in range(S):
+        nd = 6 if seg == 0 else 9
+        T = T9  # columns nd and up unused
+        for i in range(18):
+            for d in range(nd):
+                T[i, d] = 0.0
+        for i in range(3):
+            y[i] = position[i]
+        if seg == 0:
+            for i in range(9):
+                y[3 + i] = 0.0
+            y[3] = 1.0
+            y[7] = 1.0
+            y[11] = 1.0
+            for i in range(6):
+                y[12 + i] = wrenches[0, i]
+                T[12 + i, i] = 1.0
+            column = 0
+        else:
+            for i in range(9):
+                y[3 + i] = rotations[seg, i]
+            for i in range(6):
+                y[12 + i] = wrenches[seg, i]
+            # d R / d phi_k = R e_k^ (body-frame perturbation)
+            for k in range(3):
+                h = _hat(k)
+                for a in range(3):
+                    for b in range(3):
+                        value = 0.0
+                        for c in range(3):
+                            value += rotations[seg, 3 * a + c] * h[c, b]
+                        T[3 + 3 * a + b, k] = value
+            for i in range(6):
+                T[12 + i, 3 + i] = 1.0
+            column = 6 + 9 * (seg - 1)
+        first, end = bounds[seg], bounds[seg + 1]
+        if seg == 0 and traj.shape[0] > 0:
+            traj[0, :] = y
+        for k in range(first, end):
+            _rk4(y, T, nd, nodes[k + 1] - nodes[k], binv, cinv, cosserat, work, workT)
+            idx = load_index[k + 1]
+            if k + 1 < last and idx >= 0:
+                _jump(y, T, nd, idx, 1.0, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
+            if traj.shape[0] > 0:
+                traj[k + 1, :] = y
+        for i in range(3):
+            position[i] = y[i]
+        if seg < S - 1:
+            # continuity with the next start: rotation (3), force (3), moment (3)
+            row = 9 * seg
+            nxt = seg + 1
+            nxt_column = 6 + 9 * seg
+            for a in range(3):
+                for b in range(3):
+                    Rn[a, b] = rotations[nxt, 3 * a + b]
+            for a in range(3):
+                for b in range(3):
+                    value = 0.0
+                    for c in range(3):
+                        value += Rn[c, a] * y[3 + 3 * c + b]
+                    A[a, b] = value
+            v = _vee_skew(A)
+            for i in range(3):
+                res[row + i] = v[i]
+                res[row + 3 + i] = y[12 + i] - wrenches[nxt, i]
+                res[row + 6 + i] = y[15 + i] - wrenches[nxt, 3 + i]
+            for d in range(nd):
+                for a in range(3):
+                    for b in range(3):
+                        value = 0.0
+                        for c in range(3):
+                            value += Rn[c, a] * T[3 + 3 * c + b, d]
+                        dA[a, b] = value
+                dv = _vee_skew(dA)
+                for i in range(3):
+                    jac[row + i, column + d] = dv[i]
+                    jac[row + 3 + i, column + d] = T[12 + i, d]
+                    jac[row + 6 + i, column + d] = T[15 + i, d]
+            # R_next^T = exp(-phi^) Rbar^T: d A / d phi_k = -e_k^ A
+            for k in range(3):
+                dA[:, :] = -(_hat(k) @ A)
+                dv = _vee_skew(dA)
+                for i in range(3):
+                    jac[row + i, nxt_column + k] = dv[i]
+            for i in range(6):
+                jac[row + 3 + i, nxt_column + 3 + i] = -1.0
+        else:
+            row = 9 * (S - 1)
+            idx = load_index[last]
+            if idx >= 0:
+                _load_at(y, T, nd, idx, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
+            else:
+                F[:] = 0.0
+                M[:] = 0.0
+                dF[:, :] = 0.0
+                dM[:, :] = 0.0
+            for i in range(3):
+                res[row + i] = y[12 + i] - F[i]
+                res[row + 3 + i] = y[15 + i] - M[i]
+                for d in range(nd):
+                    jac[row + i, column + d] = T[12 + i, d] - dF[i, d]
+                    jac[row + 3 + i, column + d] = T[15 + i, d] - dM[i, d]
+
+
+@njit(cache=True, nogil=True)
+def newton_segments(  # type: ignore[no-untyped-def]
+    bounds,
+    rotations,
+    wrenches,
+    nodes,
+    load_index,
+    Fw,
+    Mw,
+    Fb,
+    Mb,
+    Db,
+    Bf,
+    binv,
+    cinv,
+    cosserat,
+    scale,
+    tol,
+    max_iter,
+    traj,
+):
+    """Multiple shooting: undamped Newton on the base wrench and on the state at the start of
+    every further segment, for loads whose single shooting map is too ill-conditioned.
+
+    Segment ``i`` runs from node ``bounds[i]`` to node ``bounds[i + 1]``. Its start is the
+    clamp for i = 0 (unknown: the base wrench) and otherwise an unknown rotation, internal force
+    and internal moment (the position carries over: nothing depends on it). Rotations are
+    updated on SO(3), R <- R exp(phi^), with phi the Newton step of the start's body-frame
+    rotation. Equations: at every inner boundary, the previous segment's end state (after a
+    load's jump there) equals the next start, the rotation by the axial vector of
+    R_start^T R_end's skew part; at the tip, the wrench balance of :func:`shoot`. Rows and
+    unknowns are scaled like :func:`newton`'s (forces by L^2 / (E I), moments by L / (E I),
+    rotations by 1).
+
+    Parameters
+    ----------
+    bounds : ndarray of int64, shape (S+1,)
+        Node index of each segment start, and the last node; increasing, bounds[0] = 0.
+    rotations : ndarray, shape (S, 9)
+        Start rotations, row-major (row 0 unused: the clamp is I). Updated in place.
+    wrenches : ndarray, shape (S, 6)
+        Start internal force [N] and moment [N m], world frame; row 0 is the base wrench.
+        Updated in place.
+    Others
+        As :func:`newton`.
+
+    Returns
+    -------
+    status, iterations, residual
+        As :func:`newton`, and 4: a spurious root (two frames at a boundary more than 90 deg
+        apart). ``traj`` must not be empty.
+    """
+    S = bounds.shape[0] - 1
+    n = 6 + 9 * (S - 1)
+    res = np.empty(n)
+    jac = np.zeros((n, n))
+    unknown_scale = np.empty(n)
+    row_scale = np.empty(n)
+    for i in range(6):
+        unknown_scale[i] = scale[i]
+    for seg in range(1, S):
+        o = 6 + 9 * (seg - 1)
+        r = 9 * (seg - 1)
+        for i in range(3):
+            unknown_scale[o + i] = 1.0
+            row_scale[r + i] = 1.0
+        for i in range(6):
+            unknown_scale[o + 3 + i] = scale[i]
+            row_scale[r + 3 + i] = scale[i]
+    for i in range(6):
+        row_scale[9 * (S - 1) + i] = scale[i]
+    Rn = np.empty((3, 3))
+    norm = np.inf
+    previous = np.inf
+    for it in range(max_iter + 1):
+        shoot_segments(
+            bounds,
+            rotations,
+            wrenches,
+            nodes,
+            load_index,
+            Fw,
+            Mw,
+            Fb,
+            Mb,
+            Db,
+            Bf,
+            binv,
+            cinv,
+            cosserat,
+            res,
+            jac,
+            traj,
+        )
+        norm = 0.0
+        for i in range(n):
+            norm += (res[i] * row_scale[i]) ** 2
+        norm = np.sqrt(norm)
+        if not np.isfinite(norm):
+            return 3, it, norm
+        if norm <= tol or (it > 0 and norm <= 100.0 * tol and norm > 0.5 * previous):
+            # The rotation equations vanish also where the two frames at a boundary differ by
+            # a half turn: such a root is not an equilibrium (status 4).
+            for b in range(1, S):
+                trace = 0.0
+                for a in range(3):
+                    for c in range(3):
+                        trace += rotations[b, 3 * a + c] * traj_rotation(traj, bounds[b], a, c)
+                if trace < 1.0:
+                    return 4, it, norm
+            return 0, it, norm
+        previous = norm
+        if it == max_iter:
+            break
+        js = np.empty((n, n))
+        rs = np.empty(n)
+        for i in range(n):
+            rs[i] = -res[i] * row_scale[i]
+            for j in range(n):
+                js[i, j] = row_scale[i] * jac[i, j] / unknown_scale[j]
+        if abs(np.linalg.det(js)) < 1e-300:
+            return 2, it, norm
+        step = np.linalg.solve(js, rs)
+        for i in range(n):
+            step[i] /= unknown_scale[i]
+        for i in range(6):
+            wrenches[0, i] += step[i]
+        for seg in range(1, S):
+            o = 6 + 9 * (seg - 1)
+            turn = _exp_rotation(step[o : o + 3])
+            for a in range(3):
+                for b in range(3):
+                    value = 0.0
+                    for c in range(3):
+                        value += rotations[seg, 3 * a + c] * turn[c, b]
+                    Rn[a, b] = value
+            for a in range(3):
+                for b in range(3):
+                    rotations[seg, 3 * a + b] = Rn[a, b]
+            for i in range(6):
+                wrenches[seg, i] += step[o + 3 + i]
+    return 1, max_iter, norm

@@ -27,6 +27,7 @@ _NEWTON_STATUS = {
     1: "iteration limit",
     2: "singular Jacobian",
     3: "non-finite residual",
+    4: "spurious root (segment frames half a turn apart)",
 }
 
 # Critical margin: an eigenvalue of the Cayley matrix within this of -1 at the base (energy
@@ -43,6 +44,15 @@ _MAX_STEP_ROTATION = 0.5
 _REFINEMENTS = (1, 4, 16, 64)
 # Scales of Z (times L / (E I)) tried by the stability test, see RodModel.stability.
 _Z_SCALES = (1.0, 1e-1, 1e-2, 1e-3, 1e-4)
+# Multiple shooting. A perturbation of the base wrench grows along the rod up to about
+# exp(g), g = L sqrt(F / (E I)) with F the sum of the applied forces' magnitudes, and single
+# shooting loses ~g / ln 10 digits to it (at a 0.34 N lateral tip force, g = 14, Newton stalls
+# at 1e-9, above tolerance; at 1 N, g = 25). Above _SINGLE_SHOOTING_GROWTH (F > 0.1 N on the
+# default tube; Tables II and IV stay below 16 mN) the rod is split into segments of growth
+# _SEGMENT_GROWTH (exp(4) ~ 55 each), at most _MAX_SEGMENTS.
+_SINGLE_SHOOTING_GROWTH = 8.0
+_SEGMENT_GROWTH = 4.0
+_MAX_SEGMENTS = 32
 
 
 @dataclass(frozen=True)
@@ -98,6 +108,38 @@ class _Layout:
             factor * self.Db,
             self.Bf,
         )
+
+
+@dataclass(frozen=True)
+class _Unknowns:
+    """Shooting unknowns: the state at the start of every segment (see
+    :func:`~catheter_prbm.rod._kernels.newton_segments`); one segment is single shooting on
+    the base wrench ``wrenches[0]``."""
+
+    bounds: np.ndarray  # (S+1,) int64 node indices of the segment starts, and the last node
+    rotations: np.ndarray  # (S, 9) start rotations, row-major (row 0: the clamp, I)
+    wrenches: np.ndarray  # (S, 6) start internal force [N] and moment [N m], world frame
+
+    @classmethod
+    def from_states(cls, bounds: np.ndarray, states: np.ndarray) -> _Unknowns:
+        """Unknowns read from states (S, 18) at the segment starts (after a jump there)."""
+        rotations = states[:, 3:12].copy()
+        rotations[0] = np.eye(3).ravel()
+        return cls(bounds, rotations, states[:, 12:18].copy())
+
+    def copy(self) -> _Unknowns:
+        return _Unknowns(self.bounds, self.rotations.copy(), self.wrenches.copy())
+
+    def extrapolated(self, previous: _Unknowns, ratio: float) -> _Unknowns:
+        """The secant prediction ``self + ratio (self - previous)``, rotations projected on
+        SO(3)."""
+        wrenches = self.wrenches.copy()
+        wrenches += ratio * (self.wrenches - previous.wrenches)
+        rotations = self.rotations.copy()
+        for i in range(1, len(rotations)):
+            guess = rotations[i] + ratio * (rotations[i] - previous.rotations[i])
+            rotations[i] = _nearest_rotation(guess.reshape(3, 3)).ravel()
+        return _Unknowns(self.bounds, rotations, wrenches)
 
 
 @dataclass(frozen=True)
@@ -279,15 +321,53 @@ class RodModel:
             node_array, load_index, arrays[0], arrays[1], arrays[2], arrays[3], dipole, field
         )
 
+    def _segment_bounds(self, layout: _Layout) -> np.ndarray:
+        """Node indices (S+1,) of the shooting segments' starts and of the last node (see
+        :data:`_SINGLE_SHOOTING_GROWTH`)."""
+        last = len(layout.nodes) - 1
+        force = float(
+            np.linalg.norm(layout.Fw, axis=1).sum() + np.linalg.norm(layout.Fb, axis=1).sum()
+        )
+        growth = self.length * math.sqrt(force / self.bending_stiffness)
+        if growth <= _SINGLE_SHOOTING_GROWTH:
+            return np.array([0, last], dtype=np.int64)
+        count = min(_MAX_SEGMENTS, math.ceil(growth / _SEGMENT_GROWTH), last)
+        targets = np.linspace(0.0, self.length, count + 1)
+        indices = np.searchsorted(layout.nodes, targets).clip(0, last)
+        indices[0], indices[-1] = 0, last
+        return np.unique(indices).astype(np.int64)
+
+    def _unloaded(self, layout: _Layout) -> _Unknowns:
+        bounds = self._segment_bounds(layout)
+        count = len(bounds) - 1
+        return _Unknowns(bounds, np.tile(np.eye(3).ravel(), (count, 1)), np.zeros((count, 6)))
+
     def _newton(
-        self, w: np.ndarray, layout: _Layout, factor: float
+        self, unknowns: _Unknowns, layout: _Layout, factor: float
     ) -> tuple[int, int, float, np.ndarray]:
-        """Newton from ``w`` (updated in place); returns status, iterations, residual and the
-        node states of the last evaluation."""
+        """Newton from ``unknowns`` (updated in place); returns status, iterations, residual
+        and the node states of the last evaluation."""
         spec = self.config.rod
         states = np.empty((len(layout.nodes), 18))
+        if len(unknowns.bounds) > 2:
+            status, iterations, residual = _kernels.newton_segments(
+                unknowns.bounds,
+                unknowns.rotations,
+                unknowns.wrenches,
+                layout.nodes,
+                layout.load_index,
+                *layout.loads(factor),
+                self._binv,
+                self._cinv,
+                self.model == "cosserat",
+                self._scale,
+                spec.tolerance,
+                spec.max_iterations,
+                states,
+            )
+            return int(status), int(iterations), float(residual), states
         status, iterations, residual = _kernels.newton(
-            w,
+            unknowns.wrenches[0],
             layout.nodes,
             layout.load_index,
             *layout.loads(factor),
@@ -403,9 +483,13 @@ class RodModel:
         spec = self.config.rod
         bounded = _may_branch(layout)
 
+        unloaded = self._unloaded(layout)
         if warm_start is not None:
-            w = -warm_start.base_wrench
-            status, iterations, residual, warm_states = self._newton(w, layout, 1.0)
+            bounds = unloaded.bounds
+            starts = np.array([warm_start.state(float(layout.nodes[b])) for b in bounds[:-1]])
+            starts[0, 12:18] = -warm_start.base_wrench
+            warm = _Unknowns.from_states(bounds, starts)
+            status, iterations, residual, warm_states = self._newton(warm, layout, 1.0)
             near = not bounded or (
                 _max_rotation_change(
                     warm_states, np.array([warm_start.rotation(x) for x in layout.nodes])
@@ -425,14 +509,15 @@ class RodModel:
                             "newton_iterations": iterations,
                             "residual": residual,
                             "warm_start": True,
+                            "segments": len(unloaded.bounds) - 1,
                         },
                     )
 
         lam = 0.0
-        w = np.zeros(6)
+        unknowns = unloaded
         # cross-section rotations of the last accepted state (the unloaded tube: identity)
         reference = np.broadcast_to(np.eye(3), (len(layout.nodes), 3, 3))
-        previous: tuple[float, np.ndarray] | None = None
+        previous: tuple[float, _Unknowns] | None = None
         dlam = 1.0
         steps = 0
         total_iterations = 0
@@ -453,10 +538,11 @@ class RodModel:
                 )
             steps += 1
             target = min(1.0, lam + dlam)
-            guess = w.copy()
-            if previous is not None:
-                lam_prev, w_prev = previous
-                guess += (target - lam) / (lam - lam_prev) * (w - w_prev)
+            if previous is None:
+                guess = unknowns.copy()
+            else:
+                lam_prev, unknowns_prev = previous
+                guess = unknowns.extrapolated(unknowns_prev, (target - lam) / (lam - lam_prev))
             status, iterations, residual, trial_states = self._newton(guess, layout, target)
             total_iterations += iterations
             accepted = False
@@ -475,8 +561,8 @@ class RodModel:
                 trial_stab = self.stability(trial_states, layout, target)
                 if trial_stab.stable:
                     accepted = True
-                    previous = (lam, w)
-                    lam, w = target, guess
+                    previous = (lam, unknowns)
+                    lam, unknowns = target, guess
                     states, stab = trial_states, trial_stab
                     reference = _rotations(trial_states)
                     # next step: double, but aim at ~0.8 of the rotation bound (rotations grow
@@ -519,6 +605,7 @@ class RodModel:
                 "newton_iterations": total_iterations,
                 "residual": last_residual,
                 "warm_start": False,
+                "segments": len(unloaded.bounds) - 1,
             },
         )
 
