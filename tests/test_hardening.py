@@ -195,18 +195,19 @@ def test_prbm_post_buckling_follows_the_imperfection(config, parameters, phi):
 
 def test_rod_follows_the_loading_path_under_torque_and_compression(config, rod):
     """Coil torques with strong compression used to be solved in one step onto a branch not
-    connected to the unloaded tube (16 of 60 random cases here, tip up to 95 mm away). Each
-    accepted step now turns no cross-section by more than 0.5 rad, so the solution agrees with
-    a 20-step warm-started path; the one case out of 60 where the two still differ is a
-    known limit (the divergence test cannot see the isotropic tube's double crossing,
-    docs/rod.md)."""
+    connected to the unloaded tube (16 of 60 random cases here, tip up to 95 mm away), or along
+    the straight branch beyond buckling (the double root that det Y(0) cannot see). Each
+    accepted step now turns no cross-section by more than 0.5 rad and passes no eigenvalue of
+    Y(0) through zero, so every direct solve agrees with a 20-step warm-started path; a case
+    whose stable branch ends before the full load (a fold: the tube snaps through) raises, and
+    says so, and the path fails there too."""
     import numpy as np
 
-    from catheter_prbm import PointLoad
+    from catheter_prbm import ConvergenceError, PointLoad
 
     rng = np.random.default_rng(0)
     euler = config.tube.euler_load
-    differ = 0
+    compared = folds = 0
     for _ in range(30):
         moment = rng.uniform(-3e-4, 3e-4, 3)
         fz = -rng.uniform(1, 4) * euler
@@ -220,14 +221,21 @@ def test_rod_follows_the_loading_path_under_torque_and_compression(config, rod):
 
         try:
             direct = rod.solve(case(1.0))
-            path = None
-            for fraction in np.linspace(0.05, 1.0, 20):
-                path = rod.solve(case(fraction), warm_start=path)
-        except Exception:
+        except ConvergenceError as error:
+            assert "a fold" in str(error) and error.diagnostics["last_margin"] < 1e-4
+            with pytest.raises(ConvergenceError):
+                path = None
+                for fraction in np.linspace(0.05, 1.0, 20):
+                    path = rod.solve(case(fraction), warm_start=path)
+            folds += 1
             continue
-        if np.linalg.norm(direct.position(config.length) - path.position(config.length)) > 1e-6:
-            differ += 1
-    assert differ <= 1
+        path = None
+        for fraction in np.linspace(0.05, 1.0, 20):
+            path = rod.solve(case(fraction), warm_start=path)
+        distance = np.linalg.norm(direct.position(config.length) - path.position(config.length))
+        assert distance < 1e-6
+        compared += 1
+    assert compared >= 20 and folds <= 10
 
 
 @pytest.mark.parametrize(

@@ -75,6 +75,10 @@ class Stability:
         the energy is positive definite (Jacobi's test with conjugate points). ``"divergence"``
         otherwise (moments, body-fixed loads): no adjacent equilibrium, det Y(0) > 0, the sign
         it has in the unloaded state.
+    eigenvalues : tuple of complex
+        Divergence criterion: the eigenvalues of Y(0) (all 1 unloaded), with which the
+        continuation checks that none passed zero in a step (see :func:`_passes_zero`);
+        empty for the energy criterion.
     """
 
     stable: bool
@@ -82,6 +86,7 @@ class Stability:
     first_conjugate_point: float | None
     margin: float
     criterion: str = "energy"
+    eigenvalues: tuple[complex, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -426,7 +431,12 @@ class RodModel:
             if not conservative:
                 det = float(np.linalg.det(ys[0]))
                 return Stability(
-                    det > _CRITICAL_MARGIN, 0 if det > 0.0 else 1, None, det, "divergence"
+                    det > _CRITICAL_MARGIN,
+                    0 if det > 0.0 else 1,
+                    None,
+                    det,
+                    "divergence",
+                    tuple(complex(value) for value in np.linalg.eigvals(ys[0])),
                 )
             # Any positive scale c of Z gives a Lagrangian frame with the same conjugate
             # points; under tension Z dominates Y and Omega's eigenvalues crowd at -1 for
@@ -498,7 +508,7 @@ class RodModel:
             )
             if status == 0 and near:
                 warm_stability = self.stability(warm_states, layout)
-                if warm_stability.stable:
+                if warm_stability.stable and not _passes_zero(warm_start.stability, warm_stability):
                     return self._solution(
                         all_loads,
                         layout,
@@ -524,17 +534,13 @@ class RodModel:
         last_failure = "none"
         last_residual = 0.0
         stab: Stability | None = None
+        path_stability = _UNLOADED  # of the last accepted equilibrium (the unloaded tube first)
         states = np.empty((0, 18))
         while lam < 1.0:
             if steps >= spec.max_continuation_steps:
                 raise ConvergenceError(
                     "rod equilibrium: continuation step limit reached",
-                    {
-                        "load_fraction": lam,
-                        "steps": steps,
-                        "last_failure": last_failure,
-                        "residual": last_residual,
-                    },
+                    _failure(lam, steps, last_failure, last_residual, stab),
                 )
             steps += 1
             target = min(1.0, lam + dlam)
@@ -559,11 +565,17 @@ class RodModel:
                 )
             elif status == 0:
                 trial_stab = self.stability(trial_states, layout, target)
-                if trial_stab.stable:
+                if trial_stab.stable and _passes_zero(path_stability, trial_stab):
+                    last_failure = (
+                        f"an eigenvalue of Y(0) moved close to zero in the step to load "
+                        f"fraction {target:.6g} (it could have passed it: a divergence)"
+                    )
+                elif trial_stab.stable:
                     accepted = True
                     previous = (lam, unknowns)
                     lam, unknowns = target, guess
                     states, stab = trial_states, trial_stab
+                    path_stability = trial_stab
                     reference = _rotations(trial_states)
                     # next step: double, but aim at ~0.8 of the rotation bound (rotations grow
                     # about in proportion to the load step)
@@ -584,14 +596,14 @@ class RodModel:
                 else:
                     dlam *= 0.5
                 if dlam < 1e-9:
+                    message = "rod equilibrium: no stable solution reached by continuation"
+                    if stab is not None and stab.margin < _FOLD_MARGIN:
+                        message += (
+                            f"; the stable branch ends near load fraction {lam:.6g} (a fold: "
+                            "beyond it the tube snaps through to a remote equilibrium)"
+                        )
                     raise ConvergenceError(
-                        "rod equilibrium: no stable solution reached by continuation",
-                        {
-                            "load_fraction": lam,
-                            "steps": steps,
-                            "last_failure": last_failure,
-                            "residual": last_residual,
-                        },
+                        message, _failure(lam, steps, last_failure, last_residual, stab)
                     )
         if stab is None:  # no load at all: lam starts below 1, so this cannot happen
             raise ConvergenceError("rod equilibrium: continuation made no step")
@@ -647,6 +659,59 @@ def _may_branch(layout: _Layout) -> bool:
     across the base axis alone solve in one step as before (the tip-moment arc and the
     perpendicular-load elastica have one stable solution)."""
     return bool(np.any(layout.Fw[:, 2] < 0.0) or np.any(layout.Fb) or np.any(layout.Db))
+
+
+# A last accepted equilibrium with a stability margin below this (1 unloaded, for both criteria)
+# when continuation stops marks the end of the stable branch: a fold.
+_FOLD_MARGIN = 1e-2
+
+
+def _failure(
+    lam: float, steps: int, last_failure: str, residual: float, stab: Stability | None
+) -> dict[str, object]:
+    """Diagnostics of a failed continuation; ``last_margin`` is the stability margin of the
+    last accepted equilibrium (small near a fold)."""
+    return {
+        "load_fraction": lam,
+        "steps": steps,
+        "last_failure": last_failure,
+        "residual": residual,
+        "last_margin": None if stab is None else stab.margin,
+    }
+
+
+_UNLOADED = Stability(True, 0, None, 1.0, "divergence", (1.0, 1.0, 1.0))
+
+
+def _passes_zero(before: Stability, after: Stability) -> bool:
+    """Whether a step between two divergence-tested equilibria may have passed an eigenvalue
+    of Y(0) through zero (an adjacent equilibrium on the way: a divergence).
+
+    det Y(0) > 0 at both ends misses two eigenvalues passing zero together, and an isotropic
+    tube buckles with a double root: under a coil torque with 3.5 P_E compression, a step
+    along the straight branch beyond buckling ended at det Y(0) = 0.87, eigenvalues 0.96 and
+    -0.91 +- 0.26i, two real ones having passed zero and met. Counting eigenvalues on either
+    side cannot tell that from a complex pair crossing the imaginary axis (no adjacent
+    equilibrium), so each eigenvalue's move is looked at: matched to minimise the total move,
+    a move whose straight segment passes closer to zero than a quarter of its length might
+    have gone through zero, and the continuation halves the step. A segment through zero always
+    counts, so no step can pass it, and near zero (an imperfect bifurcation, a fold) steps
+    shrink geometrically; moves far from zero, as under moments alone, are not limited.
+    Energy-tested equilibria (no eigenvalues) never count.
+    """
+    if not before.eigenvalues or not after.eigenvalues:
+        return False
+    old = np.array(before.eigenvalues)
+    new = min(
+        (np.array(after.eigenvalues)[list(order)] for order in itertools.permutations(range(3))),
+        key=lambda values: float(np.abs(values - old).sum()),
+    )
+    move = new - old
+    length = np.abs(move)
+    # closest point of the segment old + t move, t in [0, 1], to zero
+    t = np.clip(-(old * move.conjugate()).real / np.maximum(length**2, 1e-300), 0.0, 1.0)
+    distance = np.abs(old + t * move)
+    return bool(np.any(distance < 0.25 * length))
 
 
 def _rotations(states: np.ndarray) -> np.ndarray:
