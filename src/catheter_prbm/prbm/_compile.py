@@ -27,7 +27,9 @@ import logging
 import os
 import platform
 import shutil
+import signal
 import subprocess
+import sys
 import tempfile
 import threading
 from collections.abc import Sequence
@@ -163,12 +165,7 @@ def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]
         if library.is_dir() and not library.is_symlink():
             shutil.rmtree(library)
         partial = source.parent / library.name
-        subprocess.run(
-            [compiler, *flags, str(source), "-o", str(partial), "-lm"],
-            check=True,
-            capture_output=True,
-            text=True,
-        )
+        _run_compiler([compiler, *flags, str(source), "-o", str(partial), "-lm"])
         staged = directory / f".{library.name}.{os.getpid()}.{threading.get_ident()}"
         shutil.copyfile(partial, staged)
         sidecar = staged.with_name(staged.name + ".sha256")
@@ -184,6 +181,52 @@ def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]
         )
         return None
     return library
+
+
+# Runs the compiler in a session of its own and kills that whole session (the driver, cc1, as,
+# ld) when this process dies, however it dies: the kernel sends SIGTERM to the guard when its
+# parent exits (Linux PR_SET_PDEATHSIG, checked against a parent that died before it was set).
+_GUARD = """
+import ctypes, os, signal, subprocess, sys
+def stop(*_):
+    os.killpg(0, signal.SIGKILL)
+signal.signal(signal.SIGTERM, stop)
+ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+if os.getppid() != int(sys.argv[1]):
+    stop()
+sys.exit(subprocess.run(sys.argv[2:]).returncode)
+"""
+
+
+def _run_compiler(command: list[str]) -> None:
+    """Run the C compiler; raise CalledProcessError (with its stderr) if it fails.
+
+    On Linux it runs under a guard (:data:`_GUARD`) so that no compiler process outlives this
+    one: neither if this process is killed (SIGKILL included) nor if the call is interrupted
+    (the guard's session is killed before the exception propagates).
+    """
+    if platform.system() != "Linux":
+        subprocess.run(command, check=True, capture_output=True, text=True)
+        return
+    guarded = [sys.executable, "-c", _GUARD, str(os.getpid()), *command]
+    process = subprocess.Popen(
+        guarded,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        stdout, stderr = process.communicate()
+    except BaseException:
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except OSError:
+            pass
+        process.wait()
+        raise
+    if process.returncode:
+        raise subprocess.CalledProcessError(process.returncode, command, stdout, stderr)
 
 
 def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, ca.Function]:
