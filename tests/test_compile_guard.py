@@ -71,12 +71,18 @@ def test_a_killed_run_leaves_no_compiler_behind(tmp_path, how):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+    cache = tmp_path / "cache"
     try:
-        assert _wait(lambda: len(_compilers(marker)) >= 2, 300), "no compiler started"
+        # The small pose kernel is built first; kill during the equilibrium kernel's build,
+        # which takes seconds (3.5 s on the 2-core machine), so a compiler left running would
+        # still be there when the test looks, 1 s later.
+        assert _wait(lambda: any(cache.glob("*_poses_*.so")), 300), "no pose kernel built"
+        assert _wait(lambda: len(_compilers(marker)) >= 2, 60), "no compiler started"
+        time.sleep(0.3)
+        assert _compilers(marker), "the compile ended too soon to test"
         run.send_signal(how)
         run.wait(timeout=60)
-        # the guard's session is killed at once; allow for a loaded machine
-        assert _wait(lambda: not _compilers(marker), 10), _compilers(marker)
+        assert _wait(lambda: not _compilers(marker), 1.0), _compilers(marker)
     finally:
         if run.poll() is None:
             run.kill()
