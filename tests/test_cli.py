@@ -22,6 +22,24 @@ def test_console_script_is_installed():
     assert shutil.which("catheter-prbm") is not None
 
 
+def test_version_prints_the_package_version():
+    from catheter_prbm import __version__
+
+    out = run("--version")
+    assert out.stdout.strip() == f"catheter-prbm {__version__}"
+
+
+def test_json_outputs_name_their_format(tmp_path):
+    deflect = json.loads(run("deflect", "--force", "tip", "1e-3", "0", "0", "--json").stdout)
+    assert (deflect["format"], deflect["format_version"]) == ("catheter-prbm/deflect", 1)
+    from catheter_prbm import default_config
+    from catheter_prbm.prbm.chain import PrbmChain, params_from_dict, params_to_dict
+
+    params = params_to_dict(PrbmChain.from_config(default_config()))
+    assert (params["format"], params["format_version"]) == ("catheter-prbm/params", 1)
+    params_from_dict(json.loads(json.dumps(params)))  # reads back
+
+
 def test_deflect_json(config):
     out = run(
         "deflect",
@@ -186,6 +204,14 @@ def test_deflect_prbm_with_params_and_spatial(tmp_path, config):
             '{"n_joints": 2, "link_lengths": [0.1, 0.2, 0.7], "stiffness": [1, 1],'
             ' "topology": {"coil1": 1}}',
             "joint 2 at s = 0.018 m is before coil1",
+        ),
+        (
+            '{"format_version": 2, "n_joints": 1, "link_lengths": [0.5, 0.5], "stiffness": [1]}',
+            "reads versions up to 1; upgrade",
+        ),
+        (
+            '{"format_version": "1", "n_joints": 1, "link_lengths": [0.5, 0.5], "stiffness": [1]}',
+            "format_version = '1': expected an integer >= 1",
         ),
     ],
 )
@@ -395,7 +421,16 @@ def test_reach_json(tmp_path):
     target = Catheter().solve({"coil1": [0.1, 0.05, 0.0], "coil2": [-0.05, 0.1, 0.0]})
     x, y, z = (repr(float(v)) for v in target.tip_position)
     data = json.loads(run("reach", x, y, z, "--json").stdout)
-    assert set(data) == {"currents", "tip_position", "error", "reached", "solver"}
+    assert set(data) == {
+        "format",
+        "format_version",
+        "currents",
+        "tip_position",
+        "error",
+        "reached",
+        "solver",
+    }
+    assert (data["format"], data["format_version"]) == ("catheter-prbm/reach", 1)
     assert data["solver"]["starts"] == 1 and data["solver"]["return_status"]
     assert data["reached"] and data["error"] <= 1e-8
     assert set(data["currents"]) == {"coil1", "coil2"}

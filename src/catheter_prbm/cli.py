@@ -19,6 +19,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from . import __version__
 from ._signals import interrupt_guard
 from .config import MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
 from .errors import CatheterPrbmError, ConvergenceError
@@ -56,9 +57,19 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+# Version of the CLI's JSON documents (deflect, reach, validate --json); each carries
+# ``"format": "catheter-prbm/<command>"`` and ``"format_version"``.
+JSON_FORMAT_VERSION = 1
+
+
+def _format(command: str) -> dict[str, Any]:
+    return {"format": f"{PROG}/{command}", "format_version": JSON_FORMAT_VERSION}
+
+
 def get_argument_parser() -> argparse.ArgumentParser:
     """The ``catheter-prbm`` argument parser."""
     parser = _Parser(prog=PROG, description="Pseudo-Rigid-Body Models of MRI-actuated catheters.")
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     deflect = commands.add_parser(
@@ -320,6 +331,7 @@ def _deflect(args: argparse.Namespace) -> int:
         )
     if args.json:
         document = {
+            **_format("deflect"),
             "model": args.model,
             "points": entries,
             "field": list(config.magnetic_field.vector),
@@ -352,6 +364,7 @@ def _reach(args: argparse.Namespace) -> int:
         catheter = Catheter(config)
     result = catheter.currents_for(target, target_direction=direction)
     document: dict[str, Any] = {
+        **_format("reach"),
         "currents": {name: values.tolist() for name, values in result.currents.items()},
         "tip_position": result.state.tip_position.tolist(),
         "error": result.error,
@@ -485,6 +498,7 @@ def _validate(args: argparse.Namespace) -> int:
     plane_rms = planes.rms(kind)
     if args.json:
         document = {
+            **_format("validate"),
             "joint_type": kind,
             "points": metrics,
             "cases": len(result.labels),

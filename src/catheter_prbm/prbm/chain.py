@@ -42,6 +42,8 @@ TABLE_III_LINK_LENGTHS = tuple(value / math.fsum(_TABLE_III_R) for value in _TAB
 TABLE_III_STIFFNESS = (8.884, 3.659, 3.996, 2.701)
 
 PARAMS_FORMAT = "catheter-prbm/params"
+# Version of the params.json layout; files without ``format_version`` are version 1.
+PARAMS_FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -481,6 +483,7 @@ def params_to_dict(chain: PrbmChain, extra: Mapping[str, Any] | None = None) -> 
     p = chain.parameters
     data: dict[str, Any] = {
         "format": PARAMS_FORMAT,
+        "format_version": PARAMS_FORMAT_VERSION,
         "n_joints": p.n_joints,
         "link_lengths": list(p.link_lengths),
         "stiffness": list(p.stiffness),
@@ -521,6 +524,14 @@ def params_from_dict(data: object, source: str = "params") -> tuple[PrbmParamete
     if not isinstance(data, dict):
         raise ConfigError(
             f"{source}: expected a JSON object with n_joints, link_lengths, stiffness"
+        )
+    version = data.get("format_version", 1)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ConfigError(f"{source}: format_version = {version!r}: expected an integer >= 1")
+    if version > PARAMS_FORMAT_VERSION:
+        raise ConfigError(
+            f"{source}: format_version = {version}: this catheter-prbm reads versions up to "
+            f"{PARAMS_FORMAT_VERSION}; upgrade the package"
         )
     for key in ("n_joints", "link_lengths", "stiffness"):
         if key not in data:
