@@ -158,6 +158,26 @@ def get_argument_parser() -> argparse.ArgumentParser:
     export.add_argument("-o", "--output", metavar="FILE", required=True, help="URDF file to write")
     export.set_defaults(handler=_export_urdf)
 
+    mjcf = commands.add_parser(
+        "export-mjcf",
+        help="write the PRBM as an MJCF (MuJoCo) model",
+        description="Write the PRBM chain as MJCF: joint springs and damping, masses, geometry, "
+        "sites at the named points, gravity from the config (docs/prbm.md).",
+    )
+    mjcf.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
+    mjcf.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
+    mjcf_axes = mjcf.add_mutually_exclusive_group()
+    mjcf_axes.add_argument("--planar", action="store_true", help="one hinge (y) per joint")
+    mjcf_axes.add_argument(
+        "--spatial", action="store_true", help="a ball (or gimbal hinges) per joint (default)"
+    )
+    mjcf.add_argument("--torsion", action="store_true", help="with --spatial: twist per joint")
+    mjcf.add_argument(
+        "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
+    )
+    mjcf.add_argument("-o", "--output", metavar="FILE", required=True, help="MJCF file to write")
+    mjcf.set_defaults(handler=_export_mjcf)
+
     reach = commands.add_parser(
         "reach",
         help="coil currents that bring the tip to a target (IPOPT on the PRBM)",
@@ -393,9 +413,10 @@ def _reach(args: argparse.Namespace) -> int:
     return 0
 
 
-def _export_urdf(args: argparse.Namespace) -> int:
+def _export_chain(args: argparse.Namespace) -> tuple[CatheterConfig, Any]:
+    """The configuration and chain of an export command's options."""
     config = load_config(args.config)
-    from .prbm import PrbmChain, urdf_from_chain, write_text_atomic
+    from .prbm import PrbmChain
 
     if args.torsion and args.planar:
         raise CatheterPrbmError("--torsion needs --spatial (a planar chain has no twist)")
@@ -408,8 +429,27 @@ def _export_urdf(args: argparse.Namespace) -> int:
         topology=topology or None,
         joint_type=args.joint_type,
     )
+    return config, chain
+
+
+def _export_urdf(args: argparse.Namespace) -> int:
+    from .prbm import urdf_from_chain, write_text_atomic
+
+    _config, chain = _export_chain(args)
     write_text_atomic(args.output, urdf_from_chain(chain))
     print(f"wrote {args.output}: {chain.n_joints} joints, {chain.n_dofs} revolutes")
+    return 0
+
+
+def _export_mjcf(args: argparse.Namespace) -> int:
+    from .prbm import write_text_atomic
+    from .prbm.mjcf import chain_mjcf
+
+    config, chain = _export_chain(args)
+    write_text_atomic(args.output, chain_mjcf(chain, config))
+    kind = chain.joint_model.kind
+    joints = "ball" if kind == "rotation-vector" else "hinge"
+    print(f"wrote {args.output}: {chain.n_joints} joints ({kind}, {joints} joints in MJCF)")
     return 0
 
 

@@ -134,6 +134,13 @@ class TubeSpec:
     shear_coefficient : float or None
         Timoshenko shear coefficient kappa [unitless] used by the Cosserat model; ``None``
         computes Cowper's (1966) value for a hollow circular section.
+    density : float
+        Density of the tube wall [kg/m^3], > 0: masses and inertias of the exported models
+        (URDF, MJCF) only; the statics carry no tube weight. The default, 1100, is an example
+        value (a medical polymer), not a measured one.
+    joint_damping : float
+        Viscous damping of every PRBM joint coordinate in the exported models [N m s/rad],
+        >= 0 (example value; it shapes a simulator's approach to rest, not the rest state).
     """
 
     youngs_modulus: float
@@ -142,6 +149,8 @@ class TubeSpec:
     outer_radius: float
     length: float
     shear_coefficient: float | None = None
+    density: float = 1100.0
+    joint_damping: float = 1e-5
 
     def __post_init__(self) -> None:
         _positive("tube.youngs_modulus", self.youngs_modulus, "Pa")
@@ -160,6 +169,8 @@ class TubeSpec:
         _positive("tube.length", self.length, "m")
         if self.shear_coefficient is not None:
             _positive("tube.shear_coefficient", self.shear_coefficient, "unitless")
+        _positive("tube.density", self.density, "kg/m^3")
+        _non_negative("tube.joint_damping", self.joint_damping, "N m s/rad")
 
     @property
     def area(self) -> float:
@@ -657,6 +668,8 @@ _TUBE_KEYS = (
     "outer_radius",
     "length",
     "shear_coefficient",
+    "density",
+    "joint_damping",
 )
 _COIL_KEYS = ("position", "mass", "turns", "area", "max_current")
 _FIELD_KEYS = ("magnitude", "direction")
@@ -788,7 +801,7 @@ def config_from_dict(data: dict[str, Any]) -> CatheterConfig:
         raise ConfigError("tube: missing table; expected [tube] with the tube's geometry")
     tube_table = _table("tube", data["tube"])
     _no_unknown_keys("tube", tube_table, _TUBE_KEYS)
-    for key in _TUBE_KEYS[:-1]:
+    for key in _TUBE_KEYS[:5]:  # the rest are optional
         if key not in tube_table:
             raise ConfigError(f"tube.{key}: missing; expected a number")
     tube = TubeSpec(**tube_table)

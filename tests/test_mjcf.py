@@ -1,0 +1,150 @@
+"""The MJCF export (`export-mjcf`) in MuJoCo: its rest state under point loads and gravity
+against the PRBM statics (`deflect --model prbm`)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from catheter_prbm import PointLoad
+from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.mjcf import chain_mjcf
+from test_cli import run
+
+mujoco = pytest.importorskip("mujoco")
+
+# Rest is declared when |qdot| < 1e-12 rad/s, within ~1e-12 rad of equilibrium (measured
+# 4e-13 rad); the issue's bound is 1e-8 rad.
+ANGLE_TOLERANCE = 1e-8
+
+
+def _rest(compiled, loads, start=None, max_steps=200_000):
+    """Damped run of the exported model under world point loads applied at its sites
+    (``mj_applyFT`` every step) until |qdot| < 1e-12 rad/s."""
+    data = mujoco.MjData(compiled)
+    if start is not None:
+        data.qpos[:] = start
+    sites = [mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_SITE, load[0]) for load in loads]
+    for step in range(max_steps):
+        mujoco.mj_step1(compiled, data)
+        data.qfrc_applied[:] = 0.0
+        for (_, force, moment), site in zip(loads, sites, strict=True):
+            mujoco.mj_applyFT(
+                compiled,
+                data,
+                np.asarray(force, dtype=float),
+                np.asarray(moment, dtype=float),
+                data.site_xpos[site].copy(),
+                compiled.site_bodyid[site],
+                data.qfrc_applied,
+            )
+        mujoco.mj_step2(compiled, data)
+        if step > 100 and np.abs(data.qvel).max() < 1e-12:
+            return data
+    raise AssertionError("MuJoCo did not come to rest")
+
+
+def _rotation_vectors(compiled, data, chain):
+    """Each PRBM joint's rotation vector from the ball joints' quaternions (and twist
+    hinges), shape (n_joints, 3)."""
+    result = np.zeros((chain.n_joints, 3))
+    for j in range(chain.n_joints):
+        ball = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j + 1}")
+        address = compiled.jnt_qposadr[ball]
+        quat = data.qpos[address : address + 4].copy()
+        twist = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j + 1}_twist")
+        if twist >= 0:
+            angle = data.qpos[compiled.jnt_qposadr[twist]]
+            turn = np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
+            mujoco.mju_mulQuat(quat, quat.copy(), turn)
+        mujoco.mju_quat2Vel(result[j], quat, 1.0)
+    return result
+
+
+@pytest.fixture
+def gravity_config(config):
+    return dataclasses.replace(config, gravity=dataclasses.replace(config.gravity, enabled=True))
+
+
+def test_export_mjcf_writes_a_model_mujoco_loads(tmp_path):
+    out = tmp_path / "catheter.xml"
+    result = run("export-mjcf", "-o", str(out))
+    assert "ball joints" in result.stdout
+    compiled = mujoco.MjModel.from_xml_path(str(out))
+    names = {
+        mujoco.mj_id2name(compiled, mujoco.mjtObj.mjOBJ_SITE, i) for i in range(compiled.nsite)
+    }
+    assert names == {"coil1", "coil2", "tip"}
+    assert compiled.njnt == 4 and compiled.nq == 16  # four ball joints, no twist
+    planar = tmp_path / "planar.xml"
+    run("export-mjcf", "--planar", "-o", str(planar))
+    assert mujoco.MjModel.from_xml_path(str(planar)).nq == 4
+    bad = run("export-mjcf", "--planar", "--torsion", "-o", str(tmp_path / "x.xml"), check=False)
+    assert bad.returncode == 2 and not (tmp_path / "x.xml").exists()
+
+
+@pytest.mark.parametrize(
+    ("spatial", "joint_type", "out_of_plane"),
+    [(False, "gimbal", 0.0), (True, "gimbal", 1.0), (True, "rotation-vector", 0.0)],
+    ids=["planar", "gimbal-3d", "rotation-vector-planar"],
+)
+def test_mjcf_rest_matches_the_statics_under_a_tip_force_and_gravity(
+    gravity_config, spatial, joint_type, out_of_plane
+):
+    """Hinges (planar, gimbal: R_x R_y) and ball joints express those models exactly; the
+    ball's twist is not excited by loads in a plane through the axis."""
+    config = gravity_config
+    model = PrbmModel(config, spatial=spatial, joint_type=joint_type)
+    force = (4e-3, 2e-3 * out_of_plane, -1e-3)
+    ours = model.solve([PointLoad.at(config, "tip", force=force)])  # with the coil weights
+    assert np.abs(ours.angles).max() > 0.1
+    compiled = mujoco.MjModel.from_xml_string(chain_mjcf(model.chain, config))
+    data = _rest(compiled, [("tip", force, (0.0, 0.0, 0.0))])
+    if joint_type == "rotation-vector":
+        theirs = _rotation_vectors(compiled, data, model.chain)
+        np.testing.assert_allclose(theirs[:, 2], 0.0, atol=ANGLE_TOLERANCE)
+        theirs = theirs[:, :2].ravel()
+    else:
+        theirs = data.qpos.copy()
+    np.testing.assert_allclose(theirs, ours.angles, rtol=0, atol=ANGLE_TOLERANCE)
+    tip = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_SITE, "tip")
+    np.testing.assert_allclose(data.site_xpos[tip], ours.position("tip"), atol=1e-9)
+
+
+def test_mjcf_twist_hinge_gives_the_torsion_stiffness(config):
+    """With torsion, a twist hinge in series with each ball makes the twist stiffness
+    k G J / L: an axial tip moment twists the tip as the statics do."""
+    model = PrbmModel(config, spatial=True, torsion=True)
+    moment = (0.0, 0.0, 2e-5)
+    ours = model.solve([PointLoad.at(config, "tip", moment=moment)])
+    compiled = mujoco.MjModel.from_xml_string(chain_mjcf(model.chain, config))
+    data = _rest(compiled, [("tip", (0.0, 0.0, 0.0), moment)])
+    tip = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_SITE, "tip")
+    np.testing.assert_allclose(
+        data.site_xmat[tip].reshape(3, 3), ours.rotation("tip"), atol=ANGLE_TOLERANCE
+    )
+
+
+def test_mjcf_rotation_vector_with_torsion_under_combined_loads(config):
+    """Ball plus twist hinge matches the joint energy to second order in the twist: under
+    combined 3D loads at 30 % of Table IV's extremes the tip agrees to 1e-5 m (measured 3e-6
+    m, docs/prbm.md)."""
+    model = PrbmModel(config, spatial=True, torsion=True)
+    rng = np.random.default_rng(1)
+    compiled = mujoco.MjModel.from_xml_string(chain_mjcf(model.chain, config))
+    tip = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_SITE, "tip")
+    for _ in range(3):
+        loads = [
+            ("coil1", (0.0, 0.0, 0.0), (*(0.3 * rng.uniform(-3.5e-4, 3.5e-4, 2)), 0.0)),
+            ("coil2", (0.0, 0.0, 0.0), (*(0.3 * rng.uniform(-3.5e-4, 3.5e-4, 2)), 0.0)),
+            (
+                "tip",
+                (*(0.3 * rng.uniform(-1e-2, 1e-2, 2)), 0.3 * rng.uniform(-2e-3, 2e-3)),
+                (0.0, 0.0, 0.0),
+            ),
+        ]
+        ours = model.solve([PointLoad.at(config, name, force=f, moment=m) for name, f, m in loads])
+        data = _rest(compiled, loads)
+        assert np.linalg.norm(data.site_xpos[tip] - ours.position("tip")) < 1e-5
