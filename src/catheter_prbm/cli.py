@@ -435,8 +435,8 @@ def _export_chain(args: argparse.Namespace) -> tuple[CatheterConfig, Any]:
 def _export_urdf(args: argparse.Namespace) -> int:
     from .prbm import urdf_from_chain, write_text_atomic
 
-    _config, chain = _export_chain(args)
-    write_text_atomic(args.output, urdf_from_chain(chain))
+    config, chain = _export_chain(args)
+    write_text_atomic(args.output, urdf_from_chain(chain, config))
     print(f"wrote {args.output}: {chain.n_joints} joints, {chain.n_dofs} revolutes")
     return 0
 

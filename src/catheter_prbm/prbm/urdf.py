@@ -31,7 +31,7 @@ from xml.parsers import expat
 
 from .. import __version__
 from .._io import read_text
-from ..config import MAX_JOINTS
+from ..config import MAX_JOINTS, CatheterConfig
 from ..errors import ConfigError
 from .chain import PrbmChain, PrbmParameters, ReferencePoint
 from .joints import JOINT_TYPES
@@ -54,6 +54,95 @@ _ENERGY = {
 _LIMIT = {"lower": repr(-math.pi), "upper": repr(math.pi), "effort": "1000", "velocity": "1000"}
 
 
+# Simulator-ready form: the links between a joint's revolutes (gimbal_j_<axis>) are points; they
+# get this small mass and inertia [kg], [kg m^2] because MuJoCo, PyBullet and sdformat's URDF
+# conversion reject or alter massless moving links (weight 1e-8 N: below the statics' tolerance).
+GIMBAL_MASS = 1e-9
+GIMBAL_INERTIA = 1e-12
+# Coils drawn and weighed as solid cylinders of 1.5 tube outer radii and 2 mm length (the
+# configuration gives only their mass), as in the MJCF export.
+_COIL_RADIUS_FACTOR = 1.5
+_COIL_LENGTH = 2e-3
+_COLOURS = {"tube": "0.2 0.45 0.8 1", "coil": "0.85 0.55 0.15 1", "point": "0.8 0.1 0.1 1"}
+
+
+def _materials(robot: ET.Element) -> None:
+    for name, rgba in _COLOURS.items():
+        material = ET.SubElement(robot, "material", name=name)
+        ET.SubElement(material, "color", rgba=rgba)
+
+
+def _coil_names(config: CatheterConfig) -> set[str]:
+    return {coil.name for coil in config.coils}
+
+
+def _inertial(link: ET.Element, mass: float, inertia: tuple[float, ...], z: float) -> None:
+    inertial = ET.SubElement(link, "inertial")
+    ET.SubElement(inertial, "origin", xyz=_xyz(0.0, 0.0, z), rpy="0 0 0")
+    ET.SubElement(inertial, "mass", value=_num(mass))
+    ixx, iyy, izz = inertia
+    ET.SubElement(
+        inertial,
+        "inertia",
+        ixx=_num(ixx),
+        ixy="0",
+        ixz="0",
+        iyy=_num(iyy),
+        iyz="0",
+        izz=_num(izz),
+    )
+
+
+def _cylinder(
+    link: ET.Element, radius: float, length: float, z: float, material: str, trim: float = 0.0
+) -> None:
+    """Visual cylinder along z centred at z, and a collision cylinder ``trim`` shorter at each
+    end (none if nothing is left)."""
+    for tag, size in (("visual", length), ("collision", length - 2.0 * trim)):
+        if size <= 0.0:
+            continue
+        element = ET.SubElement(link, tag)
+        ET.SubElement(element, "origin", xyz=_xyz(0.0, 0.0, z), rpy="0 0 0")
+        geometry = ET.SubElement(element, "geometry")
+        ET.SubElement(geometry, "cylinder", radius=_num(radius), length=_num(size))
+        if tag == "visual":
+            ET.SubElement(element, "material", name=material)
+
+
+def _tube_body(link: ET.Element, length: float, config: CatheterConfig) -> None:
+    """The hollow tube over a link: mass tube.density x wall area x length, inertia about its
+    centre at mid-length, and a cylinder of the outer radius. The collision cylinder stops one
+    outer radius short of each joint: links two revolutes apart are not parent and child, so a
+    simulator checks them for contact, and full-length cylinders would touch at every bent
+    joint (a gap of two radii keeps them apart up to ~90 deg per joint)."""
+    tube = config.tube
+    mass = tube.density * tube.area * length
+    radial = tube.outer_radius**2 + tube.inner_radius**2
+    lateral = mass * (3.0 * radial + length**2) / 12.0
+    _inertial(link, mass, (lateral, lateral, 0.5 * mass * radial), 0.5 * length)
+    if length > 0.0:
+        _cylinder(link, tube.outer_radius, length, 0.5 * length, "tube", tube.outer_radius)
+
+
+def _coil_body(link: ET.Element, mass: float, config: CatheterConfig, coil: bool) -> None:
+    """A coil (solid cylinder of its mass) or another reference point (a small marker of
+    GIMBAL_MASS, so that every link has inertia)."""
+    radius = _COIL_RADIUS_FACTOR * config.tube.outer_radius
+    if mass <= 0.0:
+        _inertial(link, GIMBAL_MASS, (GIMBAL_INERTIA,) * 3, 0.0)
+    else:
+        lateral = mass * (3.0 * radius**2 + _COIL_LENGTH**2) / 12.0
+        _inertial(link, mass, (lateral, lateral, 0.5 * mass * radius**2), 0.0)
+    if coil:
+        _cylinder(link, radius, _COIL_LENGTH, 0.0, "coil")
+    else:
+        element = ET.SubElement(link, "visual")
+        ET.SubElement(element, "origin", xyz="0 0 0", rpy="0 0 0")
+        geometry = ET.SubElement(element, "geometry")
+        ET.SubElement(geometry, "sphere", radius=_num(config.tube.outer_radius))
+        ET.SubElement(element, "material", name="point")
+
+
 def _num(value: float) -> str:
     """Shortest text that reads back to the same double."""
     text = repr(float(value))
@@ -64,13 +153,19 @@ def _xyz(x: float, y: float, z: float) -> str:
     return f"{_num(x)} {_num(y)} {_num(z)}"
 
 
-def urdf_from_chain(chain: PrbmChain) -> str:
+def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> str:
     """The URDF text of a chain.
 
     Parameters
     ----------
     chain : PrbmChain
         The chain (its points become fixed frames; their masses inertial elements).
+    config : CatheterConfig, optional
+        With it, the simulator-ready form (``export-urdf``, ``urdf/``): a ``world`` link the
+        chain is fixed to, every link's mass and inertia (the tube at ``tube.density``; the
+        coils as cylinders of their mass; gimbal links :data:`GIMBAL_MASS`), visual and
+        collision cylinders, and ``tube.joint_damping`` on every revolute. Without it, the
+        kinematic form the Pinocchio view reads.
 
     Returns
     -------
@@ -100,7 +195,14 @@ def urdf_from_chain(chain: PrbmChain) -> str:
     stiffness = chain.physical_stiffness()
     names = chain.dof_names()
     masses = {point.name: point.mass for point in chain.points}
-    ET.SubElement(robot, "link", name="link_0")
+    if config is not None:
+        _materials(robot)
+        ET.SubElement(robot, "link", name="world")
+        weld = ET.SubElement(robot, "joint", name="world_joint", type="fixed")
+        ET.SubElement(weld, "parent", link="world")
+        ET.SubElement(weld, "child", link="link_0")
+        ET.SubElement(weld, "origin", xyz="0 0 0", rpy="0 0 0")
+    link_elements = {"link_0": ET.SubElement(robot, "link", name="link_0")}
     dof = 0
     for j in range(1, chain.n_joints + 1):
         parent = f"link_{j - 1}"
@@ -114,7 +216,9 @@ def urdf_from_chain(chain: PrbmChain) -> str:
             ET.SubElement(joint, "origin", xyz=_xyz(0.0, 0.0, offset), rpy="0 0 0")
             ET.SubElement(joint, "axis", xyz=_xyz(*(1.0 if i == axis else 0.0 for i in range(3))))
             ET.SubElement(joint, "limit", attrib=dict(_LIMIT))
-            ET.SubElement(robot, "link", name=child)
+            if config is not None:
+                ET.SubElement(joint, "dynamics", damping=_num(config.tube.joint_damping))
+            link_elements[child] = ET.SubElement(robot, "link", name=child)
             parent = child
             dof += 1
     starts = [0.0, *(chain.parameters.joint_positions() * chain.length)]
@@ -125,12 +229,20 @@ def urdf_from_chain(chain: PrbmChain) -> str:
         offset = point.s - starts[point.joints_before]
         ET.SubElement(joint, "origin", xyz=_xyz(0.0, 0.0, offset), rpy="0 0 0")
         link = ET.SubElement(robot, "link", name=point.name)
-        if masses[point.name] > 0.0:
+        if config is not None:
+            _coil_body(link, masses[point.name], config, point.name in _coil_names(config))
+        elif masses[point.name] > 0.0:
             inertial = ET.SubElement(link, "inertial")
             ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
             ET.SubElement(inertial, "mass", value=_num(masses[point.name]))
             # A point mass: no rotational inertia about its own centre.
             ET.SubElement(inertial, "inertia", ixx="0", ixy="0", ixz="0", iyy="0", iyz="0", izz="0")
+    if config is not None:
+        for name, element in link_elements.items():
+            if name.startswith("gimbal_"):
+                _inertial(element, GIMBAL_MASS, (GIMBAL_INERTIA,) * 3, 0.0)
+            else:
+                _tube_body(element, float(lengths[int(name.split("_")[1])]), config)
     for name, value in zip(names, stiffness, strict=True):
         gazebo = ET.SubElement(robot, "gazebo", reference=name)
         ET.SubElement(gazebo, "springStiffness").text = _num(value)
@@ -289,6 +401,8 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
                 mass = number(mass_element.attrib.get("value"), f"mass of link {name!r}")
                 if mass < 0.0:
                     raise fail(f"mass of link {name!r} = {mass!r}: expected >= 0 [kg]")
+                if mass <= GIMBAL_MASS:  # the simulator-ready form's marker mass
+                    mass = 0.0
             s = start + offset(fixed)
             # Sums of link lengths round: snap to the tip within 1e-12 L.
             points.append((name, length if abs(s - length) <= 1e-12 * length else s, j, mass))

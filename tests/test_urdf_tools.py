@@ -1,0 +1,222 @@
+"""The exported URDF in other robotics tools, loaded unchanged (issue 11): check_urdf,
+Pinocchio, yourdfpy, MuJoCo, PyBullet and Drake; and the same static equilibrium from the
+kinematics of MuJoCo (run to rest), PyBullet and Drake (Newton on their Jacobians) as the
+statics'. Tools that are not installed are skipped."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from catheter_prbm import PointLoad
+from catheter_prbm.prbm import PrbmModel
+from test_cli import run
+
+# A tip force in the xz-plane: the URDF's per-revolute springs (the gimbal chain) and the
+# rotation-vector model coincide there (docs/prbm.md), so every tool must reproduce deflect.
+TIP_FORCE = (4e-3, 0.0, -1e-3)
+# Newton on a tool's Jacobian stops at |residual| < 1e-13 N m: angles within ~1e-10 rad.
+ANGLE_TOLERANCE = 1e-8
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    path = tmp_path_factory.mktemp("urdf") / "catheter.urdf"
+    run("export-urdf", "-o", str(path))
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference():
+    from catheter_prbm import default_config
+
+    config = default_config()
+    model = PrbmModel(config, spatial=True)
+    solution = model.solve([PointLoad.at(config, "tip", force=TIP_FORCE)])
+    assert np.abs(solution.angles).max() > 0.1
+    return model, solution
+
+
+def _springs(path):
+    """springStiffness of every revolute, from the file's <gazebo> elements [N m/rad]."""
+    root = ET.parse(path).getroot()
+    return {
+        element.attrib["reference"]: float(element.find("springStiffness").text)
+        for element in root.findall("gazebo")
+    }
+
+
+def _newton(residual, q0):
+    """Newton with a central-difference Jacobian on a tool's static residual."""
+    q = np.array(q0, dtype=float)
+    for _ in range(50):
+        r = residual(q)
+        if np.abs(r).max() < 1e-13:
+            return q
+        h = 1e-7
+        jacobian = np.column_stack(
+            [(residual(q + h * e) - residual(q - h * e)) / (2 * h) for e in np.eye(len(q))]
+        )
+        q = q - np.linalg.solve(jacobian, r)
+    raise AssertionError(f"Newton did not converge: |r| = {np.abs(r).max():.3g}")
+
+
+def test_check_urdf_parses_it(exported):
+    if shutil.which("check_urdf") is None:
+        pytest.skip("check_urdf (liburdfdom-tools) not installed")
+    result = subprocess.run(["check_urdf", str(exported)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "root Link: world" in result.stdout
+
+
+def test_pinocchio_and_yourdfpy_load_it(exported):
+    import pinocchio as pin
+    import yourdfpy
+
+    model = pin.buildModelFromUrdf(str(exported))
+    assert model.nq == 8 and model.existFrame("tip")
+    urdf = yourdfpy.URDF.load(str(exported))
+    assert len(urdf.actuated_joints) == 8
+
+
+def test_mujoco_loads_it_and_rests_at_the_statics(exported, reference):
+    """MuJoCo reads no springs from URDF: they are set from the file; nothing else is edited
+    (fusestatic off only so that the tip keeps a body to push on)."""
+    mujoco = pytest.importorskip("mujoco")
+    model, solution = reference
+    compiled = mujoco.MjModel.from_xml_path(str(exported))  # loads unchanged
+    assert compiled.nq == 8
+    spec = mujoco.MjSpec.from_file(str(exported))
+    spec.compiler.fusestatic = False
+    spec.option.gravity = [0.0, 0.0, 0.0]
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICIT
+    springs = _springs(exported)
+    for joint in spec.joints:
+        joint.stiffness = [springs[joint.name], 0.0, 0.0]
+        joint.armature = 1e-10
+    compiled = spec.compile()
+    data = mujoco.MjData(compiled)
+    tip = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, "tip")
+    for step in range(400_000):
+        mujoco.mj_step1(compiled, data)
+        data.qfrc_applied[:] = 0.0
+        mujoco.mj_applyFT(
+            compiled,
+            data,
+            np.array(TIP_FORCE),
+            np.zeros(3),
+            data.xpos[tip].copy(),
+            tip,
+            data.qfrc_applied,
+        )
+        mujoco.mj_step2(compiled, data)
+        if step > 100 and np.abs(data.qvel).max() < 1e-12:
+            break
+    else:
+        raise AssertionError("MuJoCo did not come to rest")
+    order = [
+        compiled.jnt_qposadr[mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, n)]
+        for n in model.chain.dof_names()
+    ]
+    np.testing.assert_allclose(data.qpos[order], solution.angles, atol=ANGLE_TOLERANCE)
+    np.testing.assert_allclose(data.xpos[tip], solution.position("tip"), atol=1e-9)
+    assert data.ncon == 0  # the collision cylinders leave the bent joints free
+
+
+def test_pybullet_loads_it_with_the_files_masses_and_its_kinematics_give_the_statics(
+    exported, reference
+):
+    pybullet = pytest.importorskip("pybullet")
+    model, solution = reference
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        body = pybullet.loadURDF(
+            str(exported), flags=pybullet.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client
+        )
+        root = ET.parse(exported).getroot()
+        masses = {
+            link.attrib["name"]: float(link.find("inertial/mass").attrib["value"])
+            for link in root.findall("link")
+            if link.find("inertial/mass") is not None
+        }
+        info = [
+            pybullet.getJointInfo(body, i, physicsClientId=client)
+            for i in range(pybullet.getNumJoints(body, physicsClientId=client))
+        ]
+        for i, joint in enumerate(info):
+            link = joint[12].decode()
+            assert pybullet.getDynamicsInfo(body, i, physicsClientId=client)[0] == pytest.approx(
+                masses[link], rel=1e-12
+            ), link  # no 1 kg default for any link
+        assert pybullet.getDynamicsInfo(body, -1, physicsClientId=client)[0] == 0.0  # static
+        index = {joint[1].decode(): i for i, joint in enumerate(info)}
+        revolutes = [index[name] for name in model.chain.dof_names()]
+        tip = next(i for i, joint in enumerate(info) if joint[12].decode() == "tip")
+        springs = _springs(exported)
+        stiffness = np.array([springs[name] for name in model.chain.dof_names()])
+        movable = [i for i, joint in enumerate(info) if joint[2] != pybullet.JOINT_FIXED]
+
+        def residual(q):
+            for i, angle in zip(revolutes, q, strict=True):
+                pybullet.resetJointState(body, i, angle, physicsClientId=client)
+            jacobian = _pybullet_jacobian(pybullet, client, body, tip, movable, q, revolutes)
+            return stiffness * q - np.asarray(jacobian).T @ np.array(TIP_FORCE)
+
+        angles = _newton(residual, solution.angles + 0.01)
+        np.testing.assert_allclose(angles, solution.angles, atol=ANGLE_TOLERANCE)
+    finally:
+        pybullet.disconnect(client)
+
+
+def _pybullet_jacobian(pybullet, client, body, link, movable, q, revolutes):
+    """Translational Jacobian (3, n_revolutes) of ``link``'s origin at angles q."""
+    positions = [0.0] * len(movable)
+    for i, angle in zip(revolutes, q, strict=True):
+        positions[movable.index(i)] = float(angle)
+    translational, _ = pybullet.calculateJacobian(
+        body,
+        link,
+        [0.0, 0.0, 0.0],
+        positions,
+        [0.0] * len(movable),
+        [0.0] * len(movable),
+        physicsClientId=client,
+    )
+    translational = np.asarray(translational)
+    return translational[:, [movable.index(i) for i in revolutes]]
+
+
+def test_drake_welds_it_to_the_world_and_its_kinematics_give_the_statics(exported, reference):
+    pytest.importorskip("pydrake")
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    model, solution = reference
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(exported))
+    plant.Finalize()
+    assert plant.num_positions() == 8  # welded: no floating base
+    context = plant.CreateDefaultContext()
+    names = model.chain.dof_names()
+    addresses = [plant.GetJointByName(name).position_start() for name in names]
+    springs = _springs(exported)
+    stiffness = np.array([springs[name] for name in names])
+    tip = plant.GetFrameByName("tip")
+    world = plant.world_frame()
+
+    def residual(q):
+        positions = np.zeros(plant.num_positions())
+        positions[addresses] = q
+        plant.SetPositions(context, positions)
+        jacobian = plant.CalcJacobianTranslationalVelocity(
+            context, JacobianWrtVariable.kQDot, tip, np.zeros(3), world, world
+        )[:, addresses]
+        return stiffness * q - jacobian.T @ np.array(TIP_FORCE)
+
+    angles = _newton(residual, solution.angles + 0.01)
+    np.testing.assert_allclose(angles, solution.angles, atol=ANGLE_TOLERANCE)
