@@ -120,11 +120,25 @@ def _writable_target(path: Path, what: str) -> Path:
     return target
 
 
+def check_output_file(path: str | Path, what: str = "output") -> None:
+    """Refuse, before any work, an output path that cannot be written: a directory, a special
+    file, or a file in a missing or unwritable directory."""
+    target = _writable_target(Path(path), what)
+    directory = target.parent if str(target.parent) else Path(".")
+    if not directory.is_dir() or not os.access(directory, os.W_OK):
+        raise ConfigError(f"{what} {str(path)!r}: its directory does not exist or is not writable")
+
+
 def write_text_atomic(path: str | Path, text: str, what: str = "output") -> None:
     """Write ``text`` to ``path`` whole or not at all, mode 0644 (less the umask).
 
     A symbolic link is written through; a special file or a directory is refused.
     """
+    write_bytes_atomic(path, text.encode("utf-8"), what)
+
+
+def write_bytes_atomic(path: str | Path, content: bytes, what: str = "output") -> None:
+    """Write ``content`` to ``path`` as :func:`write_text_atomic` does."""
     target = _writable_target(Path(path), what)
     directory = target.parent if str(target.parent) else Path(".")
     label = f"{what} {str(path)!r}"
@@ -135,8 +149,8 @@ def write_text_atomic(path: str | Path, text: str, what: str = "output") -> None
     except OSError as error:
         raise ConfigError(f"{label}: cannot be written ({error.strerror or error})") from None
     try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            stream.write(text)
+        with os.fdopen(handle, "wb") as stream:
+            stream.write(content)
         os.chmod(temporary, 0o644 & ~_umask())
         os.replace(temporary, target)
     except OSError as error:

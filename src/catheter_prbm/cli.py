@@ -137,6 +137,12 @@ def get_argument_parser() -> argparse.ArgumentParser:
         help="add the coil weights (direction and magnitude from the config)",
     )
     deflect.add_argument("--json", action="store_true", help="print JSON in SI units")
+    deflect.add_argument(
+        "--plot", metavar="FILE.png", help="draw the deflected tube, coils and loads (PNG)"
+    )
+    deflect.add_argument(
+        "--compare", action="store_true", help="with --model prbm --plot: draw the rod too"
+    )
     deflect.set_defaults(handler=_deflect)
 
     export = commands.add_parser(
@@ -193,6 +199,9 @@ def get_argument_parser() -> argparse.ArgumentParser:
     reach.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
     reach.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
     reach.add_argument("--json", action="store_true", help="print JSON (SI units)")
+    reach.add_argument(
+        "--plot", metavar="FILE.png", help="draw the tube under the currents found (PNG)"
+    )
     reach.set_defaults(handler=_reach)
 
     ident = commands.add_parser(
@@ -295,6 +304,12 @@ def _deflect(args: argparse.Namespace) -> int:
         raise CatheterPrbmError("--params, --spatial and --torsion apply to --model prbm only")
     if args.torsion and not args.spatial and not currents:
         raise CatheterPrbmError("--torsion needs --spatial (a planar chain has no twist)")
+    if args.compare and (args.model != "prbm" or not args.plot):
+        raise CatheterPrbmError("--compare needs --model prbm and --plot")
+    if args.plot:
+        from ._io import check_output_file
+
+        check_output_file(args.plot, "plot")
     from .actuation import Catheter, world_wrenches
 
     applied: list[Any]
@@ -337,6 +352,21 @@ def _deflect(args: argparse.Namespace) -> int:
 
             solution = RodModel(config).solve(loads)
             applied = list(solution.loads)
+    if args.plot:
+        from .plots import plot_deflection
+
+        label = "rod" if args.model == "rod" else f"PRBM ({solution.chain.joint_model.kind})"
+        curves: list[tuple[str, Any]] = [(label, solution)]
+        if args.compare:
+            if currents:
+                rod_solution = Catheter(config, model="rod").solve(currents, loads=loads).solution
+            else:
+                from .rod import RodModel
+
+                rod_solution = RodModel(config).solve(loads)
+            curves.append(("rod", rod_solution))
+        plot_deflection(args.plot, config, curves, world_wrenches(solution, applied))
+        print(f"wrote {args.plot}", file=sys.stderr)
     entries: list[dict[str, Any]] = []
     for s, name in points:
         rotation = solution.rotation(s)
@@ -382,7 +412,24 @@ def _reach(args: argparse.Namespace) -> int:
         catheter = Catheter(config, parameters, topology or None)
     else:
         catheter = Catheter(config)
+    if args.plot:
+        from ._io import check_output_file
+
+        check_output_file(args.plot, "plot")
     result = catheter.currents_for(target, target_direction=direction)
+    if args.plot:
+        from .actuation import world_wrenches
+        from .plots import plot_deflection
+
+        state = result.state
+        plot_deflection(
+            args.plot,
+            catheter.config,
+            [("PRBM under the currents found", state.solution)],
+            world_wrenches(state.solution, list(state.applied)),
+            title=f"target {1e3 * np.asarray(target)} mm, error {1e3 * result.error:.3g} mm",
+        )
+        print(f"wrote {args.plot}", file=sys.stderr)
     document: dict[str, Any] = {
         **_format("reach"),
         "currents": {name: values.tolist() for name, values in result.currents.items()},
