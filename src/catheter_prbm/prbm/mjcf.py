@@ -171,6 +171,20 @@ def chain_mjcf(chain: PrbmChain, config: CatheterConfig, model_name: str = "cath
     return ET.tostring(root, encoding="unicode") + "\n"
 
 
+def _joint(
+    body: ET.Element, name: str, kind: str, stiffness: float, damping: float, axis: str = ""
+) -> None:
+    attributes = {"name": name, "type": kind}
+    if axis:
+        attributes["axis"] = axis
+    attributes |= {
+        "stiffness": _number(stiffness),
+        "damping": _number(damping),
+        "armature": _number(_ARMATURE),
+    }
+    ET.SubElement(body, "joint", attrib=attributes)
+
+
 def _joints(
     body: ET.Element, chain: PrbmChain, j: int, stiffness: np.ndarray, damping: float
 ) -> ET.Element:
@@ -178,58 +192,31 @@ def _joints(
     child of ``body`` when the twist hinge needs one: MuJoCo allows no joint after a ball in
     the same body)."""
     model = chain.joint_model
-    if model.kind == "rotation-vector":
-        bend = float(stiffness[0])
-        ET.SubElement(
-            body,
-            "joint",
-            name=f"joint_{j}",
-            type="ball",
-            stiffness=_number(bend),
-            damping=_number(damping),
-            armature=_number(_ARMATURE),
-        )
-        if not chain.torsion:
-            return body  # no twist in the model: the ball's twist (stiffness k) is extra
-        twist = _series_twist(bend, bend * chain.torsional_stiffness / chain.bending_stiffness)
-        if twist is None:
-            return body
-        body.set("name", f"link_{j}_bend")
-        # MuJoCo needs mass on every moving body; this one is a point of the link's joint
-        # (weight cancelled by gravcomp, so only the dynamics of the approach to rest see it).
-        ET.SubElement(
-            body,
-            "inertial",
-            pos="0 0 0",
-            mass=_number(_BEND_MASS),
-            diaginertia=_vector([_BEND_INERTIA] * 3),
-        )
-        child = ET.SubElement(body, "body", name=f"link_{j}", pos="0 0 0", gravcomp="1")
-        ET.SubElement(
-            child,
-            "joint",
-            name=f"joint_{j}_twist",
-            type="hinge",
-            axis="0 0 1",
-            stiffness=_number(twist),
-            damping=_number(damping),
-            armature=_number(_ARMATURE),
-        )
-        return child
-    for component, value in zip(model.coordinates, stiffness, strict=True):
-        axis = [0.0, 0.0, 0.0]
-        axis[component] = 1.0
-        ET.SubElement(
-            body,
-            "joint",
-            name=f"joint_{j}_{'xyz'[component]}",
-            type="hinge",
-            axis=_vector(axis),
-            stiffness=_number(value),
-            damping=_number(damping),
-            armature=_number(_ARMATURE),
-        )
-    return body
+    if model.kind != "rotation-vector":
+        for component, value in zip(model.coordinates, stiffness, strict=True):
+            axis = _vector([1.0 if i == component else 0.0 for i in range(3)])
+            _joint(body, f"joint_{j}_{'xyz'[component]}", "hinge", value, damping, axis)
+        return body
+    bend = float(stiffness[0])
+    _joint(body, f"joint_{j}", "ball", bend, damping)
+    if not chain.torsion:
+        return body  # no twist in the model: the ball's twist (stiffness k) is extra
+    twist = _series_twist(bend, bend * chain.torsional_stiffness / chain.bending_stiffness)
+    if twist is None:
+        return body
+    body.set("name", f"link_{j}_bend")
+    # MuJoCo needs mass on every moving body; this one is a point of the link's joint (weight
+    # cancelled by gravcomp, so only the dynamics of the approach to rest see it).
+    ET.SubElement(
+        body,
+        "inertial",
+        pos="0 0 0",
+        mass=_number(_BEND_MASS),
+        diaginertia=_vector([_BEND_INERTIA] * 3),
+    )
+    child = ET.SubElement(body, "body", name=f"link_{j}", pos="0 0 0", gravcomp="1")
+    _joint(child, f"joint_{j}_twist", "hinge", twist, damping, "0 0 1")
+    return child
 
 
 def _series_twist(bend: float, twist: float) -> float | None:

@@ -354,36 +354,23 @@ class RodModel:
         and the node states of the last evaluation."""
         spec = self.config.rod
         states = np.empty((len(layout.nodes), 18))
-        if len(unknowns.bounds) > 2:
-            status, iterations, residual = _kernels.newton_segments(
-                unknowns.bounds,
-                unknowns.rotations,
-                unknowns.wrenches,
-                layout.nodes,
-                layout.load_index,
-                *layout.loads(factor),
-                self._binv,
-                self._cinv,
-                self.model == "cosserat",
-                self._scale,
-                spec.tolerance,
-                spec.max_iterations,
-                states,
-            )
-            return int(status), int(iterations), float(residual), states
-        status, iterations, residual = _kernels.newton(
-            unknowns.wrenches[0],
+        problem = (
             layout.nodes,
             layout.load_index,
             *layout.loads(factor),
             self._binv,
             self._cinv,
             self.model == "cosserat",
-            self._scale,
-            spec.tolerance,
-            spec.max_iterations,
-            states,
         )
+        settings = (self._scale, spec.tolerance, spec.max_iterations, states)
+        if len(unknowns.bounds) > 2:
+            status, iterations, residual = _kernels.newton_segments(
+                unknowns.bounds, unknowns.rotations, unknowns.wrenches, *problem, *settings
+            )
+        else:
+            status, iterations, residual = _kernels.newton(
+                unknowns.wrenches[0], *problem, *settings
+            )
         return int(status), int(iterations), float(residual), states
 
     def stability(self, states: np.ndarray, layout: _Layout, factor: float = 1.0) -> Stability:
