@@ -44,11 +44,8 @@ import numpy as np
 from .. import __version__
 from ..config import CatheterConfig
 from .chain import PrbmChain
+from .urdf import COIL_LENGTH, COIL_RADIUS_FACTOR
 
-# Coil geometry drawn and used for its inertia (the configuration gives only its mass): a solid
-# cylinder of 1.5 times the tube's outer radius and 2 mm long, centred on the coil's point.
-COIL_RADIUS_FACTOR = 1.5
-COIL_LENGTH = 2e-3  # [m]
 _TUBE_RGBA = "0.2 0.45 0.8 1"
 _COIL_RGBA = "0.85 0.55 0.15 1"
 _BEND_MASS = 1e-9  # [kg]

@@ -59,10 +59,10 @@ _LIMIT = {"lower": repr(-math.pi), "upper": repr(math.pi), "effort": "1000", "ve
 # conversion reject or alter massless moving links (weight 1e-8 N: below the statics' tolerance).
 GIMBAL_MASS = 1e-9
 GIMBAL_INERTIA = 1e-12
-# Coils drawn and weighed as solid cylinders of 1.5 tube outer radii and 2 mm length (the
-# configuration gives only their mass), as in the MJCF export.
-_COIL_RADIUS_FACTOR = 1.5
-_COIL_LENGTH = 2e-3
+# Coils drawn and weighed as solid cylinders of 1.5 tube outer radii and 2 mm length [m] (the
+# configuration gives only their mass); the MJCF export uses the same.
+COIL_RADIUS_FACTOR = 1.5
+COIL_LENGTH = 2e-3
 _COLOURS = {"tube": "0.2 0.45 0.8 1", "coil": "0.85 0.55 0.15 1", "point": "0.8 0.1 0.1 1"}
 
 
@@ -127,14 +127,14 @@ def _tube_body(link: ET.Element, length: float, config: CatheterConfig) -> None:
 def _coil_body(link: ET.Element, mass: float, config: CatheterConfig, coil: bool) -> None:
     """A coil (solid cylinder of its mass) or another reference point (a small marker of
     GIMBAL_MASS, so that every link has inertia)."""
-    radius = _COIL_RADIUS_FACTOR * config.tube.outer_radius
+    radius = COIL_RADIUS_FACTOR * config.tube.outer_radius
     if mass <= 0.0:
         _inertial(link, GIMBAL_MASS, (GIMBAL_INERTIA,) * 3, 0.0)
     else:
-        lateral = mass * (3.0 * radius**2 + _COIL_LENGTH**2) / 12.0
+        lateral = mass * (3.0 * radius**2 + COIL_LENGTH**2) / 12.0
         _inertial(link, mass, (lateral, lateral, 0.5 * mass * radius**2), 0.0)
     if coil:
-        _cylinder(link, radius, _COIL_LENGTH, 0.0, "coil")
+        _cylinder(link, radius, COIL_LENGTH, 0.0, "coil")
     else:
         element = ET.SubElement(link, "visual")
         ET.SubElement(element, "origin", xyz="0 0 0", rpy="0 0 0")
