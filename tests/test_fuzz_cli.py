@@ -25,6 +25,8 @@ SETTINGS = [
     ("tube", "inner_radius", "number"),
     ("tube", "outer_radius", "positive"),
     ("tube", "length", "positive"),
+    ("tube", "density", "positive"),
+    ("tube", "joint_damping", "number"),
     ("coils.coil1", "position", "positive"),
     ("coils.coil1", "mass", "number"),
     ("coils.coil1", "turns", "ints"),
@@ -135,6 +137,8 @@ def params_cases():
         document = json.loads(json.dumps(good))
         document["link_lengths"] = [rng.uniform(-1, 1) for _ in range(3)]
         cases.append(json.dumps(document))
+    for value in ["1", None, [], 0, -1, 1.0, True, 2, 10**50]:
+        cases.append(json.dumps({**good, "format_version": value}))
     cases += ["[]", "1", '"text"', "{", "", "\x00"]
     return cases
 
@@ -175,6 +179,17 @@ OPTIONS = [
     ["export-urdf", "-o", "/nonexistent/dir/x.urdf"],
     ["export-urdf", "--planar", "--torsion", "-o", "x.urdf"],
     ["export-urdf", "--params", "/nonexistent.json", "-o", "x.urdf"],
+    ["export-mjcf"],
+    ["export-mjcf", "-o", "/nonexistent/dir/x.xml"],
+    ["export-mjcf", "-o", "."],
+    ["export-mjcf", "--planar", "--torsion", "-o", "x.xml"],
+    ["export-mjcf", "--params", "/nonexistent.json", "-o", "x.xml"],
+    ["export-mjcf", "--joint-type", "ball", "-o", "x.xml"],
+    ["deflect", "--plot", "/nonexistent/dir/x.png"],
+    ["deflect", "--plot", "."],
+    ["deflect", "--compare"],
+    ["deflect", "--model", "prbm", "--compare"],
+    ["reach", "0", "0", "0.05", "--plot", "/nonexistent/dir/x.png"],
     ["reach", "a", "0", "0"],
     ["reach", "0", "0", "nan"],
     ["reach", "0", "0", "0.05", "--direction", "0", "0", "0"],

@@ -86,18 +86,27 @@ def test_export_mjcf_writes_a_model_mujoco_loads(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("spatial", "joint_type", "out_of_plane"),
-    [(False, "gimbal", 0.0), (True, "gimbal", 1.0), (True, "rotation-vector", 0.0)],
-    ids=["planar", "gimbal-3d", "rotation-vector-planar"],
+    ("spatial", "joint_type", "force"),
+    [
+        (False, "gimbal", (4e-3, 0.0, -1e-3)),
+        (True, "gimbal", (4e-3, 2e-3, -1e-3)),
+        (True, "rotation-vector", (4e-3, 0.0, -1e-3)),
+        # the same load turned 37 deg about the tube axis: the ball chain is axisymmetric
+        (
+            True,
+            "rotation-vector",
+            (*(4e-3 * np.array([np.cos(np.radians(37.0)), np.sin(np.radians(37.0))])), -1e-3),
+        ),
+    ],
+    ids=["planar", "gimbal-3d", "rotation-vector-xz", "rotation-vector-37deg"],
 )
 def test_mjcf_rest_matches_the_statics_under_a_tip_force_and_gravity(
-    gravity_config, spatial, joint_type, out_of_plane
+    gravity_config, spatial, joint_type, force
 ):
     """Hinges (planar, gimbal: R_x R_y) and ball joints express those models exactly; the
-    ball's twist is not excited by loads in a plane through the axis."""
+    ball's twist is not excited by loads in a plane through the axis, whichever plane."""
     config = gravity_config
     model = PrbmModel(config, spatial=spatial, joint_type=joint_type)
-    force = (4e-3, 2e-3 * out_of_plane, -1e-3)
     ours = model.solve([PointLoad.at(config, "tip", force=force)])  # with the coil weights
     assert np.abs(ours.angles).max() > 0.1
     compiled = mujoco.MjModel.from_xml_string(chain_mjcf(model.chain, config))

@@ -19,6 +19,9 @@ from test_cli import run
 # A tip force in the xz-plane: the URDF's per-revolute springs (the gimbal chain) and the
 # rotation-vector model coincide there (docs/prbm.md), so every tool must reproduce deflect.
 TIP_FORCE = (4e-3, 0.0, -1e-3)
+# The same force turned 37 deg about the tube axis: there the file's springs on its revolutes
+# are the gimbal chain, which the tools must reproduce (deflect --joint-type gimbal).
+TURNED_FORCE = (*(4e-3 * np.array([np.cos(np.radians(37.0)), np.sin(np.radians(37.0))])), -1e-3)
 # Newton on a tool's Jacobian stops at |residual| < 1e-13 N m: angles within ~1e-10 rad.
 ANGLE_TOLERANCE = 1e-8
 
@@ -30,15 +33,22 @@ def exported(tmp_path_factory):
     return path
 
 
-@pytest.fixture(scope="module")
-def reference():
+def _statics(force, joint_type="rotation-vector"):
     from catheter_prbm import default_config
 
     config = default_config()
-    model = PrbmModel(config, spatial=True)
-    solution = model.solve([PointLoad.at(config, "tip", force=TIP_FORCE)])
+    model = PrbmModel(config, spatial=True, joint_type=joint_type)
+    solution = model.solve([PointLoad.at(config, "tip", force=force)])
     assert np.abs(solution.angles).max() > 0.1
     return model, solution
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return _statics(TIP_FORCE)
+
+
+CASES = [(TIP_FORCE, "rotation-vector"), (TURNED_FORCE, "gimbal")]
 
 
 def _springs(path):
@@ -127,11 +137,12 @@ def test_mujoco_loads_it_and_rests_at_the_statics(exported, reference):
     assert data.ncon == 0  # the collision cylinders leave the bent joints free
 
 
+@pytest.mark.parametrize(("force", "joint_type"), CASES, ids=["xz", "turned-37deg"])
 def test_pybullet_loads_it_with_the_files_masses_and_its_kinematics_give_the_statics(
-    exported, reference
+    exported, force, joint_type
 ):
     pybullet = pytest.importorskip("pybullet")
-    model, solution = reference
+    model, solution = _statics(force, joint_type)
     client = pybullet.connect(pybullet.DIRECT)
     try:
         body = pybullet.loadURDF(
@@ -164,7 +175,7 @@ def test_pybullet_loads_it_with_the_files_masses_and_its_kinematics_give_the_sta
             for i, angle in zip(revolutes, q, strict=True):
                 pybullet.resetJointState(body, i, angle, physicsClientId=client)
             jacobian = _pybullet_jacobian(pybullet, client, body, tip, movable, q, revolutes)
-            return stiffness * q - np.asarray(jacobian).T @ np.array(TIP_FORCE)
+            return stiffness * q - np.asarray(jacobian).T @ np.array(force)
 
         angles = _newton(residual, solution.angles + 0.01)
         np.testing.assert_allclose(angles, solution.angles, atol=ANGLE_TOLERANCE)
@@ -190,13 +201,16 @@ def _pybullet_jacobian(pybullet, client, body, link, movable, q, revolutes):
     return translational[:, [movable.index(i) for i in revolutes]]
 
 
-def test_drake_welds_it_to_the_world_and_its_kinematics_give_the_statics(exported, reference):
+@pytest.mark.parametrize(("force", "joint_type"), CASES, ids=["xz", "turned-37deg"])
+def test_drake_welds_it_to_the_world_and_its_kinematics_give_the_statics(
+    exported, force, joint_type
+):
     pytest.importorskip("pydrake")
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import MultibodyPlant
     from pydrake.multibody.tree import JacobianWrtVariable
 
-    model, solution = reference
+    model, solution = _statics(force, joint_type)
     plant = MultibodyPlant(0.0)
     Parser(plant).AddModels(str(exported))
     plant.Finalize()
@@ -216,7 +230,7 @@ def test_drake_welds_it_to_the_world_and_its_kinematics_give_the_statics(exporte
         jacobian = plant.CalcJacobianTranslationalVelocity(
             context, JacobianWrtVariable.kQDot, tip, np.zeros(3), world, world
         )[:, addresses]
-        return stiffness * q - jacobian.T @ np.array(TIP_FORCE)
+        return stiffness * q - jacobian.T @ np.array(force)
 
     angles = _newton(residual, solution.angles + 0.01)
     np.testing.assert_allclose(angles, solution.angles, atol=ANGLE_TOLERANCE)

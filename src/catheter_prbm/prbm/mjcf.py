@@ -93,7 +93,7 @@ def chain_mjcf(chain: PrbmChain, config: CatheterConfig, model_name: str = "cath
     lengths = chain.physical_link_lengths()
     starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
     stiffness = chain.physical_stiffness()
-    masses = {coil.name: coil.mass for coil in config.coils}
+    coils = {coil.name for coil in config.coils}
     root = ET.Element("mujoco", model=model_name)
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     gravity = (
@@ -161,8 +161,8 @@ def chain_mjcf(chain: PrbmChain, config: CatheterConfig, model_name: str = "cath
                 continue
             offset = float(point.s - starts[j])
             ET.SubElement(body, "site", name=point.name, pos=_vector([0.0, 0.0, offset]))
-            if point.name in masses:
-                _coil(body, point.name, offset, masses[point.name], tube.outer_radius)
+            if point.name in coils:
+                _coil(body, point.name, offset, point.mass, tube.outer_radius)
         parent = body
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n"

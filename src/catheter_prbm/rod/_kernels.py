@@ -599,12 +599,6 @@ def _vee_skew(A):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def traj_rotation(traj, node, a, c):  # type: ignore[no-untyped-def]
-    """R[a, c] of the stored state at ``node``."""
-    return traj[node, 3 + 3 * a + c]
-
-
-@njit(cache=True, nogil=True)
 def shoot_segments(  # type: ignore[no-untyped-def]
     bounds,
     rotations,
@@ -857,7 +851,7 @@ def newton_segments(  # type: ignore[no-untyped-def]
                 trace = 0.0
                 for a in range(3):
                     for c in range(3):
-                        trace += rotations[b, 3 * a + c] * traj_rotation(traj, bounds[b], a, c)
+                        trace += rotations[b, 3 * a + c] * traj[bounds[b], 3 + 3 * a + c]
                 if trace < 1.0:
                     return 4, it, norm
             return 0, it, norm
