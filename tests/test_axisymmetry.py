@@ -170,7 +170,8 @@ def test_euler_buckling_in_any_plane(config, phi):
     for load, sign in ((0.99 * euler, 1), (1.01 * euler, -1)):
         loads = np.zeros((len(model.chain.points), 18))
         loads[tip, 2] = -load
-        _, tangent = statics.residual_tangent(np.zeros(statics.n_dofs), np.r_[p, loads.ravel()])
+        p_full = np.r_[p, statics.combined_loads(loads)[0]]
+        _, tangent = statics.residual_tangent(np.zeros(statics.n_dofs), p_full)
         low = np.linalg.eigvalsh(np.array(tangent))[:2]
         assert np.all(np.sign(low) == sign)
         assert abs(low[0] - low[1]) < 1e-12

@@ -77,7 +77,8 @@ def test_buckling_load_of_hencky_chain_tends_to_euler(config):
         def margin(load, statics=statics, p=p, tip_index=tip_index):
             loads = np.zeros((len(statics.chain.points), LOAD_WIDTH))
             loads[tip_index, 2] = -load
-            _, tangent = statics.residual_tangent(np.zeros(statics.n_dofs), np.r_[p, loads.ravel()])
+            p_full = np.r_[p, statics.combined_loads(loads)[0]]
+            _, tangent = statics.residual_tangent(np.zeros(statics.n_dofs), p_full)
             return np.linalg.eigvalsh(np.array(tangent))[0]
 
         low, high = 0.5 * euler, 1.5 * euler

@@ -172,12 +172,70 @@ def test_gravity_adds_coil_weights(config):
 
     from catheter_prbm import GravitySpec
 
-    heavy = replace(config, gravity=GravitySpec(enabled=True, direction=(1.0, 0.0, 0.0)))
+    heavy = replace(
+        config, gravity=GravitySpec(enabled=True, direction=(1.0, 0.0, 0.0), tube=False)
+    )
     sol = RodModel(heavy).solve([])
     weight = [PointLoad.at(config, c.name, force=(c.mass * 9.81, 0, 0)) for c in config.coils]
     explicit = RodModel(config).solve(weight)
     np.testing.assert_allclose(sol.states, explicit.states, atol=1e-15)
     assert sol.position("tip")[0] > 0.0
+    # with the tube's weight (the default), the clamp's reaction balances the whole weight
+    full = RodModel(replace(heavy, gravity=replace(heavy.gravity, tube=True))).solve([])
+    total = sum(c.mass for c in config.coils) + config.tube.density * config.tube.area * (
+        config.tube.length
+    )
+    np.testing.assert_allclose(-full.base_wrench[:3], (total * 9.81, 0.0, 0.0), rtol=1e-12)
+    assert full.position("tip")[0] > sol.position("tip")[0]
+
+
+def _tube_weight_only(config, magnitude, direction):
+    """The catheter with massless coils under gravity: the tube's own weight alone."""
+    from dataclasses import replace
+
+    from catheter_prbm import GravitySpec
+
+    coils = tuple(replace(coil, mass=0.0) for coil in config.coils)
+    gravity = GravitySpec(enabled=True, magnitude=magnitude, direction=direction)
+    return replace(config, coils=coils, gravity=gravity)
+
+
+def test_tube_weight_small_deflection_is_the_uniform_load_cantilever(config):
+    """A uniform load w per length on a cantilever: tip deflection w L^4 / (8 E I), tip slope
+    w L^3 / (6 E I) (Timoshenko & Gere). g is scaled down to 0.01 g: the slope is then 1e-4
+    rad, and the linear theory is good to ~slope^2 = 1e-8 (test: 1e-7, over RK4's ~1e-10)."""
+    heavy = _tube_weight_only(config, 0.0981, (-1.0, 0.0, 0.0))
+    tube = config.tube
+    w = tube.density * tube.area * 0.0981
+    EI, L = tube.bending_stiffness, tube.length
+    sol = RodModel(heavy).solve([])
+    np.testing.assert_allclose(sol.distributed, (-w, 0.0, 0.0), rtol=1e-15)
+    assert sol.position("tip")[0] == pytest.approx(-w * L**4 / (8 * EI), rel=1e-7)
+    assert sol.tangent("tip")[0] == pytest.approx(-w * L**3 / (6 * EI), rel=1e-7)
+    # between nodes the state is integrated with the same distributed force
+    s = 0.5 * (sol.nodes[10] + sol.nodes[11])
+    x = s / L
+    expected = -w * L**4 / (24 * EI) * (x**4 - 4 * x**3 + 6 * x**2)
+    assert sol.position(s)[0] == pytest.approx(expected, rel=1e-7)
+
+
+def test_heavy_column_buckles_at_greenhill_load(config):
+    """An upright cantilever under its own weight buckles at q L^3 / (E I) = 7.837 (Greenhill
+    1881; Timoshenko & Gere, Theory of Elastic Stability, 2.10): stable straight below it, and
+    beyond it the straight column is no longer stable (the solver refuses the path through
+    the bifurcation, or with a lateral seed follows the bent branch)."""
+    tube = config.tube
+    critical = 7.837 * tube.bending_stiffness / tube.length**3  # [N/m]
+    per_g = tube.density * tube.area
+    below = _tube_weight_only(config, 0.97 * critical / per_g, (0.0, 0.0, -1.0))
+    sol = RodModel(below).solve([])
+    assert sol.stability.stable
+    assert abs(sol.position("tip")[0]) < 1e-12  # straight
+    above = _tube_weight_only(config, 1.03 * critical / per_g, (0.0, 0.0, -1.0))
+    with pytest.raises(ConvergenceError):
+        RodModel(above).solve([])
+    seeded = RodModel(above).solve([PointLoad.at(config, "tip", force=(1e-6, 0.0, 0.0))])
+    assert seeded.stability.stable and seeded.position("tip")[0] > 1e-3  # bent
 
 
 def test_cosserat_axial_extension_is_pl_over_ea(config):

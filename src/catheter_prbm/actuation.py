@@ -255,13 +255,17 @@ class Catheter:
         self.field = np.asarray(self.config.magnetic_field.vector)
         self.field.setflags(write=False)
         chain = self.prbm.chain
-        # Load columns per ampere: dipole column of each coil's point, per coil axis.
-        self._base_loads = np.zeros((len(chain.points), LOAD_WIDTH))
-        self._base_loads[:, FIELD] = self.field
+        # Combined load columns (PrbmStatics.combined_loads: point columns, then the tube's
+        # weight per unit length) without currents, and per ampere: the dipole column of each
+        # coil's point, per coil axis.
+        statics = self.prbm.statics
+        points = np.zeros((len(chain.points), LOAD_WIDTH))
+        points[:, FIELD] = self.field
         if self.config.gravity.enabled:
             weights = self.prbm.loads_array(gravity_loads(self.config, force_enabled=True), False)
-            self._base_loads[:, :12] += weights[:, :12]
-        self._per_ampere = np.zeros((3 * len(self.coils), len(chain.points) * LOAD_WIDTH))
+            points[:, :12] += weights[:, :12]
+        self._base_loads = statics.combined_loads(points, self.prbm.distributed())[0]
+        self._per_ampere = np.zeros((3 * len(self.coils), statics.n_loads))
         for c, coil in enumerate(self.config.coils):
             index = chain.point_index(coil.position)
             for axis in range(3):
@@ -400,9 +404,9 @@ class Catheter:
         if self.model == "rod":
             return self._solve_rod(vector, loads)
         statics = self.prbm.statics
-        array = self._base_loads.ravel() + vector @ self._per_ampere
+        array = self._base_loads + vector @ self._per_ampere
         if loads:
-            array = array + self.prbm.loads_array(loads, gravity=False).ravel()
+            array = array + statics.combined_loads(self.prbm.loads_array(loads, gravity=False))[0]
         angles, residual, stability, diagnostics, positions, rotations = statics.solve_pose(
             array, self._parameter_vector, warm_start, None if loads else "magnetic"
         )
@@ -514,7 +518,8 @@ class Catheter:
         k = ca.DM(self.prbm.parameters.stiffness)
         r = ca.DM(self.prbm.parameters.link_lengths)
         currents = ca.SX.sym("I", 3 * len(self.coils))
-        extra = ca.SX.sym("extra", len(chain.points) * LOAD_WIDTH)  # fixed loads (weights, ...)
+        # fixed loads (weights, ...), combined (point columns, then the distributed force)
+        extra = ca.SX.sym("extra", self.prbm.statics.n_loads)
         loads = ca.mtimes(ca.DM(self._per_ampere).T, currents) + extra
         q = kin.q
         rho = residual_expression(kin, ca.SX(k), loads)
@@ -659,7 +664,7 @@ class Catheter:
         """One IPOPT run of :meth:`currents_for` from ``start`` [A] and the forward solve of
         its result (None when that has no stable equilibrium), with IPOPT's status."""
         solver, n_dofs, _ = self._inverse_solver
-        extra = self._base_loads.ravel()
+        extra = self._base_loads
         try:
             warm = self.solve(start) if np.any(start) else None
         except ConvergenceError:

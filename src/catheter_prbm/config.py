@@ -135,9 +135,9 @@ class TubeSpec:
         Timoshenko shear coefficient kappa [unitless] used by the Cosserat model; ``None``
         computes Cowper's (1966) value for a hollow circular section.
     density : float
-        Density of the tube wall [kg/m^3], > 0: masses and inertias of the exported models
-        (URDF, MJCF) only; the statics carry no tube weight. The default, 1100, is an example
-        value (a medical polymer), not a measured one.
+        Density of the tube wall [kg/m^3], > 0: the tube's weight rho A g under gravity (with
+        ``gravity.tube``) and the masses and inertias of the exported models (URDF, MJCF). The
+        default, 1100, is an example value (a medical polymer), not a measured one.
     joint_damping : float
         Viscous damping of every PRBM joint coordinate in the exported models [N m s/rad],
         >= 0 (example value; it shapes a simulator's approach to rest, not the rest state).
@@ -295,12 +295,13 @@ class CoilSpec:
 
 @dataclass(frozen=True)
 class GravitySpec:
-    """Weight of the coil masses, applied as world-fixed point forces when enabled.
+    """Weights under gravity, when enabled: the coil masses as world-fixed point forces and the
+    tube's own weight as a world-fixed distributed force.
 
     Parameters
     ----------
     enabled : bool
-        Whether the coil weights are applied.
+        Whether weights are applied.
     magnitude : float
         Gravitational acceleration [m/s^2], >= 0.
     direction : tuple of 3 float
@@ -308,14 +309,20 @@ class GravitySpec:
         Default -x: perpendicular to the base axis, in the xz-plane, as in a closed-bore
         scanner whose bore (and field, and catheter base) is horizontal (along the tube, the
         two coil weights would be about five times the tube's buckling load).
+    tube : bool
+        Whether the tube's own weight, ``rho A g`` per unit length [N/m] (``tube.density``),
+        is applied too: along the rod's body, and at the link midpoints of a PRBM (each link's
+        weight). Default true; false gives the paper's loads (coil weights only).
     """
 
     enabled: bool = False
     magnitude: float = 9.81
     direction: tuple[float, float, float] = (-1.0, 0.0, 0.0)
+    tube: bool = True
 
     def __post_init__(self) -> None:
         _boolean("gravity.enabled", self.enabled)
+        _boolean("gravity.tube", self.tube)
         _non_negative("gravity.magnitude", self.magnitude, "m/s^2")
         object.__setattr__(self, "direction", _unit_vector("gravity.direction", self.direction))
 
@@ -673,7 +680,7 @@ _TUBE_KEYS = (
 )
 _COIL_KEYS = ("position", "mass", "turns", "area", "max_current")
 _FIELD_KEYS = ("magnitude", "direction")
-_GRAVITY_KEYS = ("enabled", "magnitude", "direction")
+_GRAVITY_KEYS = ("enabled", "magnitude", "direction", "tube")
 _ROD_KEYS = ("model", "steps", "tolerance", "max_iterations", "max_continuation_steps")
 _TOP_KEYS = ("tube", "coils", "gravity", "rod", "identify", "field")
 _IDENTIFY_KEYS = (

@@ -166,6 +166,23 @@ LoadCase = tuple[PointLoad, ...]
 AnyLoad = PointLoad | DipoleLoad
 
 
+def tube_weight(config: CatheterConfig, force_enabled: bool = False) -> np.ndarray:
+    """The tube's weight per unit length, world frame [N/m], shape (3,): ``rho A g`` when
+    gravity (or ``force_enabled``) and ``gravity.tube`` are on, else zero.
+
+    Parameters
+    ----------
+    config : CatheterConfig
+        Catheter with the tube's density [kg/m^3] and area [m^2] and the gravity settings.
+    force_enabled : bool
+        Apply gravity even when ``config.gravity.enabled`` is false.
+    """
+    if not ((config.gravity.enabled or force_enabled) and config.gravity.tube):
+        return np.zeros(3)
+    per_length = config.tube.density * config.tube.area
+    return per_length * np.asarray(config.gravity.acceleration, dtype=float)
+
+
 def gravity_loads(config: CatheterConfig, force_enabled: bool = False) -> LoadCase:
     """World-fixed weights of the coil masses.
 

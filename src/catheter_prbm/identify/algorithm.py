@@ -11,7 +11,7 @@ import numpy as np
 from .._signals import check_interrupt, guarded
 from ..config import CatheterConfig, IdentifySpec
 from ..errors import ConfigError, ConvergenceError
-from ..loads import LoadCase, gravity_loads
+from ..loads import LoadCase, gravity_loads, tube_weight
 from ..prbm import PrbmChain, PrbmParameters
 from ..rod import RodModel
 from .objective import ReferenceData, rod_reference
@@ -178,7 +178,7 @@ def identify(
         rows = [solved[case] for case in cases]
         reference = ReferenceData(everything.positions[rows], everything.tangents[rows])
         lower, upper = _bounds(spec, stage, previous, previous_joints)
-        # the rod reference carries the coil weights when gravity is on; so must the PRBM
+        # the rod reference carries the weights when gravity is on; so must the PRBM
         weights = tuple(gravity_loads(config))
         problem = StageProblem(
             chain,
@@ -188,6 +188,7 @@ def identify(
             lower,
             upper,
             spec.link_length_bounds,
+            tube_weight(config),
         )
         warm: dict[str, np.ndarray] = {}
 

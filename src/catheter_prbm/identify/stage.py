@@ -75,6 +75,9 @@ class StageProblem:
         Bounds of the variables.
     link_length_bounds : (float, float)
         (2b), used for the last link of the final stage.
+    distributed : ndarray, shape (3,), optional
+        World force per unit length along the tube in every case [N/m] (the tube's weight, as
+        the rod reference carries it); default zero.
     """
 
     def __init__(
@@ -86,6 +89,7 @@ class StageProblem:
         lower: np.ndarray,
         upper: np.ndarray,
         link_length_bounds: tuple[float, float],
+        distributed: np.ndarray | None = None,
     ) -> None:
         self.chain = chain
         self.stage = stage
@@ -97,7 +101,10 @@ class StageProblem:
         self.link_length_bounds = link_length_bounds
         self.base = chain.parameters.to_vector()
         self.indices = [chain.points.index(chain.point(name)) for name in stage.points]
-        self.loads = np.array([loads_array(chain, case).ravel() for case in cases])
+        # combined load columns (point columns, then the distributed force) per case
+        self.loads = self.statics.combined_loads(
+            np.array([loads_array(chain, case) for case in cases]), distributed, len(cases)
+        )
         self.count = len(cases)
         self.reference = ReferenceData(
             reference.positions[:, self.indices], reference.tangents[:, self.indices]

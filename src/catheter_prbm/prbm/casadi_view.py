@@ -57,6 +57,9 @@ class ChainKinematics:
         In configuration order.
     points : list of PointPose
         In the chain's point order.
+    links : list of tuple of casadi.SX
+        Per link m = 0..n (m joints before it): its rotation (3, 3) and its start point (3,)
+        [m]; the link runs along its z for ``r[m] L``.
     """
 
     def __init__(self, chain: PrbmChain, q: ca.SX | None = None, r: ca.SX | None = None) -> None:
@@ -86,6 +89,7 @@ class ChainKinematics:
             dof += width
             rotation = ca.mtimes(rotation, relative)
             link_frames.append((rotation, position, start))
+        self.links = [(rot, pos) for rot, pos, _ in link_frames]
         self.points: list[PointPose] = []
         for point in chain.points:
             rot, pos, begin = link_frames[point.joints_before]

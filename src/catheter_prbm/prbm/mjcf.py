@@ -22,10 +22,12 @@ Stiffness of each joint coordinate: the chain's physical values ``k_j E I / L`` 
 
 Masses: each link is the hollow tube over its length, ``tube.density`` times the wall's area
 (explicit inertia of a hollow cylinder, centre at mid-length), and each coil a solid cylinder
-of the coil's mass at its point. The statics carry no tube weight (gravity acts through the
-coil weights only), so the link bodies have ``gravcomp="1"`` (MuJoCo cancels their weight):
-MuJoCo's rest state under gravity is then the model's. Set ``gravcomp="0"`` to add the tube's
-own weight. Gravity (``<option gravity>``) is ``[gravity]``'s vector when enabled, else zero.
+of the coil's mass at its point. Under gravity the statics carry the coil weights and, with
+``gravity.tube`` (the default), each link's weight at its midpoint, as MuJoCo does. With
+``gravity.tube = false`` (the paper's loads) the link bodies get ``gravcomp="1"``: MuJoCo then
+cancels the tube's weight, and its rest state is again the model's. The massless-in-effect
+marker bodies of the ball chain (``link_j_bend``) always have ``gravcomp="1"``. Gravity
+(``<option gravity>``) is ``[gravity]``'s vector when enabled, else zero.
 
 Geometry: a cylinder per link (the tube's outer radius) and a wider, shorter cylinder per coil,
 coloured, with collisions off (``contype="0" conaffinity="0"``: adjacent PRBM links overlap at
@@ -121,13 +123,15 @@ def chain_mjcf(chain: PrbmChain, config: CatheterConfig, model_name: str = "cath
     ET.SubElement(asset, "material", name="coil", rgba=_COIL_RGBA)
     parent = ET.SubElement(root, "worldbody")
     width = chain.joint_model.n_coordinates
+    # the tube's weight: MuJoCo's, unless the statics leave it out (gravity.tube false)
+    gravcomp = "0" if config.gravity.tube else "1"
     for j in range(chain.n_joints + 1):
         body = ET.SubElement(
             parent,
             "body",
             name=f"link_{j}",
             pos=_vector([0.0, 0.0, lengths[j - 1] if j else 0.0]),
-            gravcomp="1",
+            gravcomp=gravcomp,
         )
         if j:
             body = _joints(
@@ -204,6 +208,8 @@ def _joints(
     body.set("name", f"link_{j}_bend")
     # MuJoCo needs mass on every moving body; this one is a point of the link's joint (weight
     # cancelled by gravcomp, so only the dynamics of the approach to rest see it).
+    gravcomp = body.get("gravcomp", "1")
+    body.set("gravcomp", "1")
     ET.SubElement(
         body,
         "inertial",
@@ -211,7 +217,7 @@ def _joints(
         mass=_number(_BEND_MASS),
         diaginertia=_vector([_BEND_INERTIA] * 3),
     )
-    child = ET.SubElement(body, "body", name=f"link_{j}", pos="0 0 0", gravcomp="1")
+    child = ET.SubElement(body, "body", name=f"link_{j}", pos="0 0 0", gravcomp=gravcomp)
     _joint(child, f"joint_{j}_twist", "hinge", twist, damping, "0 0 1")
     return child
 

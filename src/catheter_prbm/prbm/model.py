@@ -11,9 +11,16 @@ import numpy as np
 
 from ..config import CatheterConfig
 from ..errors import ConfigError, ConvergenceError
-from ..loads import AnyLoad, gravity_loads
+from ..loads import AnyLoad, gravity_loads, tube_weight
 from .chain import PrbmChain, PrbmParameters, load_params
-from .statics import BatchResult, PrbmStatics, Stability, loads_array, statics_for
+from .statics import (
+    DISTRIBUTED_WIDTH,
+    BatchResult,
+    PrbmStatics,
+    Stability,
+    loads_array,
+    statics_for,
+)
 
 
 @dataclass(frozen=True)
@@ -149,6 +156,14 @@ class PrbmModel:
             loads = [*loads, *gravity_loads(self.config, force_enabled=True)]
         return loads_array(self.chain, loads)
 
+    def distributed(self, gravity: bool | None = None) -> np.ndarray | None:
+        """The tube's weight per unit length, world frame [N/m] (3,), if ``gravity`` (default
+        from the config) and ``gravity.tube`` are on; else None (no distributed load)."""
+        if gravity or (gravity is None and self.config.gravity.enabled):
+            if self.config.gravity.tube:
+                return tube_weight(self.config, force_enabled=True)
+        return None
+
     def solve(
         self,
         loads: Sequence[AnyLoad] = (),
@@ -162,7 +177,8 @@ class PrbmModel:
         loads : sequence of PointLoad
             At reference points of the chain (coils, tip, or ``extra_points``).
         gravity : bool, optional
-            Add the coil weights; default from the config.
+            Add the coil weights and (with ``gravity.tube``) each link's weight at its
+            midpoint; default from the config.
         warm_start : ndarray, shape (n_dofs,), optional
             Initial joint angles [rad]; default the unloaded state. If Newton from there fails
             or finds an unstable equilibrium, load continuation from the unloaded state is used.
@@ -175,7 +191,7 @@ class PrbmModel:
         array = self.loads_array(loads, gravity)
         vector = self.parameters.to_vector()
         angles, residual, stability, diagnostics, positions, rotations = self.statics.solve_pose(
-            array, vector, warm_start
+            array, vector, warm_start, distributed=self.distributed(gravity)
         )
         return PrbmSolution(
             self.chain, angles, positions, rotations, stability, residual, diagnostics
@@ -194,7 +210,7 @@ class PrbmModel:
         cases : sequence of sequences of PointLoad
             The load cases.
         gravity : bool, optional
-            Add the coil weights to every case; default from the config.
+            Add the weights (as :meth:`solve`) to every case; default from the config.
         on_failure : {"raise", "mask"}
             ``"raise"``: :class:`ConvergenceError` naming the failed cases. ``"mask"``: return
             with ``converged`` False (and NaN angles) for them.
@@ -204,7 +220,9 @@ class PrbmModel:
         arrays = np.array([self.loads_array(case, gravity) for case in cases]).reshape(
             len(cases), -1
         )
-        result = self.statics.solve_arrays(arrays, self.parameters.to_vector())
+        result = self.statics.solve_arrays(
+            arrays, self.parameters.to_vector(), distributed=self.distributed(gravity)
+        )
         if on_failure == "raise" and len(result.failed):
             raise ConvergenceError(
                 f"PRBM statics: {len(result.failed)} of {len(cases)} load cases without a stable "
@@ -222,16 +240,21 @@ class PrbmModel:
         -------
         dict
             ``"link_lengths"`` (n_dofs, n + 1) [rad], ``"stiffness"`` (n_dofs, n) [rad],
-            ``"loads"`` (n_dofs, n_points, LOAD_WIDTH) [rad per unit of each column], for the
-            loads of the solve.
+            ``"loads"`` (n_dofs, n_points, LOAD_WIDTH) [rad per unit of each column] and
+            ``"distributed"`` (n_dofs, 3) [rad m/N], for the loads of the solve.
         """
         array = self.loads_array(loads, gravity)
-        jac = self.statics.derivatives(solution.angles, self.parameters.to_vector(), array)
+        jac = self.statics.derivatives(
+            solution.angles, self.parameters.to_vector(), array, self.distributed(gravity)
+        )
         n = self.chain.n_joints
         if not np.isfinite(jac).all():
             raise ConvergenceError("derivatives: singular tangent stiffness at the solution")
         return {
             "link_lengths": jac[:, : n + 1],
             "stiffness": jac[:, n + 1 : 2 * n + 1],
-            "loads": jac[:, 2 * n + 1 :].reshape(self.chain.n_dofs, len(self.chain.points), -1),
+            "loads": jac[:, 2 * n + 1 : -DISTRIBUTED_WIDTH].reshape(
+                self.chain.n_dofs, len(self.chain.points), -1
+            ),
+            "distributed": jac[:, -DISTRIBUTED_WIDTH:],
         }

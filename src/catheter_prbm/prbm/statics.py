@@ -43,6 +43,9 @@ FORCE_WORLD, MOMENT_WORLD, FORCE_BODY, MOMENT_BODY = (
     slice(9, 12),
 )
 DIPOLE_BODY, FIELD = slice(12, 15), slice(15, 18)
+# After the point columns, one distributed world force per unit length of tube [N/m] (3,), the
+# tube's weight: each link carries r_m L of it at its midpoint.
+DISTRIBUTED_WIDTH = 3
 
 # Accepted normalised residual |rho|_inf at a solution [unitless, rad of a unit-stiffness joint]:
 # Newton reaches ~1e-15; 1e-10 leaves room for the worst-conditioned loaded chains while the
@@ -107,6 +110,9 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
     tip (this is ``J_i^T W_i`` summed, without forming J; it keeps the expression, and the
     Jacobian CasADi derives from it, small).
 
+    A distributed world force f per unit length (the tube's weight) puts ``f r_m L`` at the
+    midpoint of link m, the resultant of f over a straight link: exact for the rigid links.
+
     Parameters
     ----------
     kin : ChainKinematics
@@ -114,7 +120,8 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
     k : casadi.SX
         Normalised stiffnesses, shape (n,).
     loads : casadi.SX
-        Load columns, shape (LOAD_WIDTH n_points,), point by point.
+        Load columns, shape (LOAD_WIDTH n_points + DISTRIBUTED_WIDTH,): point by point, then
+        the distributed force [N/m].
     """
     chain = kin.chain
     scale = chain.length / chain.bending_stiffness
@@ -126,6 +133,15 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
         m = pose.joints_before
         sum_force[m] = sum_force[m] + force
         sum_moment[m] = sum_moment[m] + moment + ca.cross(pose.position, force)
+    start = LOAD_WIDTH * len(kin.points)
+    per_length = loads[start : start + DISTRIBUTED_WIDTH]
+    for m in range(1, chain.n_joints + 1):  # link 0 is the clamped base link
+        rotation, origin = kin.links[m]
+        link = kin.r[m] * chain.length
+        weight = per_length * link
+        midpoint = origin + rotation[:, 2] * (0.5 * link)
+        sum_force[m] = sum_force[m] + weight
+        sum_moment[m] = sum_moment[m] + ca.cross(midpoint, weight)
     for m in range(chain.n_joints - 1, -1, -1):  # suffix sums: distal to joint m+1
         sum_force[m] = sum_force[m] + sum_force[m + 1]
         sum_moment[m] = sum_moment[m] + sum_moment[m + 1]
@@ -304,6 +320,7 @@ class _Kernel:
             if layout == "magnetic":
                 keep_columns += [DIPOLE_BODY, FIELD]
             mask = np.zeros(statics.n_loads, dtype=bool)
+            mask[statics.n_point_loads :] = True  # the distributed force is world-fixed
             for i in range(statics.n_points):
                 for columns in keep_columns:
                     mask[LOAD_WIDTH * i + columns.start : LOAD_WIDTH * i + columns.stop] = True
@@ -419,7 +436,8 @@ class PrbmStatics:
         self.n_dofs = chain.n_dofs
         self.n_points = len(chain.points)
         self.n_parameters = 2 * chain.n_joints + 1
-        self.n_loads = LOAD_WIDTH * self.n_points
+        self.n_point_loads = LOAD_WIDTH * self.n_points
+        self.n_loads = self.n_point_loads + DISTRIBUTED_WIDTH  # and the distributed force
         self.kinematics = kin = ChainKinematics(chain)
         # dense: a point on the base link has constant (structurally sparse) pose entries
         positions = ca.densify(ca.horzcat(*[pose.position for pose in kin.points]))
@@ -463,7 +481,9 @@ class PrbmStatics:
         return self.kernel(True).residual_tangent
 
     def _kernel_for(self, loads: np.ndarray) -> _Kernel:
-        columns = loads.reshape(-1, LOAD_WIDTH)
+        """The kernel for combined loads (..., n_loads) from their nonzero point columns."""
+        points = loads.reshape(-1, self.n_loads)[:, : self.n_point_loads]
+        columns = points.reshape(-1, LOAD_WIDTH)
         if columns[:, FORCE_BODY.start : MOMENT_BODY.stop].any():
             return self.kernel("full")
         if columns[:, DIPOLE_BODY].any():
@@ -471,6 +491,47 @@ class PrbmStatics:
         return self._world_kernel
 
     # ------------------------------------------------------------------------------------------
+
+    def combined_loads(
+        self, loads: np.ndarray, distributed: np.ndarray | None = None, count: int = 1
+    ) -> np.ndarray:
+        """Point load columns and the distributed force of ``count`` cases as one array.
+
+        Parameters
+        ----------
+        loads : ndarray, shape (count, n_points, LOAD_WIDTH) or (count, n_points LOAD_WIDTH)
+            Load columns per reference point [N, N m, A m^2, T]; for one case also
+            (n_points, LOAD_WIDTH) or flat. Or already combined, (count, n_loads), with the
+            distributed force last (then ``distributed`` must be None).
+        distributed : ndarray, shape (3,) or (count, 3), optional
+            World force per unit length along the tube [N/m] (the tube's weight); default zero.
+        count : int
+            Number of cases.
+
+        Returns
+        -------
+        ndarray, shape (count, n_loads)
+        """
+        points = np.asarray(loads, dtype=float)
+        if distributed is None and points.size == count * self.n_loads:
+            return points.reshape(count, self.n_loads)
+        if points.size != count * self.n_point_loads:
+            raise ConfigError(
+                f"loads shape {points.shape}: expected ({count}, {self.n_points}, {LOAD_WIDTH}) "
+                f"point load columns, or ({count}, {self.n_loads}) with the distributed force"
+            )
+        combined = np.empty((count, self.n_loads))
+        combined[:, : self.n_point_loads] = points.reshape(count, self.n_point_loads)
+        if distributed is None:
+            combined[:, self.n_point_loads :] = 0.0
+            return combined
+        per_length = np.asarray(distributed, dtype=float)
+        if per_length.shape not in ((DISTRIBUTED_WIDTH,), (count, DISTRIBUTED_WIDTH)):
+            raise ConfigError(
+                f"distributed force shape {per_length.shape}: expected (3,) or ({count}, 3) [N/m]"
+            )
+        combined[:, self.n_point_loads :] = per_length
+        return combined
 
     def _parameter_matrix(self, parameters: np.ndarray, count: int) -> np.ndarray:
         parameters = np.asarray(parameters, dtype=float)
@@ -542,6 +603,7 @@ class PrbmStatics:
         loads: np.ndarray,
         parameters: np.ndarray,
         warm_start: np.ndarray | None = None,
+        distributed: np.ndarray | None = None,
     ) -> BatchResult:
         """Equilibria of N cases given as arrays; never raises on a failed case.
 
@@ -557,14 +619,12 @@ class PrbmStatics:
             ``[r, k]`` for all cases or per case [unitless].
         warm_start : ndarray, shape (N, n_dofs), optional
             Initial joint angles [rad]; default zero (unloaded).
+        distributed : ndarray, shape (3,) or (N, 3), optional
+            World force per unit length along the tube [N/m] (the tube's weight); default zero.
         """
         loads = np.asarray(loads, dtype=float)
         count = loads.shape[0]
-        loads = loads.reshape(count, -1)
-        if loads.shape[1] != self.n_loads:
-            raise ConfigError(
-                f"loads shape {loads.shape}: expected ({count}, {self.n_points} x {LOAD_WIDTH})"
-            )
+        loads = self.combined_loads(loads, distributed, count)
         parameters = self._parameter_matrix(parameters, count)
         start = np.zeros((count, self.n_dofs)) if warm_start is None else np.asarray(warm_start)
         if start.shape != (count, self.n_dofs):
@@ -619,11 +679,18 @@ class PrbmStatics:
         return positions, np.swapaxes(blocks, 2, 3)
 
     def solve_one(
-        self, q0: np.ndarray, parameters: np.ndarray, loads: np.ndarray
+        self,
+        q0: np.ndarray,
+        parameters: np.ndarray,
+        loads: np.ndarray,
+        distributed: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float, np.ndarray]:
-        """One Newton solve: (angles [rad], |rho|_inf, tangent (n_dofs, n_dofs))."""
+        """One Newton solve: (angles [rad], |rho|_inf, tangent (n_dofs, n_dofs)); arguments as
+        :meth:`solve_pose`'s."""
         root = self._solve_one(
-            np.asarray(q0, dtype=float), np.asarray(parameters, dtype=float), np.asarray(loads)
+            np.asarray(q0, dtype=float),
+            np.asarray(parameters, dtype=float),
+            self.combined_loads(loads, distributed)[0],
         )
         return root.angles, root.residual, root.tangent
 
@@ -634,8 +701,8 @@ class PrbmStatics:
         loads: np.ndarray,
         kernel: _Kernel | None = None,
     ) -> _Root:
-        """One compiled Newton solve with its stability test and frame poses. Scalar code:
-        this is the single-case fast path."""
+        """One compiled Newton solve with its stability test and frame poses, for combined
+        loads (n_loads,). Scalar code: this is the single-case fast path."""
         call = (kernel or self._kernel_for(loads)).single.call
         call.inputs[0][:] = q0
         call.inputs[1][: self.n_parameters] = parameters
@@ -678,6 +745,7 @@ class PrbmStatics:
         ----------
         parameters : ndarray, shape (M, 2 n + 1)
         loads : ndarray, shape (M, n_loads)
+            Combined loads (:meth:`combined_loads`), all scaled by the load factor.
 
         Returns
         -------
@@ -733,10 +801,11 @@ class PrbmStatics:
         parameters: np.ndarray,
         warm_start: np.ndarray | None = None,
         layout: str | None = None,
+        distributed: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float, Stability, dict[str, object]]:
         """One case: angles [rad] (n_dofs,), residual, stability and diagnostics; see
         :meth:`solve_pose`, which also returns the frame poses."""
-        return self.solve_pose(loads, parameters, warm_start, layout)[:4]
+        return self.solve_pose(loads, parameters, warm_start, layout, distributed)[:4]
 
     def solve_pose(
         self,
@@ -744,6 +813,7 @@ class PrbmStatics:
         parameters: np.ndarray,
         warm_start: np.ndarray | None = None,
         layout: str | None = None,
+        distributed: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float, Stability, dict[str, object], np.ndarray, np.ndarray]:
         """One case, raising :class:`ConvergenceError` if no stable solution is found.
 
@@ -756,18 +826,23 @@ class PrbmStatics:
 
         Parameters
         ----------
-        loads : ndarray, shape (n_points * LOAD_WIDTH,)
+        loads : ndarray, shape (n_points, LOAD_WIDTH) or (n_points LOAD_WIDTH,)
+            Load columns per reference point [N, N m, A m^2, T].
         parameters : ndarray, shape (2 n + 1,)
+            ``[r, k]`` [unitless].
         warm_start : ndarray, shape (n_dofs,), optional
+            Initial joint angles [rad]; default zero (unloaded).
         layout : {"world", "magnetic", "full"}, optional
             Kernel to use (default: chosen from the nonzero load columns).
+        distributed : ndarray, shape (3,), optional
+            World force per unit length along the tube [N/m] (the tube's weight); default zero.
 
         Returns
         -------
         angles [rad] (n_dofs,), residual, stability, diagnostics, positions [m] (n_points, 3)
         and rotations (n_points, 3, 3) of the reference frames.
         """
-        loads = np.asarray(loads, dtype=float).reshape(-1)
+        loads = self.combined_loads(loads, distributed)[0]
         parameters = np.asarray(parameters, dtype=float)
         q0 = self._zero if warm_start is None else np.asarray(warm_start, dtype=float)
         kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
@@ -801,17 +876,22 @@ class PrbmStatics:
         return root.angles, root.residual, stability, diagnostics, root.positions, root.rotations
 
     def implicit_jacobian(
-        self, angles: np.ndarray, parameters: np.ndarray, loads: np.ndarray
+        self,
+        angles: np.ndarray,
+        parameters: np.ndarray,
+        loads: np.ndarray,
+        distributed: np.ndarray | None = None,
     ) -> np.ndarray:
-        """d theta / d [r, k, loads] at an equilibrium from the implicit function theorem,
-        ``-(d rho / d theta)^-1 d rho / d p``, with both Jacobians of the CasADi residual (the
-        same result as :meth:`derivatives`, without the rootfinder call: the fast path for
-        control code), shape (n_dofs, 2 n + 1 + n_points LOAD_WIDTH).
+        """d theta / d [r, k, loads, distributed] at an equilibrium from the implicit function
+        theorem, ``-(d rho / d theta)^-1 d rho / d p``, with both Jacobians of the CasADi
+        residual (the same result as :meth:`derivatives`, without the rootfinder call: the fast
+        path for control code), shape (n_dofs, 2 n + 1 + n_loads); arguments as
+        :meth:`solve_pose`'s.
         """
         call = self._parameter_jacobian_buffers().call
         call.inputs[0][:] = angles
         call.inputs[1][: self.n_parameters] = parameters
-        call.inputs[1][self.n_parameters :] = np.asarray(loads, dtype=float).ravel()
+        call.inputs[1][self.n_parameters :] = self.combined_loads(loads, distributed)[0]
         call()
         width = self.n_parameters + self.n_loads
         drho_dq = call.outputs[0].reshape(self.n_dofs, self.n_dofs).T
@@ -835,16 +915,23 @@ class PrbmStatics:
         return buffers
 
     def derivatives(
-        self, angles: np.ndarray, parameters: np.ndarray, loads: np.ndarray
+        self,
+        angles: np.ndarray,
+        parameters: np.ndarray,
+        loads: np.ndarray,
+        distributed: np.ndarray | None = None,
     ) -> np.ndarray:
-        """d theta / d [r, k, loads] at an equilibrium by implicit differentiation through the
-        rootfinder, shape (n_dofs, 2 n + 1 + n_points LOAD_WIDTH) [rad per unit input].
+        """d theta / d [r, k, loads, distributed] at an equilibrium by implicit differentiation
+        through the rootfinder, shape (n_dofs, 2 n + 1 + n_loads) [rad per unit input];
+        arguments as :meth:`solve_pose`'s.
 
         The rootfinder is started at the equilibrium itself, so it returns that root and its
         derivative -(dR/dtheta)^-1 dR/dp. All load columns are differentiated (the body-load
         kernel), whether or not they are zero.
         """
-        p = np.concatenate([np.asarray(parameters, float), np.asarray(loads, float).ravel()])
+        p = np.concatenate(
+            [np.asarray(parameters, float), self.combined_loads(loads, distributed)[0]]
+        )
         sensitivity = self.kernel(True).sensitivity
         with CASADI_LOCK:  # a virtual-machine evaluation
             q, jac = sensitivity(np.asarray(angles, dtype=float), p)

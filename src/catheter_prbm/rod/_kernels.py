@@ -8,9 +8,10 @@ State vector ``y`` (18,), all in the world frame:
     y[15:18] m   internal moment, same convention [N m]
 
 Equilibrium (Antman, *Nonlinear Problems of Elasticity*, 2nd ed., ch. 8; Rucker & Webster,
-IEEE T-RO 27(6), 2011, eq. (1)-(4)) with no distributed load:
+IEEE T-RO 27(6), 2011, eq. (1)-(4)) with a world-fixed distributed force f per unit length
+(the tube's weight, rho A g; zero without it) and no distributed moment:
 
-    p' = R v,  R' = R u^,  n' = 0,  m' = -p' x n
+    p' = R v,  R' = R u^,  n' = -f,  m' = -p' x n
     u = B^-1 R^T m,  B = diag(E I, E I, G J)
     v = e3 (Kirchhoff)  or  v = e3 + C^-1 R^T n,  C = diag(k G A, k G A, E A) (Cosserat)
 
@@ -31,7 +32,7 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
-def _rhs(y, T, nd, binv, cinv, cosserat, dy, dT):  # type: ignore[no-untyped-def]
+def _rhs(y, T, nd, fd, binv, cinv, cosserat, dy, dT):  # type: ignore[no-untyped-def]
     """Right-hand side of the state and of ``nd`` tangent directions."""
     # u = B^-1 R^T m ;  v = e3 (+ C^-1 R^T n)
     u0 = (y[3] * y[15] + y[6] * y[16] + y[9] * y[17]) * binv[0]
@@ -54,9 +55,10 @@ def _rhs(y, T, nd, binv, cinv, cosserat, dy, dT):  # type: ignore[no-untyped-def
         dy[3 + 3 * i] = r1 * u2 - r2 * u1
         dy[4 + 3 * i] = r2 * u0 - r0 * u2
         dy[5 + 3 * i] = r0 * u1 - r1 * u0
-    dy[12] = 0.0
-    dy[13] = 0.0
-    dy[14] = 0.0
+    # n' = -f (a world-fixed distributed force per unit length, the tube's weight)
+    dy[12] = -fd[0]
+    dy[13] = -fd[1]
+    dy[14] = -fd[2]
     # m' = -p' x n
     dy[15] = -(dy[1] * y[14] - dy[2] * y[13])
     dy[16] = -(dy[2] * y[12] - dy[0] * y[14])
@@ -142,7 +144,7 @@ def _rhs(y, T, nd, binv, cinv, cosserat, dy, dT):  # type: ignore[no-untyped-def
 
 
 @njit(cache=True, nogil=True)
-def _rk4(y, T, nd, h, binv, cinv, cosserat, work, workT):  # type: ignore[no-untyped-def]
+def _rk4(y, T, nd, h, fd, binv, cinv, cosserat, work, workT):  # type: ignore[no-untyped-def]
     """One classical RK4 step of size ``h`` [m] (negative: towards the base), in place."""
     k1 = work[0]
     k2 = work[1]
@@ -154,23 +156,23 @@ def _rk4(y, T, nd, h, binv, cinv, cosserat, work, workT):  # type: ignore[no-unt
     K3 = workT[2]
     K4 = workT[3]
     Tt = workT[4]
-    _rhs(y, T, nd, binv, cinv, cosserat, k1, K1)
+    _rhs(y, T, nd, fd, binv, cinv, cosserat, k1, K1)
     half = 0.5 * h
     for i in range(18):
         yt[i] = y[i] + half * k1[i]
         for d in range(nd):
             Tt[i, d] = T[i, d] + half * K1[i, d]
-    _rhs(yt, Tt, nd, binv, cinv, cosserat, k2, K2)
+    _rhs(yt, Tt, nd, fd, binv, cinv, cosserat, k2, K2)
     for i in range(18):
         yt[i] = y[i] + half * k2[i]
         for d in range(nd):
             Tt[i, d] = T[i, d] + half * K2[i, d]
-    _rhs(yt, Tt, nd, binv, cinv, cosserat, k3, K3)
+    _rhs(yt, Tt, nd, fd, binv, cinv, cosserat, k3, K3)
     for i in range(18):
         yt[i] = y[i] + h * k3[i]
         for d in range(nd):
             Tt[i, d] = T[i, d] + h * K3[i, d]
-    _rhs(yt, Tt, nd, binv, cinv, cosserat, k4, K4)
+    _rhs(yt, Tt, nd, fd, binv, cinv, cosserat, k4, K4)
     sixth = h / 6.0
     for i in range(18):
         y[i] += sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
@@ -228,7 +230,7 @@ def _jump(y, T, nd, idx, sign, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM):  # type: i
 
 
 @njit(cache=True, nogil=True)
-def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, res, jac, traj):  # type: ignore[no-untyped-def]
+def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat, res, jac, traj):  # type: ignore[no-untyped-def]
     """Integrate from the clamped base with base wrench ``w`` = (n(0), m(0)) to the tip.
 
     Parameters
@@ -244,6 +246,8 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, re
         in the cross-section frame [A m^2] of each load.
     Bf : ndarray, shape (3,)
         Uniform magnetic field, world frame [T].
+    fd : ndarray, shape (3,)
+        Distributed force per unit length, world frame [N/m] (world-fixed: no tangent).
     binv, cinv : ndarray, shape (3,)
         Inverse bending/torsion stiffnesses [1/(N m^2)] and inverse shear/axial stiffnesses [1/N].
     cosserat : bool
@@ -275,7 +279,7 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, re
     if store:
         traj[0, :] = y
     for k in range(last):
-        _rk4(y, T, nd, nodes[k + 1] - nodes[k], binv, cinv, cosserat, work, workT)
+        _rk4(y, T, nd, nodes[k + 1] - nodes[k], fd, binv, cinv, cosserat, work, workT)
         idx = load_index[k + 1]
         if k + 1 < last and idx >= 0:
             _jump(y, T, nd, idx, 1.0, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
@@ -299,7 +303,23 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, re
 
 @njit(cache=True, nogil=True)
 def newton(  # type: ignore[no-untyped-def]
-    w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, scale, tol, max_iter, traj
+    w,
+    nodes,
+    load_index,
+    Fw,
+    Mw,
+    Fb,
+    Mb,
+    Db,
+    Bf,
+    fd,
+    binv,
+    cinv,
+    cosserat,
+    scale,
+    tol,
+    max_iter,
+    traj,
 ):
     """Undamped Newton iterations on the base wrench ``w`` (updated in place).
 
@@ -319,7 +339,8 @@ def newton(  # type: ignore[no-untyped-def]
     norm = np.inf
     previous = np.inf
     for it in range(max_iter + 1):
-        shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, res, jac, traj)
+        problem = (nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
+        shoot(w, *problem, res, jac, traj)
         norm = 0.0
         for i in range(6):
             norm += (res[i] * scale[i]) ** 2
@@ -353,7 +374,9 @@ def newton(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def jacobi_fields(y_tip, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, cosserat, ys, zs):  # type: ignore[no-untyped-def]
+def jacobi_fields(  # type: ignore[no-untyped-def]
+    y_tip, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat, ys, zs
+):
     """Jacobi fields of the equilibrium, integrated from the free tip to the base.
 
     Three fields start at the tip with a rotation variation dphi(L) = e_j (world frame) and the
@@ -410,7 +433,7 @@ def jacobi_fields(y_tip, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, binv, cinv, 
     _record(y, T, ys, zs, last)
     zscale = nodes[last] * binv[0]  # L / (E I): z in units of y
     for k in range(last, 0, -1):
-        _rk4(y, T, nd, nodes[k - 1] - nodes[k], binv, cinv, cosserat, work, workT)
+        _rk4(y, T, nd, nodes[k - 1] - nodes[k], fd, binv, cinv, cosserat, work, workT)
         idx = load_index[k - 1]
         if k - 1 > 0 and idx >= 0:
             _jump(y, T, nd, idx, -1.0, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
@@ -497,13 +520,13 @@ def _record(y, T, ys, zs, k):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def advance(y0, h, binv, cinv, cosserat):  # type: ignore[no-untyped-def]
+def advance(y0, h, fd, binv, cinv, cosserat):  # type: ignore[no-untyped-def]
     """The state after one RK4 step of size ``h`` [m] from ``y0`` (18,), without tangents."""
     y = y0.copy()
     T = np.zeros((18, 0))
     work = np.empty((5, 18))
     workT = np.empty((5, 18, 0))
-    _rk4(y, T, 0, h, binv, cinv, cosserat, work, workT)
+    _rk4(y, T, 0, h, fd, binv, cinv, cosserat, work, workT)
     return y
 
 
@@ -611,6 +634,7 @@ def shoot_segments(  # type: ignore[no-untyped-def]
     Mb,
     Db,
     Bf,
+    fd,
     binv,
     cinv,
     cosserat,
@@ -679,7 +703,7 @@ def shoot_segments(  # type: ignore[no-untyped-def]
         if seg == 0 and traj.shape[0] > 0:
             traj[0, :] = y
         for k in range(first, end):
-            _rk4(y, T, nd, nodes[k + 1] - nodes[k], binv, cinv, cosserat, work, workT)
+            _rk4(y, T, nd, nodes[k + 1] - nodes[k], fd, binv, cinv, cosserat, work, workT)
             idx = load_index[k + 1]
             if k + 1 < last and idx >= 0:
                 _jump(y, T, nd, idx, 1.0, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
@@ -757,6 +781,7 @@ def newton_segments(  # type: ignore[no-untyped-def]
     Mb,
     Db,
     Bf,
+    fd,
     binv,
     cinv,
     cosserat,
@@ -831,6 +856,7 @@ def newton_segments(  # type: ignore[no-untyped-def]
             Mb,
             Db,
             Bf,
+            fd,
             binv,
             cinv,
             cosserat,

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..config import CatheterConfig
 from ..errors import ConfigError, ConvergenceError
-from ..loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads, merge_loads
+from ..loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads, merge_loads, tube_weight
 from . import _kernels
 
 _NEWTON_STATUS = {
@@ -99,12 +99,13 @@ class _Layout:
     Mb: np.ndarray
     Db: np.ndarray  # (n_loads, 3) magnetic dipole, cross-section frame [A m^2]
     Bf: np.ndarray  # (3,) uniform field, world frame [T]
+    fd: np.ndarray  # (3,) distributed force per unit length, world frame [N/m]
 
     def loads(
         self, factor: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The load arrays (Fw, Mw, Fb, Mb, Db, Bf), all but the field scaled by the load factor
-        [unitless] (the dipoles scale like the currents that make them)."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The load arrays (Fw, Mw, Fb, Mb, Db, Bf, fd), all but the field scaled by the load
+        factor [unitless] (the dipoles scale like the currents that make them)."""
         return (
             factor * self.Fw,
             factor * self.Mw,
@@ -112,6 +113,7 @@ class _Layout:
             factor * self.Mb,
             factor * self.Db,
             self.Bf,
+            factor * self.fd,
         )
 
 
@@ -156,7 +158,7 @@ class RodSolution:
     config : CatheterConfig
         The catheter.
     loads : tuple of PointLoad
-        All loads applied (including coil weights when gravity was on).
+        All point loads applied (including coil weights when gravity was on).
     nodes : ndarray, shape (N+1,)
         Integration nodes [m].
     states : ndarray, shape (N+1, 18)
@@ -166,6 +168,9 @@ class RodSolution:
         The conjugate-point test of this equilibrium.
     diagnostics : dict
         Continuation steps, Newton iterations, final scaled residual.
+    distributed : ndarray, shape (3,)
+        Distributed force per unit length along the body, world frame [N/m]: the tube's weight
+        when gravity (with ``gravity.tube``) was on, else zero.
     """
 
     config: CatheterConfig
@@ -174,6 +179,7 @@ class RodSolution:
     states: np.ndarray
     stability: Stability
     diagnostics: dict[str, object] = field(default_factory=dict)
+    distributed: np.ndarray = field(default_factory=lambda: np.zeros(3))
     _model: str = "kirchhoff"
     _binv: np.ndarray = field(default_factory=lambda: np.zeros(3))
     _cinv: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -186,7 +192,12 @@ class RodSolution:
         if s == self.nodes[k]:
             return self.states[k].copy()
         return _kernels.advance(
-            self.states[k], s - self.nodes[k], self._binv, self._cinv, self._model == "cosserat"
+            self.states[k],
+            s - self.nodes[k],
+            self.distributed,
+            self._binv,
+            self._cinv,
+            self._model == "cosserat",
         )
 
     def position(self, at: str | float) -> np.ndarray:
@@ -279,7 +290,7 @@ class RodModel:
 
     # ------------------------------------------------------------------------------------------
 
-    def _layout(self, loads: Sequence[AnyLoad]) -> _Layout:
+    def _layout(self, loads: Sequence[AnyLoad], distributed: np.ndarray | None = None) -> _Layout:
         merged = merge_loads([load for load in loads if isinstance(load, PointLoad)])
         dipoles = [load for load in loads if isinstance(load, DipoleLoad)]
         fields = {load.field for load in dipoles}
@@ -322,8 +333,9 @@ class RodModel:
         field = np.array(fields.pop() if fields else (0.0, 0.0, 0.0))
         if not load_points:
             arrays = np.zeros((4, 1, 3))
+        fd = np.zeros(3) if distributed is None else np.asarray(distributed, dtype=float)
         return _Layout(
-            node_array, load_index, arrays[0], arrays[1], arrays[2], arrays[3], dipole, field
+            node_array, load_index, arrays[0], arrays[1], arrays[2], arrays[3], dipole, field, fd
         )
 
     def _segment_bounds(self, layout: _Layout) -> np.ndarray:
@@ -331,7 +343,9 @@ class RodModel:
         :data:`_SINGLE_SHOOTING_GROWTH`)."""
         last = len(layout.nodes) - 1
         force = float(
-            np.linalg.norm(layout.Fw, axis=1).sum() + np.linalg.norm(layout.Fb, axis=1).sum()
+            np.linalg.norm(layout.Fw, axis=1).sum()
+            + np.linalg.norm(layout.Fb, axis=1).sum()
+            + np.linalg.norm(layout.fd) * self.length
         )
         growth = self.length * math.sqrt(force / self.bending_stiffness)
         if growth <= _SINGLE_SHOOTING_GROWTH:
@@ -459,7 +473,8 @@ class RodModel:
             Applied point loads (world- or body-fixed) and magnetic dipoles (torque
             (R m) x B), each at s in (0, L].
         gravity : bool or None
-            Add the coil weights; ``None`` follows ``config.gravity.enabled``.
+            Add the coil weights and, with ``gravity.tube``, the tube's weight along the body;
+            ``None`` follows ``config.gravity.enabled``.
         warm_start : RodSolution or None
             A solution for nearby loads: its base wrench is tried first as the initial guess.
 
@@ -474,9 +489,10 @@ class RodModel:
         """
         with_gravity = self.config.gravity.enabled if gravity is None else gravity
         all_loads = tuple(loads)
+        distributed = tube_weight(self.config, force_enabled=True) if with_gravity else None
         if with_gravity:
             all_loads += gravity_loads(self.config, force_enabled=True)
-        layout = self._layout(all_loads)
+        layout = self._layout(all_loads, distributed)
         spec = self.config.rod
         bounded = _may_branch(layout)
 
@@ -623,6 +639,7 @@ class RodModel:
             states=states,
             stability=stab,
             diagnostics=diagnostics,
+            distributed=layout.fd,
             _model=self.model,
             _binv=self._binv,
             _cinv=self._cinv,
@@ -645,7 +662,12 @@ def _may_branch(layout: _Layout) -> bool:
     field). Steps are then limited to :data:`_MAX_STEP_ROTATION`; moments, tension and forces
     across the base axis alone solve in one step as before (the tip-moment arc and the
     perpendicular-load elastica have one stable solution)."""
-    return bool(np.any(layout.Fw[:, 2] < 0.0) or np.any(layout.Fb) or np.any(layout.Db))
+    return bool(
+        np.any(layout.Fw[:, 2] < 0.0)
+        or layout.fd[2] < 0.0
+        or np.any(layout.Fb)
+        or np.any(layout.Db)
+    )
 
 
 # A last accepted equilibrium with a stability margin below this (1 unloaded, for both criteria)
