@@ -1,7 +1,9 @@
 """The exported URDF in other robotics tools, loaded unchanged (issue 11): check_urdf,
 Pinocchio, yourdfpy, MuJoCo, PyBullet and Drake; and the same static equilibrium from the
 kinematics of MuJoCo (run to rest), PyBullet and Drake (Newton on their Jacobians) as the
-statics'. Tools that are not installed are skipped."""
+statics'; and under gravity, from each tool's own generalized gravity of the file's masses
+(tube links, coils), the same equilibrium as the statics with the coil and tube weights.
+Tools that are not installed are skipped."""
 
 from __future__ import annotations
 
@@ -24,6 +26,17 @@ TIP_FORCE = (4e-3, 0.0, -1e-3)
 TURNED_FORCE = (*(4e-3 * np.array([np.cos(np.radians(37.0)), np.sin(np.radians(37.0))])), -1e-3)
 # Newton on a tool's Jacobian stops at |residual| < 1e-13 N m: angles within ~1e-10 rad.
 ANGLE_TOLERANCE = 1e-8
+# Gravity: the default -x (in the xz-plane: the rotation-vector chain), and turned 37 deg about
+# the tube axis (the file's revolutes: the gimbal chain).
+GRAVITY_CASES = [
+    ((-1.0, 0.0, 0.0), "rotation-vector"),
+    ((-np.cos(np.radians(37.0)), -np.sin(np.radians(37.0)), 0.0), "gimbal"),
+]
+# Tip under gravity, tool vs statics [m] (the issue's figure). The file's GIMBAL_MASS markers
+# (1e-9 kg each, at the gimbal links and the tip) weigh 1e-8 N, which the statics leave out:
+# measured 7.4e-8 to 7.9e-8 m in all four tools (without the markers the link weights agree
+# with Pinocchio's to rounding, test_gravity.py).
+GRAVITY_TIP_TOLERANCE = 1e-6
 
 
 @pytest.fixture(scope="module")
@@ -234,3 +247,161 @@ def test_drake_welds_it_to_the_world_and_its_kinematics_give_the_statics(
 
     angles = _newton(residual, solution.angles + 0.01)
     np.testing.assert_allclose(angles, solution.angles, atol=ANGLE_TOLERANCE)
+
+
+def _gravity_statics(direction, joint_type):
+    """deflect --gravity: the coil weights and the tube's weight, with gravity along
+    ``direction``."""
+    import dataclasses
+
+    from catheter_prbm import default_config
+
+    config = default_config()
+    gravity = dataclasses.replace(config.gravity, enabled=True, direction=direction)
+    config = dataclasses.replace(config, gravity=gravity)
+    assert config.gravity.tube  # the default: the file's tube masses weigh too
+    model = PrbmModel(config, spatial=True, joint_type=joint_type)
+    solution = model.solve([])
+    assert np.abs(solution.angles).max() > 0.1
+    return model, solution, np.array(config.gravity.acceleration)
+
+
+GRAVITY_IDS = ["xz", "turned-37deg"]
+
+
+@pytest.mark.parametrize(("direction", "joint_type"), GRAVITY_CASES, ids=GRAVITY_IDS)
+def test_pinocchio_gravity_of_the_files_masses_gives_the_statics(exported, direction, joint_type):
+    import pinocchio as pin
+
+    model, solution, acceleration = _gravity_statics(direction, joint_type)
+    robot = pin.buildModelFromUrdf(str(exported))
+    robot.gravity.linear = acceleration
+    data = robot.createData()
+    names = model.chain.dof_names()
+    index = [robot.joints[robot.getJointId(name)].idx_q for name in names]
+    springs = _springs(exported)
+    stiffness = np.array([springs[name] for name in names])
+
+    def configuration(q):
+        full = np.zeros(robot.nq)
+        full[index] = q
+        return full
+
+    def residual(q):
+        return stiffness * q + pin.computeGeneralizedGravity(robot, data, configuration(q))[index]
+
+    angles = _newton(residual, solution.angles + 0.01)
+    pin.framesForwardKinematics(robot, data, configuration(angles))
+    tip = data.oMf[robot.getFrameId("tip")].translation
+    assert np.linalg.norm(tip - solution.position("tip")) < GRAVITY_TIP_TOLERANCE
+
+
+@pytest.mark.parametrize(("direction", "joint_type"), GRAVITY_CASES, ids=GRAVITY_IDS)
+def test_mujoco_gravity_of_the_files_masses_gives_the_statics(exported, direction, joint_type):
+    """Newton on MuJoCo's own static balance, qfrc_bias (gravity at rest) = qfrc_passive (its
+    springs, set from the file); fusestatic off only so that the tip keeps a body."""
+    mujoco = pytest.importorskip("mujoco")
+    model, solution, acceleration = _gravity_statics(direction, joint_type)
+    spec = mujoco.MjSpec.from_file(str(exported))
+    spec.compiler.fusestatic = False
+    spec.option.gravity = acceleration.tolist()
+    springs = _springs(exported)
+    for joint in spec.joints:
+        joint.stiffness = [springs[joint.name], 0.0, 0.0]
+    compiled = spec.compile()
+    data = mujoco.MjData(compiled)
+    order = [
+        compiled.jnt_qposadr[mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, n)]
+        for n in model.chain.dof_names()
+    ]
+
+    def residual(q):
+        data.qpos[:] = 0.0
+        data.qpos[order] = q
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(compiled, data)
+        return (data.qfrc_bias - data.qfrc_passive)[order]
+
+    angles = _newton(residual, solution.angles + 0.01)
+    residual(angles)
+    tip = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, "tip")
+    assert np.linalg.norm(data.xpos[tip] - solution.position("tip")) < GRAVITY_TIP_TOLERANCE
+
+
+@pytest.mark.parametrize(("direction", "joint_type"), GRAVITY_CASES, ids=GRAVITY_IDS)
+def test_pybullet_gravity_of_the_files_masses_gives_the_statics(exported, direction, joint_type):
+    pybullet = pytest.importorskip("pybullet")
+    model, solution, acceleration = _gravity_statics(direction, joint_type)
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        body = pybullet.loadURDF(
+            str(exported), flags=pybullet.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client
+        )
+        pybullet.setGravity(*acceleration, physicsClientId=client)
+        info = [
+            pybullet.getJointInfo(body, i, physicsClientId=client)
+            for i in range(pybullet.getNumJoints(body, physicsClientId=client))
+        ]
+        movable = [i for i, joint in enumerate(info) if joint[2] != pybullet.JOINT_FIXED]
+        index = {joint[1].decode(): i for i, joint in enumerate(info)}
+        names = model.chain.dof_names()
+        columns = [movable.index(index[name]) for name in names]
+        springs = _springs(exported)
+        stiffness = np.array([springs[name] for name in names])
+
+        def positions(q):
+            full = [0.0] * len(movable)
+            for column, angle in zip(columns, q, strict=True):
+                full[column] = float(angle)
+            return full
+
+        def residual(q):
+            zero = [0.0] * len(movable)
+            torque = pybullet.calculateInverseDynamics(
+                body, positions(q), zero, zero, physicsClientId=client
+            )
+            return stiffness * q + np.asarray(torque)[columns]
+
+        angles = _newton(residual, solution.angles + 0.01)
+        for i, angle in zip(movable, positions(angles), strict=True):
+            pybullet.resetJointState(body, i, angle, physicsClientId=client)
+        tip = next(i for i, joint in enumerate(info) if joint[12].decode() == "tip")
+        state = pybullet.getLinkState(
+            body, tip, computeForwardKinematics=True, physicsClientId=client
+        )
+        position = np.asarray(state[4])  # the link frame's origin (the tip point)
+        assert np.linalg.norm(position - solution.position("tip")) < GRAVITY_TIP_TOLERANCE
+    finally:
+        pybullet.disconnect(client)
+
+
+@pytest.mark.parametrize(("direction", "joint_type"), GRAVITY_CASES, ids=GRAVITY_IDS)
+def test_drake_gravity_of_the_files_masses_gives_the_statics(exported, direction, joint_type):
+    pytest.importorskip("pydrake")
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    model, solution, acceleration = _gravity_statics(direction, joint_type)
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(exported))
+    plant.mutable_gravity_field().set_gravity_vector(acceleration)
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    names = model.chain.dof_names()
+    addresses = [plant.GetJointByName(name).position_start() for name in names]
+    springs = _springs(exported)
+    stiffness = np.array([springs[name] for name in names])
+
+    def configure(q):
+        positions = np.zeros(plant.num_positions())
+        positions[addresses] = q
+        plant.SetPositions(context, positions)
+
+    def residual(q):
+        configure(q)
+        return stiffness * q - plant.CalcGravityGeneralizedForces(context)[addresses]
+
+    angles = _newton(residual, solution.angles + 0.01)
+    configure(angles)
+    tip = plant.GetFrameByName("tip").CalcPoseInWorld(context).translation()
+    assert np.linalg.norm(tip - solution.position("tip")) < GRAVITY_TIP_TOLERANCE
