@@ -122,6 +122,25 @@ def test_mjcf_rest_matches_the_statics_under_a_tip_force_and_gravity(
     np.testing.assert_allclose(data.site_xpos[tip], ours.position("tip"), atol=1e-9)
 
 
+def test_mjcf_without_the_tube_weight_compensates_it(gravity_config):
+    """gravity.tube = false (the paper's loads, coil weights only): the link bodies get
+    gravcomp and MuJoCo's rest is again the statics'; with the tube's weight it differs."""
+    force = (4e-3, 2e-3, -1e-3)
+    for tube in (False, True):
+        gravity = dataclasses.replace(gravity_config.gravity, tube=tube)
+        config = dataclasses.replace(gravity_config, gravity=gravity)
+        model = PrbmModel(config, spatial=True, joint_type="gimbal")
+        text = chain_mjcf(model.chain, config)
+        assert ('gravcomp="1"' in text) is not tube
+        ours = model.solve([PointLoad.at(config, "tip", force=force)])
+        compiled = mujoco.MjModel.from_xml_string(text)
+        data = _rest(compiled, [("tip", force, (0.0, 0.0, 0.0))])
+        np.testing.assert_allclose(data.qpos, ours.angles, rtol=0, atol=ANGLE_TOLERANCE)
+        if not tube:
+            coils_only = ours.angles
+    assert np.abs(ours.angles - coils_only).max() > 1e-4
+
+
 def test_mjcf_twist_hinge_gives_the_torsion_stiffness(config):
     """With torsion, a twist hinge in series with each ball makes the twist stiffness
     k G J / L: an axial tip moment twists the tip as the statics do."""

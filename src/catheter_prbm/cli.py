@@ -134,7 +134,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
     deflect.add_argument(
         "--gravity",
         action="store_true",
-        help="add the coil weights (direction and magnitude from the config)",
+        help="add the coil weights and, with gravity.tube, the tube's weight (direction and "
+        "magnitude from the config)",
     )
     deflect.add_argument("--json", action="store_true", help="print JSON in SI units")
     deflect.add_argument(
