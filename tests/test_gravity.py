@@ -6,7 +6,6 @@ distributed load is checked against closed forms in test_rod_closed_forms.py."""
 from __future__ import annotations
 
 import dataclasses
-import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -14,7 +13,7 @@ import pytest
 from catheter_prbm import ConfigError, GravitySpec, PointLoad, default_config, load_config
 from catheter_prbm.prbm import PrbmModel
 from catheter_prbm.prbm.statics import coordinate_stiffness
-from catheter_prbm.prbm.urdf import GIMBAL_MASS, urdf_from_chain
+from catheter_prbm.prbm.urdf import urdf_from_chain
 from catheter_prbm.rod import RodModel
 
 # A gravity direction off every axis and out of the xz-plane.
@@ -29,34 +28,23 @@ def _with_gravity(config, direction=OBLIQUE, magnitude=9.81, tube=True, coil_mas
     return dataclasses.replace(config, gravity=gravity, coils=coils)
 
 
-def _pinocchio_without_markers(model, config):
-    """Pinocchio model of the exported URDF with the GIMBAL_MASS markers set to zero mass (the
-    statics have no such masses; Pinocchio merges the tip's marker into the last link)."""
-    import pinocchio as pin
-
-    root = ET.fromstring(urdf_from_chain(model.chain, config))
-    for inertial in root.iter("inertial"):
-        mass = inertial.find("mass")
-        if float(mass.attrib["value"]) <= GIMBAL_MASS:
-            mass.set("value", "0")
-            for key in ("ixx", "iyy", "izz"):
-                inertial.find("inertia").set(key, "0")
-    robot = pin.buildModelFromXML(ET.tostring(root, encoding="unicode"))
-    robot.gravity.linear = np.array(config.gravity.acceleration)
-    return robot
-
-
-@pytest.mark.parametrize("spatial", [False, True], ids=["planar", "gimbal"])
-def test_link_weights_equal_pinocchios_generalized_gravity_of_the_urdf(spatial):
+@pytest.mark.parametrize(
+    ("spatial", "torsion"),
+    [(False, False), (True, False), (True, True)],
+    ids=["planar", "gimbal", "gimbal-torsion"],
+)
+def test_link_weights_equal_pinocchios_generalized_gravity_of_the_urdf(spatial, torsion):
     """rho(q) = (L / E I) (K q - tau_ext) with only weights applied must equal (L / E I)
-    (K q + g(q)), g Pinocchio's generalized gravity of the URDF's tube links and coils, at
-    random configurations: to rounding (1e-13 of the largest torque)."""
+    (K q + g(q)), g Pinocchio's generalized gravity of the simulator-ready URDF's masses (tube
+    links, coils, and the marker masses taken from their neighbours), at random
+    configurations: to rounding (1e-13 of the largest torque)."""
     import pinocchio as pin
 
     direction = OBLIQUE if spatial else (-0.8, 0.0, -0.6)
     config = _with_gravity(default_config(), direction)
-    model = PrbmModel(config, spatial=spatial, joint_type="gimbal")
-    robot = _pinocchio_without_markers(model, config)
+    model = PrbmModel(config, spatial=spatial, torsion=torsion, joint_type="gimbal")
+    robot = pin.buildModelFromXML(urdf_from_chain(model.chain, config))
+    robot.gravity.linear = np.array(config.gravity.acceleration)
     data = robot.createData()
     names = model.chain.dof_names()
     index = [robot.joints[robot.getJointId(name)].idx_q for name in names]
@@ -135,6 +123,7 @@ def test_gravity_tube_must_be_a_boolean(tmp_path):
 
     default = resources.files("catheter_prbm.data").joinpath("default.toml").read_text()
     path = tmp_path / "catheter.toml"
-    path.write_text(default.replace("enabled = false", 'enabled = false\ntube = "yes"', 1))
+    assert "\ntube = true" in default
+    path.write_text(default.replace("\ntube = true", '\ntube = "yes"', 1))
     with pytest.raises(ConfigError, match=r"gravity\.tube"):
         load_config(path)

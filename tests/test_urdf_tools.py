@@ -32,11 +32,11 @@ GRAVITY_CASES = [
     ((-1.0, 0.0, 0.0), "rotation-vector"),
     ((-np.cos(np.radians(37.0)), -np.sin(np.radians(37.0)), 0.0), "gimbal"),
 ]
-# Tip under gravity, tool vs statics [m] (the issue's figure). The file's GIMBAL_MASS markers
-# (1e-9 kg each, at the gimbal links and the tip) weigh 1e-8 N, which the statics leave out:
-# measured 7.4e-8 to 7.9e-8 m in all four tools (without the markers the link weights agree
-# with Pinocchio's to rounding, test_gravity.py).
-GRAVITY_TIP_TOLERANCE = 1e-6
+# Tip under gravity, tool vs statics [m]. The file's marker masses (gimbal links, the tip) are
+# taken from their neighbours so that its generalized gravity is the statics' (test_gravity.py:
+# to rounding): measured 3e-17 m in Pinocchio, MuJoCo and Drake, 2e-9 m in PyBullet (whose
+# inverse dynamics are less exact). The issue's bound is 1e-6 m; this is 1e-8 m.
+GRAVITY_TIP_TOLERANCE = 1e-8
 
 
 @pytest.fixture(scope="module")
@@ -404,4 +404,95 @@ def test_drake_gravity_of_the_files_masses_gives_the_statics(exported, direction
     angles = _newton(residual, solution.angles + 0.01)
     configure(angles)
     tip = plant.GetFrameByName("tip").CalcPoseInWorld(context).translation()
+    assert np.linalg.norm(tip - solution.position("tip")) < GRAVITY_TIP_TOLERANCE
+
+
+def _sdformat(path, tmp_path):
+    """The SDF that sdformat's URDF conversion (Gazebo's reading of URDF) makes of ``path``."""
+    if shutil.which("ign") is None:
+        pytest.skip("sdformat's converter (ign sdf: ignition-tools, libsdformat-dev) not installed")
+    result = subprocess.run(["ign", "sdf", "-p", str(path)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    out = tmp_path / "catheter.sdf"
+    out.write_text(result.stdout)
+    check = subprocess.run(["ign", "sdf", "-k", str(out)], capture_output=True, text=True)
+    assert "Valid." in check.stdout, check.stdout + check.stderr
+    return out
+
+
+def test_sdformat_conversion_keeps_every_link_and_spring(exported, tmp_path):
+    """sdformat 12 drops a link of 1e-6 kg or less and everything after it (the empty model of
+    the issue); every moving link now weighs more, and the reference points are lumped into
+    their links (fixed joints), their masses with them."""
+    sdf = ET.parse(_sdformat(exported, tmp_path)).getroot()
+    urdf = ET.parse(exported).getroot()
+    model = sdf.find("model")
+    moving = {
+        joint.find("child").attrib["link"]
+        for joint in urdf.findall("joint")
+        if joint.attrib["type"] == "revolute"
+    }
+    links = {link.attrib["name"] for link in model.findall("link")}
+    assert links == moving | {"link_0"}
+    springs = _springs(exported)
+    converted = {
+        joint.attrib["name"]: float(joint.find("axis/dynamics/spring_stiffness").text)
+        for joint in model.findall("joint")
+        if joint.attrib["type"] == "revolute"
+    }
+    assert converted == pytest.approx(springs, rel=1e-15)
+    total = sum(float(m.attrib["value"]) for m in urdf.iter("mass"))
+    assert sum(float(m.text) for m in model.iter("mass")) == pytest.approx(total, rel=1e-12)
+
+
+def test_drake_rests_the_sdformat_conversion_at_the_statics(exported, tmp_path):
+    """The converted SDF in Drake, which reads its springs (spring_stiffness) itself: under
+    gravity and a tip force, Newton on Drake's generalized forces (gravity, springs, the force
+    through its Jacobian) comes to the statics' tip (the tip frame is lumped into link_n; its
+    offset is the URDF's tip_joint)."""
+    pytest.importorskip("pydrake")
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces
+
+    sdf = _sdformat(exported, tmp_path)
+    direction, joint_type = GRAVITY_CASES[1]
+    model, _, acceleration = _gravity_statics(direction, joint_type)
+    config = model.config
+    force = np.array(TURNED_FORCE)
+    solution = model.solve([PointLoad.at(config, "tip", force=tuple(force))])
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(sdf))
+    plant.mutable_gravity_field().set_gravity_vector(acceleration)
+    plant.Finalize()
+    assert plant.num_positions() == 8
+    context = plant.CreateDefaultContext()
+    addresses = [plant.GetJointByName(n).position_start() for n in model.chain.dof_names()]
+    tip_joint = ET.parse(exported).getroot().find("joint[@name='tip_joint']")
+    offset = np.array([float(v) for v in tip_joint.find("origin").attrib["xyz"].split()])
+    last = plant.GetFrameByName(tip_joint.find("parent").attrib["link"])
+    world = plant.world_frame()
+    forces = MultibodyForces(plant)
+
+    def configure(q):
+        positions = np.zeros(plant.num_positions())
+        positions[addresses] = q
+        plant.SetPositions(context, positions)
+
+    def residual(q):
+        configure(q)
+        plant.CalcForceElementsContribution(context, forces)  # the SDF's springs
+        jacobian = plant.CalcJacobianTranslationalVelocity(
+            context, JacobianWrtVariable.kQDot, last, offset, world, world
+        )
+        total = (
+            forces.generalized_forces()
+            + plant.CalcGravityGeneralizedForces(context)
+            + jacobian.T @ force
+        )
+        return -total[addresses]
+
+    angles = _newton(residual, solution.angles + 0.01)
+    configure(angles)
+    tip = plant.CalcPointsPositions(context, last, offset, world).ravel()
     assert np.linalg.norm(tip - solution.position("tip")) < GRAVITY_TIP_TOLERANCE

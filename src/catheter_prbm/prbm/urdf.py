@@ -2,8 +2,8 @@
 
 Layout (see ``docs/prbm.md``): links ``link_0`` .. ``link_n`` along +z; PRBM joint ``j`` is one
 revolute ``joint_j_y`` (planar) or ``joint_j_x`` then ``joint_j_y`` (then ``joint_j_z`` with
-torsion) at the same point, the revolutes between them connected by massless ``gimbal_j_<axis>``
-links; reference frames ``coil1``, ``coil2``, ``tip`` are links on fixed joints
+torsion) at the same point, the revolutes between them connected by point-like
+``gimbal_j_<axis>`` links; reference frames ``coil1``, ``coil2``, ``tip`` are links on fixed joints
 ``<name>_joint``; coil masses are their inertial elements; joint stiffness is carried as Gazebo's
 ``springStiffness``; the tube constants needed to read normalised parameters back, and the joint
 model, are in a ``<catheter_prbm>`` element, which URDF parsers ignore.
@@ -55,10 +55,16 @@ _LIMIT = {"lower": repr(-math.pi), "upper": repr(math.pi), "effort": "1000", "ve
 
 
 # Simulator-ready form: the links between a joint's revolutes (gimbal_j_<axis>) are points; they
-# get this small mass and inertia [kg], [kg m^2] because MuJoCo, PyBullet and sdformat's URDF
-# conversion reject or alter massless moving links (weight 1e-8 N: below the statics' tolerance).
-GIMBAL_MASS = 1e-9
+# get this mass and inertia [kg], [kg m^2] because MuJoCo, PyBullet and sdformat's URDF
+# conversion reject or alter massless moving links: sdformat 12 drops a link of 1e-6 kg or less
+# (its zero-mass test) and all links after it, so 2e-6 kg. Reference points that are not coils
+# (the tip) get POINT_MASS: sdformat lumps them into their link, PyBullet makes massless ones
+# 1 kg. Each marker's mass is taken from the heaviest body rigidly attached at its point's side
+# (a coil, or a tube link), whose centre of mass moves so that its first moment is unchanged:
+# the file's generalized gravity is then the statics' exactly (:func:`_mass_layout`).
+GIMBAL_MASS = 2e-6
 GIMBAL_INERTIA = 1e-12
+POINT_MASS = 1e-9
 # Coils drawn and weighed as solid cylinders of 1.5 tube outer radii and 2 mm length [m] (the
 # configuration gives only their mass); the MJCF export uses the same.
 COIL_RADIUS_FACTOR = 1.5
@@ -109,30 +115,92 @@ def _cylinder(
             ET.SubElement(element, "material", name=material)
 
 
-def _tube_body(link: ET.Element, length: float, config: CatheterConfig) -> None:
-    """The hollow tube over a link: mass tube.density x wall area x length, inertia about its
-    centre at mid-length, and a cylinder of the outer radius. The collision cylinder stops one
-    outer radius short of each joint: links two revolutes apart are not parent and child, so a
-    simulator checks them for contact, and full-length cylinders would touch at every bent
-    joint (a gap of two radii keeps them apart up to ~90 deg per joint)."""
+class _Body:
+    """Mass [kg], centre of mass on its link's z [m] and inertia about it [kg m^2] of one URDF
+    link; ``frame`` is the z of the link's origin in its rigid assembly (the PRBM link and the
+    reference points on it) [m]."""
+
+    def __init__(self, mass: float, com: float, inertia: tuple[float, ...], frame: float) -> None:
+        self.mass, self.com, self.inertia, self.frame = mass, com, inertia, frame
+
+    def give(self, mass: float, at: float) -> None:
+        """Hand ``mass`` at assembly z ``at`` to another body, keeping the first moment."""
+        moment = self.mass * (self.frame + self.com) - mass * at
+        self.mass -= mass
+        self.com = moment / self.mass - self.frame
+
+
+def _mass_layout(chain: PrbmChain, config: CatheterConfig) -> dict[str, _Body]:
+    """Every link's inertial in the simulator-ready form.
+
+    The tube links (``tube.density``) and the coils (solid cylinders of their mass) are the
+    model's masses. The marker bodies, gimbal links (:data:`GIMBAL_MASS`, at their joint's
+    point) and reference points without mass (:data:`POINT_MASS`), take their mass from the
+    heaviest body of an adjacent rigid assembly (for a joint point, the PRBM links before and
+    after it; for a reference point, its own link), whose centre of mass moves to keep its
+    first moment: a point mass at a joint's point has no moment about that joint, so each
+    joint's generalized gravity is the statics'. The gimbal links of the first joint sit on the
+    welded base link and need no donor (their weight acts on no joint), and the welded
+    ``link_0`` weighs at least GIMBAL_MASS (for sdformat; nothing moves it). When no body can
+    give a marker's mass and keep GIMBAL_MASS, the marker's weight is added.
+    """
     tube = config.tube
-    mass = tube.density * tube.area * length
+    lengths = chain.physical_link_lengths()
+    starts = [0.0, *(chain.parameters.joint_positions() * chain.length)]
     radial = tube.outer_radius**2 + tube.inner_radius**2
-    lateral = mass * (3.0 * radial + length**2) / 12.0
-    _inertial(link, mass, (lateral, lateral, 0.5 * mass * radial), 0.5 * length)
+    radius = COIL_RADIUS_FACTOR * tube.outer_radius
+    bodies: dict[str, _Body] = {}
+    assemblies: list[list[str]] = [[] for _ in range(chain.n_joints + 1)]
+    for j, length in enumerate(lengths):
+        mass = tube.density * tube.area * float(length)
+        lateral = mass * (3.0 * radial + length**2) / 12.0
+        bodies[f"link_{j}"] = _Body(mass, 0.5 * length, (lateral, lateral, 0.5 * mass * radial), 0)
+        assemblies[j].append(f"link_{j}")
+    for point in chain.points:
+        offset = point.s - starts[point.joints_before]
+        if point.mass > 0.0:
+            lateral = point.mass * (3.0 * radius**2 + COIL_LENGTH**2) / 12.0
+            inertia = (lateral, lateral, 0.5 * point.mass * radius**2)
+            bodies[point.name] = _Body(point.mass, 0.0, inertia, offset)
+            assemblies[point.joints_before].append(point.name)
+    bodies["link_0"].mass = max(bodies["link_0"].mass, GIMBAL_MASS)
+
+    def donate(mass: float, sides: list[tuple[int, float]]) -> None:
+        candidates = [(bodies[name], at) for j, at in sides for name in assemblies[j]]
+        donor, at = max(candidates, key=lambda pair: pair[0].mass)
+        if donor.mass - mass >= GIMBAL_MASS:
+            donor.give(mass, at)
+
+    for j in range(1, chain.n_joints + 1):
+        for axis in chain.axes[:-1]:
+            bodies[f"gimbal_{j}_{'xyz'[axis]}"] = _Body(GIMBAL_MASS, 0.0, (GIMBAL_INERTIA,) * 3, 0)
+            if j > 1:  # at the end of link j-1 and the start of link j
+                donate(GIMBAL_MASS, [(j - 1, float(lengths[j - 1])), (j, 0.0)])
+    for point in chain.points:
+        if point.mass <= 0.0:
+            bodies[point.name] = _Body(POINT_MASS, 0.0, (GIMBAL_INERTIA,) * 3, 0.0)
+            offset = point.s - starts[point.joints_before]
+            donate(POINT_MASS, [(point.joints_before, offset)])
+    return bodies
+
+
+def _tube_body(link: ET.Element, body: _Body, length: float, config: CatheterConfig) -> None:
+    """The hollow tube over a link: its inertial (:func:`_mass_layout`) and a cylinder of the
+    outer radius. The collision cylinder stops one outer radius short of each joint: links two
+    revolutes apart are not parent and child, so a simulator checks them for contact, and
+    full-length cylinders would touch at every bent joint (a gap of two radii keeps them apart
+    up to ~90 deg per joint)."""
+    tube = config.tube
+    _inertial(link, body.mass, body.inertia, body.com)
     if length > 0.0:
         _cylinder(link, tube.outer_radius, length, 0.5 * length, "tube", tube.outer_radius)
 
 
-def _coil_body(link: ET.Element, mass: float, config: CatheterConfig, coil: bool) -> None:
-    """A coil (solid cylinder of its mass) or another reference point (a small marker of
-    GIMBAL_MASS, so that every link has inertia)."""
+def _coil_body(link: ET.Element, body: _Body, config: CatheterConfig, coil: bool) -> None:
+    """A coil (a solid cylinder) or another reference point (a marker sphere), with its
+    inertial (:func:`_mass_layout`)."""
     radius = COIL_RADIUS_FACTOR * config.tube.outer_radius
-    if mass <= 0.0:
-        _inertial(link, GIMBAL_MASS, (GIMBAL_INERTIA,) * 3, 0.0)
-    else:
-        lateral = mass * (3.0 * radius**2 + COIL_LENGTH**2) / 12.0
-        _inertial(link, mass, (lateral, lateral, 0.5 * mass * radius**2), 0.0)
+    _inertial(link, body.mass, body.inertia, body.com)
     if coil:
         _cylinder(link, radius, COIL_LENGTH, 0.0, "coil")
     else:
@@ -163,9 +231,11 @@ def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> s
     config : CatheterConfig, optional
         With it, the simulator-ready form (``export-urdf``, ``urdf/``): a ``world`` link the
         chain is fixed to, every link's mass and inertia (the tube at ``tube.density``; the
-        coils as cylinders of their mass; gimbal links :data:`GIMBAL_MASS`), visual and
-        collision cylinders, and ``tube.joint_damping`` on every revolute. Without it, the
-        kinematic form the Pinocchio view reads.
+        coils as cylinders of their mass; the marker masses :data:`GIMBAL_MASS` and
+        :data:`POINT_MASS` taken from their neighbours so that the generalized gravity is the
+        statics'), the reference points' masses in the metadata, visual and collision
+        cylinders, and ``tube.joint_damping`` on every revolute. Without it, the kinematic form
+        the Pinocchio view reads.
 
     Returns
     -------
@@ -195,7 +265,11 @@ def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> s
     stiffness = chain.physical_stiffness()
     names = chain.dof_names()
     masses = {point.name: point.mass for point in chain.points}
+    bodies: dict[str, _Body] = {}
     if config is not None:
+        # the points' masses as the model has them (the inertials also carry marker masses)
+        meta.set("point_masses", " ".join(f"{n} {_num(m)}" for n, m in masses.items()))
+        bodies = _mass_layout(chain, config)
         _materials(robot)
         ET.SubElement(robot, "link", name="world")
         weld = ET.SubElement(robot, "joint", name="world_joint", type="fixed")
@@ -230,7 +304,7 @@ def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> s
         ET.SubElement(joint, "origin", xyz=_xyz(0.0, 0.0, offset), rpy="0 0 0")
         link = ET.SubElement(robot, "link", name=point.name)
         if config is not None:
-            _coil_body(link, masses[point.name], config, point.name in _coil_names(config))
+            _coil_body(link, bodies[point.name], config, point.name in _coil_names(config))
         elif masses[point.name] > 0.0:
             inertial = ET.SubElement(link, "inertial")
             ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
@@ -240,9 +314,11 @@ def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> s
     if config is not None:
         for name, element in link_elements.items():
             if name.startswith("gimbal_"):
-                _inertial(element, GIMBAL_MASS, (GIMBAL_INERTIA,) * 3, 0.0)
+                body = bodies[name]
+                _inertial(element, body.mass, body.inertia, body.com)
             else:
-                _tube_body(element, float(lengths[int(name.split("_")[1])]), config)
+                length = float(lengths[int(name.split("_")[1])])
+                _tube_body(element, bodies[name], length, config)
     for name, value in zip(names, stiffness, strict=True):
         gazebo = ET.SubElement(robot, "gazebo", reference=name)
         ET.SubElement(gazebo, "springStiffness").text = _num(value)
@@ -383,6 +459,14 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
             raise fail(f"joint {joint.attrib['name']!r} is off the z axis")
         return xyz[2]
 
+    recorded: dict[str, float] = {}  # the simulator-ready form's point masses
+    entries = meta.attrib.get("point_masses", "").split()
+    if len(entries) % 2:
+        raise fail(f"<{META_TAG}> point_masses: expected pairs of a point name and a mass [kg]")
+    for name, value in zip(entries[::2], entries[1::2], strict=True):
+        recorded[name] = number(value, f"<{META_TAG}> point_masses of {name!r}")
+        if recorded[name] < 0.0:
+            raise fail(f"<{META_TAG}> point_masses of {name!r} = {value}: expected >= 0 [kg]")
     lengths: list[float] = []
     stiffness: list[float] = []
     points: list[tuple[str, float, int, float]] = []
@@ -401,8 +485,9 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
                 mass = number(mass_element.attrib.get("value"), f"mass of link {name!r}")
                 if mass < 0.0:
                     raise fail(f"mass of link {name!r} = {mass!r}: expected >= 0 [kg]")
-                if mass <= GIMBAL_MASS:  # the simulator-ready form's marker mass
+                if mass <= POINT_MASS:  # an older simulator-ready form's marker mass
                     mass = 0.0
+            mass = recorded.get(name, mass)
             s = start + offset(fixed)
             # Sums of link lengths round: snap to the tip within 1e-12 L.
             points.append((name, length if abs(s - length) <= 1e-12 * length else s, j, mass))
