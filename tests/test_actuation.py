@@ -210,3 +210,36 @@ def test_bad_targets_and_models(catheter, rod_catheter):
         catheter.actuation_jacobian(rod_catheter.solve())
     with pytest.raises(ConfigError, match="model = 'fem'"):
         Catheter(model="fem")
+
+
+@pytest.mark.parametrize("gravity", [False, True], ids=["no-gravity", "gravity"])
+def test_solve_batch_gives_the_single_solves(gravity):
+    """Catheter.solve_batch on the batched statics: the answers of N solve() calls to 1e-12
+    rad (random currents within the limits, some large enough to need continuation)."""
+    import dataclasses
+
+    from catheter_prbm import default_config
+
+    config = default_config()
+    if gravity:
+        config = dataclasses.replace(
+            config, gravity=dataclasses.replace(config.gravity, enabled=True)
+        )
+    catheter = Catheter(config)
+    rng = np.random.default_rng(3)
+    limits = np.repeat([coil.max_current for coil in config.coils], 3)
+    currents = rng.uniform(-1.0, 1.0, size=(24, len(limits))) * limits * 0.8
+    currents[0] = 0.0
+    batch = catheter.solve_batch(currents)
+    assert batch.converged.all()
+    for i, vector in enumerate(currents):
+        state = catheter.solve(vector)
+        np.testing.assert_allclose(batch.angles[i], state.angles, atol=1e-12)
+        np.testing.assert_allclose(batch.tip_position[i], state.tip_position, atol=1e-14)
+        np.testing.assert_allclose(batch.rotations[i, -1], state.rotations["tip"], atol=1e-12)
+    with pytest.raises(ConfigError, match=r"expected \(N, 6\)"):
+        catheter.solve_batch(currents[:, :5])
+    with pytest.raises(ConfigError, match="beyond the limit"):
+        catheter.solve_batch(currents * 2.0)
+    with pytest.raises(ConfigError, match="model = 'prbm'"):
+        Catheter(model="rod").solve_batch(currents)

@@ -21,13 +21,22 @@ from .config import (
     load_config,
 )
 from .errors import CatheterPrbmError, ConfigError, ConvergenceError
-from .loads import DipoleLoad, LoadGrid, LoadRange, PointLoad, gravity_loads, table_ii, table_iv
+from .loads import (
+    DipoleLoad,
+    LoadGrid,
+    LoadRange,
+    PointLoad,
+    gravity_loads,
+    table_ii,
+    table_iv,
+    tube_weight,
+)
 from .rod import RodModel, RodSolution, Stability
 
 
 def __getattr__(name: str) -> Any:
     """The actuation API is imported on first use (it loads CasADi; the rod does not)."""
-    if name in ("ActuatedState", "Catheter", "Reach"):
+    if name in ("ActuatedBatch", "ActuatedState", "Catheter", "Reach"):
         from . import actuation
 
         return getattr(actuation, name)
@@ -35,6 +44,7 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "ActuatedBatch",
     "ActuatedState",
     "Catheter",
     "CatheterConfig",
@@ -59,4 +69,5 @@ __all__ = [
     "load_config",
     "table_ii",
     "table_iv",
+    "tube_weight",
 ]

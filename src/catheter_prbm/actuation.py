@@ -187,6 +187,49 @@ class Reach:
     diagnostics: dict[str, object] = dataclass_field(default_factory=dict)
 
 
+@dataclass(frozen=True, eq=False)
+class ActuatedBatch:
+    """Equilibria of many current vectors (:meth:`Catheter.solve_batch`), case first.
+
+    Attributes
+    ----------
+    currents : ndarray, shape (N, 3 n_coils)
+        Currents of every coil, coil sets in config order, x, y, z each [A].
+    angles : ndarray, shape (N, n_dofs)
+        PRBM joint angles [rad]; NaN where the case failed.
+    positions : ndarray, shape (N, n_points, 3)
+        Reference point positions [m] (NaN where failed).
+    rotations : ndarray, shape (N, n_points, 3, 3)
+        Reference frame rotations, world <- point.
+    converged : ndarray of bool, shape (N,)
+        A stable equilibrium was found.
+    margin : ndarray, shape (N,)
+        Stability margin (smallest tangent eigenvalue or pivot, normalised) [unitless].
+    residual : ndarray, shape (N,)
+        |rho|_inf at the returned angles [unitless].
+    points : tuple of str
+        Reference point names, in the order of ``positions``.
+    """
+
+    currents: np.ndarray
+    angles: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    converged: np.ndarray
+    margin: np.ndarray
+    residual: np.ndarray
+    points: tuple[str, ...]
+
+    def position(self, name: str) -> np.ndarray:
+        """Positions of reference point ``name`` in every case, shape (N, 3) [m]."""
+        return self.positions[:, self.points.index(name)]
+
+    @property
+    def tip_position(self) -> np.ndarray:
+        """Tip positions, shape (N, 3) [m]."""
+        return self.position("tip")
+
+
 class Catheter:
     """A catheter with magnetically actuated coils: the API for control code.
 
@@ -412,6 +455,67 @@ class Catheter:
         )
         return self._state(
             vector, angles, positions, rotations, stability, residual, diagnostics, loads, array
+        )
+
+    def solve_batch(
+        self,
+        currents: np.ndarray,
+        warm_start: np.ndarray | None = None,
+        on_failure: str = "raise",
+    ) -> ActuatedBatch:
+        """Equilibria of N current vectors at once, on the batched statics (the PRBM only).
+
+        Each case is solved as :meth:`solve` solves it (Newton from its warm start, load
+        continuation from the unloaded state where that is not accepted), with the coil weights
+        if configured; the answers are those of N calls.
+
+        Parameters
+        ----------
+        currents : ndarray, shape (N, 3 n_coils)
+            Currents of every coil, coil sets in config order, x, y, z each [A].
+        warm_start : ndarray, shape (N, n_dofs), optional
+            Joint angles to start Newton from [rad]; default the unloaded state.
+        on_failure : {"raise", "mask"}
+            ``"raise"``: :class:`ConvergenceError` naming the failed cases; ``"mask"``: return
+            them with ``converged`` False and NaN angles and poses.
+
+        Raises
+        ------
+        ConfigError
+            Not the PRBM, a bad shape, non-finite currents or currents beyond a limit.
+        """
+        if self.model != "prbm":
+            raise ConfigError("solve_batch: needs model = 'prbm' (the rod solves one case a time)")
+        if on_failure not in ("raise", "mask"):
+            raise ConfigError(f"on_failure = {on_failure!r}: expected 'raise' or 'mask'")
+        array = _real_numbers(currents)
+        width = 3 * len(self.coils)
+        if array is None or array.ndim != 2 or array.shape[1] != width:
+            shape = None if array is None else array.shape
+            raise ConfigError(
+                f"currents of shape {shape}: expected (N, {width}) real numbers, x, y, z of each "
+                "coil set in config order [A]"
+            )
+        for row in array:
+            self._check_limits(row, self._limits)
+        statics = self.prbm.statics
+        loads = self._base_loads + array @ self._per_ampere
+        result = statics.solve_arrays(loads, self._parameter_vector, warm_start)
+        if on_failure == "raise" and len(result.failed):
+            raise ConvergenceError(
+                f"solve_batch: {len(result.failed)} of {len(array)} current vectors without a "
+                "stable equilibrium",
+                {"failed_cases": result.failed.tolist()[:20]},
+            )
+        return ActuatedBatch(
+            currents=array.copy(),
+            angles=result.angles,
+            positions=result.positions,
+            rotations=result.rotations,
+            converged=result.converged,
+            margin=result.margin,
+            residual=result.residual,
+            points=tuple(self._point_names),
         )
 
     def _state(  # type: ignore[no-untyped-def]
