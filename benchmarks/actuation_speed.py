@@ -6,10 +6,15 @@ Run: ``python benchmarks/actuation_speed.py [--repeats N]``. Medians from this o
   currents);
 - forward, warm: the same with the previous solution's joint angles as the warm start (a
   control loop's situation);
-- the compiled equilibrium kernel alone, for the share of Python overhead;
-- ``currents_for`` of reachable targets (forward images of random currents), and its final
-  forward solve included.
-Goals: forward at most 50 us, inverse at most 5 ms.
+- the compiled equilibrium kernel alone, its buffer set to the cold case (unloaded start, the
+  same loads), for the share of Python overhead;
+- ``Catheter.solve_batch`` over 1000 random current vectors against the batched statics on the
+  same load arrays, per case;
+- ``currents_for`` of reachable targets (forward images of random currents), its final forward
+  solve included, in ms and in cold forward solves of this run; and tracking: 100 targets along a
+  path, each from the previous Reach (``previous=``).
+Goals (issue 12): solve_batch at most 1.5x the batched statics; currents_for median at most 40
+forward solves, p99 at most 3x its median; tracking at most 10 forward solves per target.
 """
 
 from __future__ import annotations
@@ -44,11 +49,20 @@ def main() -> None:
     limits = np.repeat([catheter.config.coil(n).max_current for n in catheter.coils], 3)
     currents = rng.uniform(-0.5, 0.5, 6) * limits
     state = catheter.solve(currents)  # compiles or loads the kernels
-    # equilibrium with poses, on this thread's buffers (inputs of the last solve)
-    kernel = catheter.prbm.statics.kernel("magnetic").single.call
+    statics = catheter.prbm.statics
     cold = median_us(lambda: catheter.solve(currents), args.repeats)
     warm = median_us(lambda: catheter.solve(currents, warm_start=state.angles), args.repeats)
+    # the equilibrium with poses on this thread's buffer, set to the cold case
+    kernel = statics.kernel("magnetic").single.call
+    kernel.inputs[0][:] = 0.0
+    kernel.inputs[1][: statics.n_parameters] = catheter.prbm.parameters.to_vector()
+    kernel.inputs[1][statics.n_parameters :] = state.load_columns
     raw = median_us(kernel, args.repeats)
+    many = rng.uniform(-0.5, 0.5, (1000, 6)) * limits
+    arrays = catheter._base_loads + many @ catheter._per_ampere
+    p = catheter.prbm.parameters.to_vector()
+    batch_api = median_us(lambda: catheter.solve_batch(many), 7) / len(many)
+    batch_raw = median_us(lambda: statics.solve_arrays(arrays, p), 7) / len(many)
     mapping = {"coil1": currents[:3], "coil2": currents[3:]}
     named = median_us(lambda: catheter.solve(mapping), args.repeats)
     jacobian = median_us(lambda: catheter.actuation_jacobian(state), args.repeats // 10)
@@ -62,16 +76,37 @@ def main() -> None:
         result = catheter.currents_for(target)
         times.append(time.perf_counter() - start)
         reached += result.reached
+    # tracking: 100 targets 0.1 mm apart along a line from a reachable one
+    path = [targets[1] + np.array([1e-4, -5e-5, 0.0]) * i for i in range(100)]
+    previous = catheter.currents_for(path[0])
+    tracking, tracked = [], 0
+    for target in path[1:]:
+        start = time.perf_counter()
+        previous = catheter.currents_for(target, previous=previous)
+        tracking.append(time.perf_counter() - start)
+        tracked += previous.reached
     print(f"actuated PRBM: {catheter.prbm.chain.n_dofs} revolutes, {len(catheter.coils)} coil sets")
     print(f"  forward solve, cold (array currents):  {cold:8.1f} us")
     print(f"  forward solve, cold (named currents):  {named:8.1f} us")
     print(f"  forward solve, warm start:             {warm:8.1f} us")
-    print(f"  compiled equilibrium kernel alone:     {raw:8.1f} us")
+    print(f"  compiled equilibrium kernel alone:     {raw:8.1f} us (cold case)")
     print(f"  actuation Jacobian:                    {jacobian:8.1f} us")
-    median_ms = 1e3 * statistics.median(times)
     print(
-        f"  currents_for, median of {len(targets)}:          {median_ms:8.2f} ms"
-        f" (max {1e3 * max(times):.2f} ms; {reached}/{len(targets)} reached to 1e-8 m)"
+        f"  solve_batch of 1000, per case:         {batch_api:8.2f} us "
+        f"({batch_api / batch_raw:.2f} x the batched statics, {batch_raw:.2f} us)"
+    )
+    forward = cold * 1e-6
+    median = statistics.median(times)
+    p99 = float(np.percentile(times, 99))
+    print(
+        f"  currents_for, median of {len(targets)}:          {1e3 * median:8.2f} ms"
+        f" = {median / forward:.0f} forward solves; p99 {p99 / median:.1f} x the median"
+        f" ({reached}/{len(targets)} reached to 1e-8 m)"
+    )
+    track = statistics.median(tracking)
+    print(
+        f"  tracking 99 targets (previous=), median: {1e3 * track:6.2f} ms"
+        f" = {track / forward:.0f} forward solves ({tracked}/{len(tracking)} reached)"
     )
 
 

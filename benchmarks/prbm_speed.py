@@ -6,11 +6,14 @@ signs), one component per case, each solved from the unloaded state. Figures are
 measured in this one run; compare ratios from the same run only (the machines are noisy).
 
 Reported per model:
-- one call from Python: ``PrbmModel.solve`` (load parsing, compiled Newton, poses) and the bare
-  compiled equilibrium through its buffer (``PrbmStatics.solve_one``);
+- one call from Python on the first case only (a direct Newton case, no continuation):
+  ``PrbmModel.solve`` (load parsing, compiled Newton, poses) and the bare compiled equilibrium
+  through its buffer (``PrbmStatics.solve_one``); ``floor_ratios.py`` times the whole case mix;
 - batched: ``PrbmStatics.solve_arrays`` over all cases, per case (includes stability checks
-  and any continuation);
-- the rod reference on the same cases, per case, and the ratio rod / batched PRBM.
+  and any continuation), the median of the repeats divided by the number of cases (a mean
+  over the cases);
+- the rod reference on the same cases, the mean per case, and the ratio of the means rod /
+  batched PRBM.
 """
 
 from __future__ import annotations
@@ -79,17 +82,16 @@ def bench(label: str, model: PrbmModel, rod: RodModel, cases, repeats: int) -> N
         for i, point in enumerate(model.chain.points):
             error = np.linalg.norm(result.positions[index, i] - solution.position(point.s))
             worst = max(worst, error / config.length)
-    rod_case = statistics.median(rod_times)
+    rod_case = statistics.fmean(rod_times)
     print(f"{label} PRBM, {model.chain.n_joints} joints, {statics.n_dofs} revolutes")
-    print(f"  one call, PrbmModel.solve:          {1e6 * single_api:9.2f} us")
-    print(f"  one call, compiled equilibrium:     {1e6 * single_raw:9.2f} us")
+    print(f"  one call on case 0 (direct), PrbmModel.solve: {1e6 * single_api:9.2f} us")
+    print(f"  one call on case 0, compiled equilibrium:     {1e6 * single_raw:9.2f} us")
     print(
-        f"  batched over {len(cases)} cases:           {1e6 * batch:9.2f} us per case "
+        f"  batched over {len(cases)} cases, mean per case:     {1e6 * batch:9.2f} us "
         f"({int(result.continued.sum())} needed continuation, {len(result.failed)} failed)"
     )
-    print(f"  rod reference, same cases:          {1e6 * rod_case:9.2f} us per case (median)")
-    print(f"  speed-up rod / batched PRBM:        {rod_case / batch:9.0f} x")
-    print(f"  speed-up rod / one PRBM call:       {rod_case / single_api:9.0f} x")
+    print(f"  rod reference, same cases, mean per case:     {1e6 * rod_case:9.2f} us")
+    print(f"  speed-up rod / batched PRBM (means):          {rod_case / batch:9.0f} x")
     print(f"  Table III PRBM vs rod, worst point:  {worst:9.2e} L")
 
 

@@ -243,3 +243,37 @@ def test_solve_batch_gives_the_single_solves(gravity):
         catheter.solve_batch(currents * 2.0)
     with pytest.raises(ConfigError, match="model = 'prbm'"):
         Catheter(model="rod").solve_batch(currents)
+
+
+def test_currents_for_from_previous_reaches_what_a_cold_solve_reaches(catheter):
+    """Tracking (previous=): Gauss-Newton from the previous Reach reaches each nearby target to
+    1e-8 m, as a cold solve does, and its state is a cold forward solve of its currents. The
+    currents are redundant (6 for 3 coordinates; even one set's 3 are nearly singular, its
+    axial coil hardly moving the tip), so they are not unique: tracking keeps the previous
+    currents' share of the null space (minimum-norm steps), and they stay within the
+    mA-scale drift of that share (measured 0.6 to 2.5 mA over six 0.1 mm steps)."""
+    rng = np.random.default_rng(0)
+    limits = np.repeat([coil.max_current for coil in catheter.config.coils], 3)
+    vector = rng.uniform(-0.6, 0.6, 6) * limits
+    previous = catheter.currents_for(catheter.solve(vector).tip_position)
+    assert previous.reached
+    for step in range(1, 4):
+        # reachable by construction: the tips of currents moved by a few mA
+        shift = np.array([3e-3, -2e-3, 1e-3, -1e-3, 2e-3, 0.0]) * step
+        moved = catheter.solve(vector + shift).tip_position
+        cold = catheter.currents_for(moved)
+        tracked = catheter.currents_for(moved, previous=previous)
+        assert cold.reached and tracked.reached
+        assert tracked.diagnostics["method"] == "tracking"
+        assert tracked.diagnostics["iterations"] <= 6
+        assert np.linalg.norm(tracked.state.tip_position - moved) <= 1e-8
+        currents = np.concatenate([tracked.currents[n] for n in catheter.coils])
+        again = catheter.solve(currents)  # the returned state is a cold solve of them
+        np.testing.assert_allclose(again.tip_position, tracked.state.tip_position, atol=1e-15)
+        cold_currents = np.concatenate([cold.currents[n] for n in catheter.coils])
+        assert np.abs(currents - cold_currents).max() < 1e-2  # the null-space drift (see above)
+        previous = tracked
+    far = catheter.currents_for(moved + 0.02, previous=previous)  # out of reach: IPOPT
+    assert far.diagnostics["method"] == "ipopt" and not far.reached
+    with pytest.raises(ConfigError, match="previous"):
+        catheter.currents_for(moved, previous="last")

@@ -50,6 +50,9 @@ AXES = "xyz"
 # the tip within this of it [m] (IPOPT's own tolerance is far tighter; the forward solve is the
 # honest check, since it re-derives the equilibrium from the currents alone).
 REACH_TOLERANCE = 1e-8
+# Gauss-Newton iterations of currents_for(previous=...) before it hands over to IPOPT: from a
+# target ~0.1 mm away, 2 to 3 reach REACH_TOLERANCE (quadratic convergence, chord steps).
+TRACKING_ITERATIONS = 6
 
 Currents = Mapping[str, Sequence[float] | np.ndarray] | np.ndarray
 
@@ -665,6 +668,7 @@ class Catheter:
         limits: Mapping[str, float] | None = None,
         initial: Currents | None = None,
         direction_weight: float = 1.0,
+        previous: Reach | None = None,
     ) -> Reach:
         """Coil currents that bring the tip to a target, with IPOPT and the PRBM equilibrium as a
         constraint; reports the remaining error of a forward solve of the result.
@@ -681,11 +685,18 @@ class Catheter:
             Initial currents [A] (default zero).
         direction_weight : float
             Weight of the direction error against the position error / L [unitless].
+        previous : Reach, optional
+            The result for a nearby target (tracking a moving target): Gauss-Newton from its
+            currents (minimum-norm steps on the tip's actuation Jacobian, clipped to the
+            limits, forward solves warm-started from its joint angles; at most
+            :data:`TRACKING_ITERATIONS`), confirmed by a forward solve from the unloaded state.
+            If that does not reach, the usual IPOPT starts follow. ``diagnostics["method"]``
+            says which answered.
 
         Raises
         ------
         ConfigError
-            Bad target, direction or limits.
+            Bad target, direction, limits or ``previous``.
         """
         if self.model != "prbm":
             raise ConfigError("currents_for: uses the PRBM; create Catheter(model='prbm')")
@@ -724,8 +735,17 @@ class Catheter:
                     f"limits[{name!r}] = {value!r}: expected a finite current >= 0 [A]"
                 )
             bound[3 * c : 3 * c + 3] = np.minimum(bound[3 * c : 3 * c + 3], value)
+        if previous is not None and not isinstance(previous, Reach):
+            raise ConfigError(f"previous = {previous!r}: expected a Reach from currents_for")
+        if previous is not None and previous.state.angles is None:
+            raise ConfigError("previous: expected a Reach of this PRBM catheter")
+        if previous is not None:
+            tracked = self._track(previous, bound, target, direction, weight, target_direction)
+            if tracked is not None:
+                return tracked
         start = self.current_vector(initial, bound)
         starts = [start]
+        angles: list[np.ndarray | None] = [None]
         if not np.any(start):
             # Zero currents are a stationary point of the objective for targets on the tube's
             # axis (every side-coil direction is alike there), where IPOPT stops at once; the
@@ -738,11 +758,12 @@ class Catheter:
                     other[3 * c] = 0.5 * bound[3 * c] * math.cos(turn)
                     other[3 * c + 1] = 0.5 * bound[3 * c + 1] * math.sin(turn)
                 starts.append(other)
+                angles.append(None)
         best: Reach | None = None
         runs = []
         for index, currents in enumerate(starts):
             reach, info = self._currents_from(
-                currents, bound, target, direction, weight, target_direction
+                currents, bound, target, direction, weight, target_direction, angles[index]
             )
             runs.append({"start": index, **info, "error": None if reach is None else reach.error})
             if reach is not None and (best is None or reach.error < best.error):
@@ -753,8 +774,86 @@ class Catheter:
             raise ConvergenceError(
                 "currents_for: the currents found have no stable equilibrium", {"runs": runs}
             )
-        diagnostics = {**best.diagnostics, "starts": len(runs), "runs": runs}
+        diagnostics = {**best.diagnostics, "method": "ipopt", "starts": len(runs), "runs": runs}
         return dataclasses.replace(best, diagnostics=diagnostics)
+
+    def _track(
+        self,
+        previous: Reach,
+        bound: np.ndarray,
+        target: np.ndarray,
+        direction: np.ndarray,
+        weight: float,
+        target_direction: Sequence[float] | None,
+    ) -> Reach | None:
+        """Gauss-Newton from ``previous`` (see :meth:`currents_for`); None if it does not
+        reach within TRACKING_ITERATIONS or its currents' cold solve misses."""
+        length = self.config.tube.length
+        vector = np.clip(
+            np.concatenate([previous.currents[name] for name in self.coils]), -bound, bound
+        )
+        state = previous.state
+        solves = jacobians = 0
+        jacobian: np.ndarray | None = None
+        last_error = math.inf
+        for iteration in range(TRACKING_ITERATIONS + 1):
+            if iteration:
+                try:
+                    state = self.solve(vector, warm_start=state.angles)
+                except ConvergenceError:
+                    return None
+                solves += 1
+            tip, tangent = state.tip_position, state.tip_direction
+            rows = [(tip - target) / length]
+            if weight > 0.0:
+                rows.append(math.sqrt(weight) * (tangent - direction))
+            residual = np.concatenate(rows)
+            error = float(np.linalg.norm(tip - target))
+            aligned = target_direction is None or (
+                math.acos(float(np.clip(tangent @ direction, -1.0, 1.0))) < 1e-6
+            )
+            if error <= REACH_TOLERANCE and aligned:
+                break
+            if iteration == TRACKING_ITERATIONS:
+                return None
+            if jacobian is None or error > 0.1 * last_error:  # chord steps while they contract
+                full = self.actuation_jacobian(state)
+                blocks = [full[:3] / length]
+                if weight > 0.0:  # d t = omega x t
+                    cross = np.array(
+                        [
+                            [0.0, -tangent[2], tangent[1]],
+                            [tangent[2], 0.0, -tangent[0]],
+                            [-tangent[1], tangent[0], 0.0],
+                        ]
+                    )
+                    blocks.append(-math.sqrt(weight) * cross @ full[3:])
+                jacobian = np.vstack(blocks)
+                jacobians += 1
+            last_error = error
+            step = np.linalg.lstsq(jacobian, -residual, rcond=None)[0]  # minimum norm
+            vector = np.clip(vector + step, -bound, bound)
+        try:
+            final = self.solve(vector)  # from the unloaded state, as every Reach's state
+        except ConvergenceError:
+            return None
+        remaining = float(np.linalg.norm(final.tip_position - target))
+        direction_error = None
+        if target_direction is not None:
+            cosine = float(np.clip(final.tip_direction @ direction, -1.0, 1.0))
+            direction_error = math.acos(cosine)
+        reached = remaining <= REACH_TOLERANCE and (
+            direction_error is None or direction_error < 1e-6
+        )
+        if not reached:
+            return None
+        diagnostics: dict[str, object] = {
+            "method": "tracking",
+            "iterations": iteration,
+            "warm_solves": solves,
+            "jacobians": jacobians,
+        }
+        return Reach(self._as_dict(vector), final, remaining, direction_error, True, diagnostics)
 
     def _currents_from(
         self,
@@ -764,16 +863,19 @@ class Catheter:
         direction: np.ndarray,
         weight: float,
         target_direction: Sequence[float] | None,
+        angles: np.ndarray | None = None,
     ) -> tuple[Reach | None, dict[str, object]]:
-        """One IPOPT run of :meth:`currents_for` from ``start`` [A] and the forward solve of
-        its result (None when that has no stable equilibrium), with IPOPT's status."""
+        """One IPOPT run of :meth:`currents_for` from ``start`` [A] (and joint ``angles``
+        [rad], else those of a forward solve of ``start``) and the forward solve of its result
+        (None when that has no stable equilibrium), with IPOPT's status."""
         solver, n_dofs, _ = self._inverse_solver
         extra = self._base_loads
-        try:
-            warm = self.solve(start) if np.any(start) else None
-        except ConvergenceError:
-            warm = None
-        x0 = np.concatenate([warm.angles if warm is not None else np.zeros(n_dofs), start])
+        if angles is None:
+            try:
+                angles = self.solve(start).angles if np.any(start) else None
+            except ConvergenceError:
+                angles = None
+        x0 = np.concatenate([angles if angles is not None else np.zeros(n_dofs), start])
         lbx = np.concatenate([np.full(n_dofs, -np.inf), -bound])
         ubx = np.concatenate([np.full(n_dofs, np.inf), bound])
         with CASADI_LOCK:  # IPOPT (MUMPS) is not thread-safe; its stats are per solver

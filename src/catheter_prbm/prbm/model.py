@@ -15,9 +15,11 @@ from ..loads import AnyLoad, gravity_loads, tube_weight
 from .chain import PrbmChain, PrbmParameters, load_params
 from .statics import (
     DISTRIBUTED_WIDTH,
+    LOAD_WIDTH,
     BatchResult,
     PrbmStatics,
     Stability,
+    fill_loads,
     loads_array,
     statics_for,
 )
@@ -132,6 +134,13 @@ class PrbmModel:
         return self.chain.parameters
 
     @cached_property
+    def _parameter_vector(self) -> np.ndarray:
+        """``[r, k]`` (read-only: shared by every call)."""
+        vector = self.parameters.to_vector()
+        vector.setflags(write=False)
+        return vector
+
+    @cached_property
     def statics(self) -> PrbmStatics:
         """Compiled equilibrium functions of this chain's structure (shared between models)."""
         return statics_for(self.chain)
@@ -188,10 +197,17 @@ class PrbmModel:
         ConvergenceError
             No stable equilibrium reached.
         """
-        array = self.loads_array(loads, gravity)
-        vector = self.parameters.to_vector()
-        angles, residual, stability, diagnostics, positions, rotations = self.statics.solve_pose(
-            array, vector, warm_start, distributed=self.distributed(gravity)
+        statics = self.statics
+        if gravity or (gravity is None and self.config.gravity.enabled):
+            loads = [*loads, *gravity_loads(self.config, force_enabled=True)]
+        combined = np.zeros(statics.n_loads)  # point columns, then the distributed force
+        points = combined[: statics.n_point_loads].reshape(statics.n_points, LOAD_WIDTH)
+        layout = fill_loads(self.chain, loads, points)
+        per_length = self.distributed(gravity)
+        if per_length is not None:
+            combined[statics.n_point_loads :] = per_length
+        angles, residual, stability, diagnostics, positions, rotations = statics.solve_pose(
+            combined, self._parameter_vector, warm_start, layout
         )
         return PrbmSolution(
             self.chain, angles, positions, rotations, stability, residual, diagnostics

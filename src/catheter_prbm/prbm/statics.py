@@ -974,6 +974,15 @@ def loads_array(chain: PrbmChain, loads: Sequence[AnyLoad]) -> np.ndarray:
         Each at an arc length where the chain has a reference point.
     """
     array = np.zeros((len(chain.points), LOAD_WIDTH))
+    fill_loads(chain, loads, array)
+    return array
+
+
+def fill_loads(chain: PrbmChain, loads: Sequence[AnyLoad], array: np.ndarray) -> str:
+    """Add the load columns of ``loads`` to ``array`` (n_points, LOAD_WIDTH), a zeroed array or
+    view (:func:`loads_array`); returns the kernel layout they need: ``"world"``,
+    ``"magnetic"`` (dipoles) or ``"full"`` (body-fixed loads)."""
+    layout = "world"
     fields: set[tuple[float, float, float]] = set()
     for load in loads:
         index = chain.point_index(load.s)
@@ -985,6 +994,8 @@ def loads_array(chain: PrbmChain, loads: Sequence[AnyLoad]) -> np.ndarray:
                 )
             array[index, DIPOLE_BODY] += load.dipole
             fields.add(load.field)
+            if layout == "world":
+                layout = "magnetic"
             continue
         force = np.asarray(load.force)
         moment = np.asarray(load.moment)
@@ -996,8 +1007,10 @@ def loads_array(chain: PrbmChain, loads: Sequence[AnyLoad]) -> np.ndarray:
             )
         array[index, FORCE_BODY if body else FORCE_WORLD] += force
         array[index, MOMENT_BODY if body else MOMENT_WORLD] += moment
+        if body and (force.any() or moment.any()):
+            layout = "full"
     if len(fields) > 1:
         raise ConfigError(f"dipole loads in fields {sorted(fields)!r}: expected one uniform field")
     if fields:
         array[:, FIELD] = fields.pop()
-    return array
+    return layout
