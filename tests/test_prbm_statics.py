@@ -276,3 +276,50 @@ def test_virtual_machine_fallback_gives_the_same_equilibria(config, tmp_path):
     np.testing.assert_allclose(angles, compiled.angles, atol=1e-10)
     assert continued == compiled.continued.tolist() == [False, True]
     assert "virtual machine" in out.stderr  # the one warning
+
+
+@pytest.mark.parametrize(
+    ("spatial", "torsion", "kind"),
+    [(False, False, "forces"), (True, False, "forces"), (True, True, "moments")],
+    ids=["planar", "spatial", "spatial-torsion-moments"],
+)
+def test_c_driver_gives_the_python_loop(config, spatial, torsion, kind, monkeypatch):
+    """The direct solve and continuation loop in C (prbm/_driver.py) against the same rules in
+    Python (the path without a compiler, and for deferred cases): the same acceptance, the same
+    continued cases and failures, the same angles to 1e-12 rad, on random loads that need
+    continuation (compressions beyond buckling with a seed, large moments), batched and one by
+    one."""
+    model = PrbmModel(config, spatial=spatial, torsion=torsion)
+    statics = model.statics
+    rng = np.random.default_rng(11)
+    cases = []
+    for _ in range(40):
+        if kind == "forces":
+            lateral = rng.uniform(-1, 1, 3) * np.array([8e-3, 8e-3 if spatial else 0.0, 0.0])
+            axial = rng.uniform(-2.0, 0.5) * config.tube.euler_load
+            force = (lateral[0] + 1e-3, lateral[1], axial)
+            cases.append([PointLoad.at(config, "tip", force=force)])
+        else:
+            moment = rng.uniform(-1, 1, 3) * np.array([6e-4, 6e-4, 2e-4])
+            cases.append([PointLoad.at(config, "coil2", moment=tuple(moment))])
+    arrays = np.array([model.loads_array(case).ravel() for case in cases])
+    p = model.parameters.to_vector()
+    kernel = statics._kernel_for(statics.combined_loads(arrays, None, len(arrays)))
+    assert kernel.driver is not None
+    driven = statics.solve_arrays(arrays, p)
+    assert driven.continued.sum() >= 5
+    singles = [
+        model.solve(case) if ok else None for case, ok in zip(cases, driven.converged, strict=True)
+    ]
+    monkeypatch.setattr(kernel, "driver", None)
+    python = statics.solve_arrays(arrays, p)
+    np.testing.assert_array_equal(driven.converged, python.converged)
+    np.testing.assert_array_equal(driven.continued, python.continued)
+    ok = python.converged
+    np.testing.assert_allclose(driven.angles[ok], python.angles[ok], atol=1e-12)
+    np.testing.assert_allclose(driven.margin[ok], python.margin[ok], atol=1e-12)
+    for index in np.flatnonzero(ok):
+        solution = model.solve(cases[index])
+        np.testing.assert_allclose(singles[index].angles, solution.angles, atol=1e-12)
+        for key in ("method", "continuation_steps", "load_fraction"):
+            assert singles[index].diagnostics.get(key) == solution.diagnostics.get(key)

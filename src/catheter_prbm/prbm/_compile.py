@@ -243,7 +243,7 @@ def compile_functions(name: str, functions: Sequence[ca.Function]) -> dict[str, 
 
 
 def _compile(
-    name: str, functions: Sequence[ca.Function]
+    name: str, functions: Sequence[ca.Function], extra_source: str = ""
 ) -> tuple[dict[str, ca.Function], Path | None]:
     """:func:`compile_functions` and the library they were loaded from (None: not compiled)."""
     compiler = _compiler()
@@ -259,6 +259,9 @@ def _compile(
         for function in functions:
             generator.add(function)
         generator.generate(scratch + os.sep)
+        if extra_source:  # hand-written C that calls the generated functions
+            with source.open("a") as stream:
+                stream.write(extra_source)
         library = _cached_library(name, source, compiler, _flags())
         if library is None and _flags() != _PORTABLE_FLAGS:  # e.g. no -march=native here
             library = _cached_library(name, source, compiler, _PORTABLE_FLAGS)
@@ -267,7 +270,9 @@ def _compile(
     return {f.name(): ca.external(f.name(), str(library)) for f in functions}, library
 
 
-def compile_buffers(name: str, functions: Sequence[ca.Function]) -> dict[str, ThreadBuffers]:
+def compile_buffers(
+    name: str, functions: Sequence[ca.Function], extra_source: str = ""
+) -> dict[str, ThreadBuffers]:
     """Per-thread callers of compiled ``functions`` (by name): :class:`NativeCall` on the
     compiled C when a compiler is there, :class:`BufferCall` in the virtual machine otherwise.
 
@@ -277,8 +282,11 @@ def compile_buffers(name: str, functions: Sequence[ca.Function]) -> dict[str, Th
         Stem of the generated C file.
     functions : sequence of casadi.Function
         Code-generatable functions with distinct names and dense inputs and outputs.
+    extra_source : str
+        C appended to the generated file (it may call the generated functions); part of the
+        cache key like the rest of the code. ``ThreadBuffers.library`` gives access to it.
     """
-    compiled, path = _compile(name, functions)
+    compiled, path = _compile(name, functions, extra_source)
     library = None
     if path is not None:
         with _LOADED_LOCK:

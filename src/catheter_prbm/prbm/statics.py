@@ -29,6 +29,7 @@ import numpy as np
 from ..errors import ConfigError, ConvergenceError
 from ..loads import AnyLoad, DipoleLoad
 from ._compile import CASADI_LOCK, ThreadBuffers, compile_buffers
+from ._driver import CONVERGED, DEFER, Driver, driver_source
 from .casadi_view import ChainKinematics
 from .chain import PrbmChain
 
@@ -66,6 +67,8 @@ _MAX_STEP_ANGLE = 0.5
 # path never reaches; such cases are solved by continuation, which defines the branch.
 DIRECT_TRUST_ANGLE = 1.0
 _MIN_LOAD_STEP = 1e-6
+# Continuation rounds (load steps tried) per case before it fails.
+_MAX_ROUNDS = 400
 # Cases per compiled map call: large enough that the Python loop over chunks costs < 0.3 us per
 # case. Remainders and short batches (continuation rounds of a few dozen cases) go in maps of
 # _SMALL_BATCH, so padding wastes at most _SMALL_BATCH - 1 evaluations per call, not 63 (this
@@ -398,19 +401,32 @@ class _Kernel:
         self.sensitivity = ca.Function(
             "sensitivity", [q0, pm], [qs, ca.jacobian(qs, pm)], ["q0", "p"], ["q", "dq_dp"]
         )
+        constants = {
+            "tolerance": RESIDUAL_TOLERANCE,
+            "margin": STABILITY_MARGIN,
+            "trust": DIRECT_TRUST_ANGLE,
+            "max_step": _MAX_STEP_ANGLE,
+            "min_step": _MIN_LOAD_STEP,
+            "max_rounds": _MAX_ROUNDS,
+        }
         compiled = compile_buffers(
             f"prbm_{chain.n_joints}_{chain.structure_name}_{layout}",
             [
+                self.equilibrium,
                 self.equilibrium.map(_BATCH),
                 self.equilibrium.map(_SMALL_BATCH),
                 self.equilibrium_poses,
             ],
+            driver_source(self.equilibrium, statics.n_parameters, constants),
         )
         # Shared compiled functions, per-thread buffers. One case: the equilibrium with the
         # frame poses (outputs 0-5 as the batch's).
         self.single = compiled["equilibrium_poses"]
         self.batch = compiled[f"map{_BATCH}_equilibrium"]
         self.small_batch = compiled[f"map{_SMALL_BATCH}_equilibrium"]
+        # The direct solve and continuation loop in C (None in the virtual machine).
+        plain = compiled["equilibrium"]
+        self.driver = Driver(plain.function, plain.library) if plain.library else None
 
 
 class PrbmStatics:
@@ -631,6 +647,35 @@ class PrbmStatics:
             raise ConfigError(f"warm_start shape {start.shape}: expected ({count}, {self.n_dofs})")
         kernel = self._kernel_for(loads)
         p = np.hstack([parameters, loads])
+        if kernel.driver is not None:
+            angles, out = kernel.driver.solve(start, p)
+            converged = out[:, 0] == CONVERGED
+            residual, margin, continued = out[:, 1].copy(), out[:, 2].copy(), out[:, 3] == 1.0
+            deferred = np.flatnonzero(out[:, 0] == DEFER)
+        else:
+            angles = np.empty((count, self.n_dofs))
+            residual, margin = np.empty(count), np.empty(count)
+            converged, continued = np.zeros(count, bool), np.zeros(count, bool)
+            deferred = np.arange(count)
+        if len(deferred):  # in Python: eigenvalues decide stability (or no compiler)
+            i = deferred
+            angles[i], residual[i], margin[i], converged[i], continued[i] = self._solve_python(
+                kernel, start[i], parameters[i], loads[i], p[i]
+            )
+        angles[~converged] = np.nan
+        positions, rotations = self.frame_poses(angles, parameters)
+        return BatchResult(angles, positions, rotations, residual, margin, converged, continued)
+
+    def _solve_python(
+        self,
+        kernel: _Kernel,
+        start: np.ndarray,
+        parameters: np.ndarray,
+        loads: np.ndarray,
+        p: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The batch path without the C driver: batched direct Newton, then continuation of
+        the rejected cases together. Returns angles, residual, margin, converged, continued."""
         angles, residual, stable, margin, on_path = self._evaluate(kernel, start, p)
         with np.errstate(invalid="ignore"):
             near = (np.abs(angles - start).max(axis=1) <= DIRECT_TRUST_ANGLE) & on_path
@@ -640,9 +685,7 @@ class PrbmStatics:
             index = np.flatnonzero(continued)
             q, rho, mar, ok, _ = self._continuation(kernel, parameters[index], loads[index])
             angles[index], residual[index], margin[index], converged[index] = q, rho, mar, ok
-        angles[~converged] = np.nan
-        positions, rotations = self.frame_poses(angles, parameters)
-        return BatchResult(angles, positions, rotations, residual, margin, converged, continued)
+        return angles, residual, margin, converged, continued
 
     def frame_poses(
         self, angles: np.ndarray, parameters: np.ndarray
@@ -731,7 +774,11 @@ class PrbmStatics:
         )
 
     def _continuation(
-        self, kernel: _Kernel, parameters: np.ndarray, loads: np.ndarray, max_steps: int = 400
+        self,
+        kernel: _Kernel,
+        parameters: np.ndarray,
+        loads: np.ndarray,
+        max_steps: int = _MAX_ROUNDS,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """Follow the stable branch of M cases from the unloaded state to the full load.
 
@@ -795,6 +842,18 @@ class PrbmStatics:
         diagnostics = {"load_fraction": factor, "continuation_steps": steps}
         return q, residual, margin, success, diagnostics
 
+    def _continue_one(
+        self, kernel: _Kernel, parameters: np.ndarray, loads: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """:meth:`_continuation` of one case, in C where compiled (as _continuation returns)."""
+        if kernel.driver is not None:
+            p = np.concatenate([parameters, loads])[None]
+            angles, out = kernel.driver.solve(self._zero[None], p, direct=False)
+            if out[0, 0] != DEFER:
+                info = {"load_fraction": out[:, 5], "continuation_steps": out[:, 4].astype(int)}
+                return angles, out[:, 1], out[:, 2], out[:, 0] == CONVERGED, info
+        return self._continuation(kernel, parameters[None], loads[None])
+
     def solve_case(
         self,
         loads: np.ndarray,
@@ -854,7 +913,7 @@ class PrbmStatics:
             and root.jump <= DIRECT_TRUST_ANGLE
             and root.on_path
         ):
-            q, res, mar, ok, info = self._continuation(kernel, parameters[None], loads[None])
+            q, res, mar, ok, info = self._continue_one(kernel, parameters, loads)
             diagnostics = {
                 "method": "continuation",
                 "load_fraction": float(info["load_fraction"][0]),

@@ -1,0 +1,274 @@
+"""The PRBM equilibrium loop in C: the direct Newton solve, its acceptance and the load
+continuation of :class:`~catheter_prbm.prbm.statics.PrbmStatics`, case by case, compiled into the
+same library as the CasADi ``equilibrium`` function it calls (issue 12).
+
+In Python, a batch advanced all its continued cases together, one padded compiled map per
+round, with NumPy bookkeeping between rounds; a single continued case paid that per round. Here
+every case runs its own loop in C, with no padding and nothing between steps, and the rules are
+the same, line for line (``statics.PrbmStatics._continuation`` documents them). One thing stays
+in Python: when a tangent is not symmetric and its symmetric part is not positive definite, the
+stability test needs eigenvalues; the driver stops that case with status ``DEFER`` and Python
+solves it the earlier way.
+
+Thread safety: the compiled function is shared; each thread calls it with work arrays of its own
+(:class:`Driver` keeps them per thread, as :class:`~._compile.ThreadBuffers` does).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+# Status per case (out[:, 0]).
+FAILED, CONVERGED, DEFER = 0.0, 1.0, 2.0
+# Per-case outputs: status, |rho|_inf, margin, continued (0/1), continuation steps, load fraction.
+OUT_WIDTH = 6
+
+_TEMPLATE = r"""
+/* ---- catheter-prbm: equilibrium loop (prbm/_driver.py) ---- */
+#include <math.h>
+#define PRBM_ND @nd@
+#define PRBM_NP @n_parameters@
+#define PRBM_NL @n_loads@
+#define PRBM_SZ_ARG @sz_arg@
+#define PRBM_SZ_RES @sz_res@
+#define PRBM_TOL @tolerance@
+#define PRBM_MARGIN @margin@
+#define PRBM_TRUST @trust@
+#define PRBM_MAX_STEP @max_step@
+#define PRBM_MIN_STEP @min_step@
+#define PRBM_MAX_ROUNDS @max_rounds@
+
+typedef int (*prbm_equilibrium_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*,
+                                  int);
+
+/* One Newton solve from q0 with parameters p. Returns 1 (a result), 2 (defer: eigenvalues
+   needed). Sets q, the residual, stable, the margin and on_path as the Python batch path does. */
+static int prbm_newton(prbm_equilibrium_t f, const casadi_real* q0, const casadi_real* p,
+                       casadi_real* q, casadi_real* residual, int* stable, casadi_real* margin,
+                       int* on_path, casadi_int* iw, casadi_real* w, int mem) {
+  const casadi_real* arg[PRBM_SZ_ARG];
+  casadi_real* res[PRBM_SZ_RES];
+  casadi_real rho[PRBM_ND], tangent[PRBM_ND * PRBM_ND], pivots[PRBM_ND], asym[1], summary[5];
+  int i, definite = 1, finite_pivots = 1, finite_tangent = 1;
+  casadi_real smallest = INFINITY, size, moved;
+  for (i = 0; i < PRBM_SZ_ARG; ++i) arg[i] = 0;
+  for (i = 0; i < PRBM_SZ_RES; ++i) res[i] = 0;
+  arg[0] = q0; arg[1] = p;
+  res[0] = q; res[1] = rho; res[2] = tangent; res[3] = pivots; res[4] = asym; res[5] = summary;
+  f(arg, res, iw, w, mem);
+  *residual = 0.0;
+  for (i = 0; i < PRBM_ND; ++i) {
+    casadi_real a = fabs(rho[i]);
+    if (!(a <= *residual)) *residual = a; /* NaN propagates */
+  }
+  if (!isfinite(*residual)) *residual = INFINITY;
+  size = 0.0;
+  for (i = 0; i < PRBM_ND * PRBM_ND; ++i) {
+    if (!isfinite(tangent[i])) finite_tangent = 0;
+    else if (fabs(tangent[i]) > size) size = fabs(tangent[i]);
+  }
+  for (i = 0; i < PRBM_ND; ++i) {
+    if (!(pivots[i] > PRBM_MARGIN)) definite = 0;
+    if (!isfinite(pivots[i])) finite_pivots = 0;
+    else if (pivots[i] < smallest) smallest = pivots[i];
+  }
+  *margin = finite_pivots ? smallest : -INFINITY;
+  *stable = definite;
+  if (!definite && !(asym[0] <= 1e-10 * (size > 1.0 ? size : 1.0)) && finite_tangent) return 2;
+  moved = 0.0;
+  for (i = 0; i < PRBM_ND; ++i) {
+    casadi_real d = fabs(q[i] - q0[i]);
+    if (!(d <= moved)) moved = d;
+  }
+  *on_path = (summary[4] > 0.0) || (moved <= 1e-12);
+  return 1;
+}
+
+/* count cases: warm starts q0 (count, ND), parameters and combined loads p (count, NP + NL).
+   direct: try Newton from q0 first. Writes q_out (count, ND) and out (count, 6): status,
+   residual, margin, continued, steps, load fraction. */
+CASADI_SYMBOL_EXPORT int prbm_drive(void* function, casadi_int count, casadi_int direct,
+                                    const casadi_real* q0, const casadi_real* p,
+                                    casadi_real* q_out, casadi_real* out, casadi_int* iw,
+                                    casadi_real* w, int mem) {
+  prbm_equilibrium_t f = (prbm_equilibrium_t)function;
+  casadi_int c;
+  int i, r;
+  for (c = 0; c < count; ++c) {
+    const casadi_real* qc = q0 + c * PRBM_ND;
+    const casadi_real* pc = p + c * (PRBM_NP + PRBM_NL);
+    casadi_real* qo = q_out + c * PRBM_ND;
+    casadi_real* oc = out + c * 6;
+    casadi_real q[PRBM_ND], previous[PRBM_ND], guess[PRBM_ND], angles[PRBM_ND];
+    casadi_real ps[PRBM_NP + PRBM_NL];
+    casadi_real residual, margin, factor = 0.0, step = 0.25, previous_step = 0.25;
+    casadi_real best_residual = 0.0, best_margin = INFINITY;
+    int stable, on_path, have_previous = 0, steps = 0, status;
+    if (direct) {
+      status = prbm_newton(f, qc, pc, angles, &residual, &stable, &margin, &on_path, iw, w, mem);
+      if (status == 2) { oc[0] = 2.0; continue; }
+      {
+        casadi_real jump = 0.0;
+        for (i = 0; i < PRBM_ND; ++i) {
+          casadi_real d = fabs(angles[i] - qc[i]);
+          if (!(d <= jump)) jump = d;
+        }
+        if (residual <= PRBM_TOL && stable && jump <= PRBM_TRUST && on_path) {
+          for (i = 0; i < PRBM_ND; ++i) qo[i] = angles[i];
+          oc[0] = 1.0; oc[1] = residual; oc[2] = margin; oc[3] = 0.0; oc[4] = 0.0; oc[5] = 1.0;
+          continue;
+        }
+      }
+    }
+    for (i = 0; i < PRBM_ND; ++i) { q[i] = 0.0; previous[i] = 0.0; }
+    for (i = 0; i < PRBM_NP; ++i) ps[i] = pc[i];
+    status = 1;
+    for (r = 0; r < PRBM_MAX_ROUNDS; ++r) {
+      casadi_real target = factor + step < 1.0 ? factor + step : 1.0;
+      casadi_real h = target - factor;
+      casadi_real ratio = have_previous ? h / previous_step : 0.0;
+      casadi_real jump = 0.0;
+      int ok;
+      for (i = 0; i < PRBM_ND; ++i) guess[i] = q[i] + (q[i] - previous[i]) * ratio;
+      for (i = 0; i < PRBM_NL; ++i) ps[PRBM_NP + i] = target * pc[PRBM_NP + i];
+      if (prbm_newton(f, guess, ps, angles, &residual, &stable, &margin, &on_path, iw, w, mem)
+          == 2) { status = 2; break; }
+      for (i = 0; i < PRBM_ND; ++i) {
+        casadi_real d = fabs(angles[i] - guess[i]);
+        if (!(d <= jump)) jump = d;
+      }
+      ok = residual <= PRBM_TOL && stable && jump <= PRBM_MAX_STEP && on_path;
+      ++steps;
+      if (ok) {
+        for (i = 0; i < PRBM_ND; ++i) { previous[i] = q[i]; q[i] = angles[i]; }
+        have_previous = 1;
+        factor = target; previous_step = h;
+        best_residual = residual; best_margin = margin;
+        step = 2.0 * h < 0.5 ? 2.0 * h : 0.5;
+        if (factor >= 1.0) break;
+      } else {
+        step = 0.5 * h;
+        if (step < PRBM_MIN_STEP) break;
+      }
+    }
+    if (status == 2) { oc[0] = 2.0; continue; }
+    if (factor >= 1.0) {
+      for (i = 0; i < PRBM_ND; ++i) qo[i] = q[i];
+      oc[0] = 1.0; oc[1] = best_residual; oc[2] = best_margin;
+    } else {
+      for (i = 0; i < PRBM_ND; ++i) qo[i] = NAN;
+      oc[0] = 0.0; oc[1] = INFINITY; oc[2] = best_margin;
+    }
+    oc[3] = 1.0; oc[4] = (casadi_real)steps; oc[5] = factor;
+  }
+  return 0;
+}
+"""
+
+
+def driver_source(function: ca.Function, n_parameters: int, constants: dict[str, float]) -> str:
+    """The C of :data:`_TEMPLATE` for the kernel's ``equilibrium`` function (its sizes and
+    work sizes) and the statics' constants (``tolerance``, ``margin``, ``trust``,
+    ``max_step``, ``min_step``, ``max_rounds``)."""
+    values = {
+        "nd": function.size1_in(0),
+        "n_parameters": n_parameters,
+        "n_loads": function.size1_in(1) - n_parameters,
+        "sz_arg": max(function.sz_arg(), 2),
+        "sz_res": max(function.sz_res(), 6),
+        **constants,
+    }
+    source = _TEMPLATE
+    for name, value in values.items():
+        source = source.replace(f"@{name}@", repr(value))
+    if "@" in source:
+        raise ValueError(
+            f"driver_source: unfilled placeholder in {source[source.index('@') :][:40]}"
+        )
+    return source
+
+
+class Driver:
+    """Caller of ``prbm_drive`` in a compiled library, with per-thread work arrays.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        The compiled (External) ``equilibrium`` function of that library (work sizes).
+    library : ctypes.CDLL
+        The library, which holds ``prbm_drive`` and ``equilibrium``.
+    """
+
+    def __init__(self, function: ca.Function, library: ctypes.CDLL) -> None:
+        self.n_dofs = function.size1_in(0)
+        self.width = function.size1_in(1)
+        self._sizes = (max(function.sz_iw(), 1), max(function.sz_w(), 1))
+        self._entry = library.prbm_drive
+        self._entry.restype = ctypes.c_int
+        self._entry.argtypes = [ctypes.c_void_p, ctypes.c_longlong, ctypes.c_longlong]
+        self._entry.argtypes += [ctypes.c_void_p] * 6 + [ctypes.c_int]
+        self._function = ctypes.cast(library.equilibrium, ctypes.c_void_p).value
+        self._checkout = library.equilibrium_checkout
+        self._checkout.restype = ctypes.c_int
+        self._release = library.equilibrium_release
+        self._release.argtypes = [ctypes.c_int]
+        self._local = threading.local()
+
+    def _work(self) -> _Work:
+        try:
+            return self._local.work
+        except AttributeError:
+            work = self._local.work = _Work(self._sizes, self._checkout, self._release)
+            return work
+
+    def solve(
+        self, q0: np.ndarray, p: np.ndarray, direct: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every case: angles (M, n_dofs) [rad] and outputs (M, OUT_WIDTH) (see module).
+
+        Parameters
+        ----------
+        q0 : ndarray, shape (M, n_dofs)
+            Warm starts [rad] (the direct solve's; continuation starts unloaded).
+        p : ndarray, shape (M, n_parameters + n_loads)
+            Parameters and combined loads per case.
+        direct : bool
+            Try Newton from ``q0`` before continuation.
+        """
+        q0 = np.ascontiguousarray(q0, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        count = len(q0)
+        angles = np.empty((count, self.n_dofs))
+        out = np.zeros((count, OUT_WIDTH))
+        work = self._work()
+        self._entry(
+            self._function,
+            count,
+            int(direct),
+            q0.ctypes.data,
+            p.ctypes.data,
+            angles.ctypes.data,
+            out.ctypes.data,
+            work.iw.ctypes.data,
+            work.w.ctypes.data,
+            work.mem,
+        )
+        return angles, out
+
+
+class _Work:
+    """One thread's work arrays and memory slot of the compiled function (released with it)."""
+
+    def __init__(self, sizes: tuple[int, int], checkout: Any, release: Any) -> None:
+        self.iw = np.zeros(sizes[0], dtype=np.int64)
+        self.w = np.zeros(sizes[1])
+        self._release = release
+        self.mem = checkout()
+
+    def __del__(self) -> None:
+        self._release(self.mem)
