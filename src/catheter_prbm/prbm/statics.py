@@ -1056,17 +1056,19 @@ def fill_loads(chain: PrbmChain, loads: Sequence[AnyLoad], array: np.ndarray) ->
             if layout == "world":
                 layout = "magnetic"
             continue
-        force = np.asarray(load.force)
-        moment = np.asarray(load.moment)
+        force, moment = load.force, load.moment  # tuples of floats (PointLoad checks them)
         body = load.frame == "body"
         if not chain.spatial and (force[1] != 0.0 or moment[0] != 0.0 or moment[2] != 0.0):
             raise ConfigError(
                 f"load at s = {load.s:g} m has out-of-plane components (f_y, m_x or m_z): a "
                 "planar PRBM bends in the xz-plane only; use a spatial chain"
             )
-        array[index, FORCE_BODY if body else FORCE_WORLD] += force
-        array[index, MOMENT_BODY if body else MOMENT_WORLD] += moment
-        if body and (force.any() or moment.any()):
+        row = array[index]
+        offset = FORCE_BODY.start if body else FORCE_WORLD.start
+        for c in range(3):  # scalar adds: cheaper than converting the tuples to arrays
+            row[offset + c] += force[c]
+            row[offset + 3 + c] += moment[c]
+        if body and (any(force) or any(moment)):
             layout = "full"
     if len(fields) > 1:
         raise ConfigError(f"dipole loads in fields {sorted(fields)!r}: expected one uniform field")
