@@ -431,7 +431,8 @@ def test_reach_json(tmp_path):
         "solver",
     }
     assert (data["format"], data["format_version"]) == ("catheter-prbm/reach", 1)
-    assert data["solver"]["starts"] == 1 and data["solver"]["return_status"]
+    solver = data["solver"]
+    assert solver["method"] == "gauss-newton" and solver["iterations"] >= 1
     assert data["reached"] and data["error"] <= 1e-8
     assert set(data["currents"]) == {"coil1", "coil2"}
     far = run("reach", "0.05", "0.05", "0", check=False)

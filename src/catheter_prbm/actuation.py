@@ -50,9 +50,11 @@ AXES = "xyz"
 # the tip within this of it [m] (IPOPT's own tolerance is far tighter; the forward solve is the
 # honest check, since it re-derives the equilibrium from the currents alone).
 REACH_TOLERANCE = 1e-8
-# Gauss-Newton iterations of currents_for(previous=...) before it hands over to IPOPT: from a
-# target ~0.1 mm away, 2 to 3 reach REACH_TOLERANCE (quadratic convergence, chord steps).
+# Gauss-Newton iterations of currents_for before it hands over to IPOPT: from the previous
+# Reach of a target ~0.1 mm away (previous=), 2 to 4 reach REACH_TOLERANCE; from zero currents,
+# 4 to 6 for the reachable targets of benchmarks/actuation_speed.py.
 TRACKING_ITERATIONS = 6
+GAUSS_NEWTON_ITERATIONS = 20
 
 Currents = Mapping[str, Sequence[float] | np.ndarray] | np.ndarray
 
@@ -739,11 +741,26 @@ class Catheter:
             raise ConfigError(f"previous = {previous!r}: expected a Reach from currents_for")
         if previous is not None and previous.state.angles is None:
             raise ConfigError("previous: expected a Reach of this PRBM catheter")
-        if previous is not None:
-            tracked = self._track(previous, bound, target, direction, weight, target_direction)
-            if tracked is not None:
-                return tracked
         start = self.current_vector(initial, bound)
+        # Gauss-Newton first: from the previous Reach when tracking, else from the start
+        if previous is not None:
+            vector = np.concatenate([previous.currents[name] for name in self.coils])
+            first = (previous.state, np.clip(vector, -bound, bound))
+            budget, method = TRACKING_ITERATIONS, "tracking"
+        else:
+            try:
+                first = (self.solve(start), start)
+            except ConvergenceError:
+                first = None
+            budget, method = GAUSS_NEWTON_ITERATIONS, "gauss-newton"
+        if first is not None:
+            state0, vector0 = first
+            found = self._gauss_newton(
+                vector0, state0, bound, target, direction, weight, target_direction, budget
+            )
+            if found is not None:
+                found.diagnostics["method"] = method
+                return found
         starts = [start]
         angles: list[np.ndarray | None] = [None]
         if not np.any(start):
@@ -777,62 +794,76 @@ class Catheter:
         diagnostics = {**best.diagnostics, "method": "ipopt", "starts": len(runs), "runs": runs}
         return dataclasses.replace(best, diagnostics=diagnostics)
 
-    def _track(
+    def _gauss_newton(
         self,
-        previous: Reach,
+        vector: np.ndarray,
+        state: ActuatedState,
         bound: np.ndarray,
         target: np.ndarray,
         direction: np.ndarray,
         weight: float,
         target_direction: Sequence[float] | None,
+        iterations: int,
     ) -> Reach | None:
-        """Gauss-Newton from ``previous`` (see :meth:`currents_for`); None if it does not
-        reach within TRACKING_ITERATIONS or its currents' cold solve misses."""
+        """Gauss-Newton on the currents from ``vector`` [A] with its equilibrium ``state`` (see
+        :meth:`currents_for`); None if it does not reach within ``iterations`` or its currents'
+        cold solve misses.
+
+        Steps are the minimum-norm least-squares steps ``-J^+ r`` on the tip's actuation
+        Jacobian (rows: position / L, and ``sqrt(w) (u - u_target)`` with ``du = omega x u``),
+        clipped to the limits, halved (at most 10 times) until the error decreases; the
+        Jacobian is reused while the error contracts 10x per step (chord steps). Forward solves
+        start from the last equilibrium's joint angles.
+        """
         length = self.config.tube.length
-        vector = np.clip(
-            np.concatenate([previous.currents[name] for name in self.coils]), -bound, bound
-        )
-        state = previous.state
         solves = jacobians = 0
         jacobian: np.ndarray | None = None
         last_error = math.inf
-        for iteration in range(TRACKING_ITERATIONS + 1):
-            if iteration:
-                try:
-                    state = self.solve(vector, warm_start=state.angles)
-                except ConvergenceError:
-                    return None
-                solves += 1
-            tip, tangent = state.tip_position, state.tip_direction
+
+        def residual_of(current: ActuatedState) -> tuple[np.ndarray, float, bool]:
+            tip, tangent = current.tip_position, current.tip_direction
             rows = [(tip - target) / length]
             if weight > 0.0:
                 rows.append(math.sqrt(weight) * (tangent - direction))
-            residual = np.concatenate(rows)
-            error = float(np.linalg.norm(tip - target))
-            aligned = target_direction is None or (
-                math.acos(float(np.clip(tangent @ direction, -1.0, 1.0))) < 1e-6
-            )
-            if error <= REACH_TOLERANCE and aligned:
-                break
-            if iteration == TRACKING_ITERATIONS:
+            cosine = float(np.clip(tangent @ direction, -1.0, 1.0))
+            aligned = target_direction is None or math.acos(cosine) < 1e-6
+            return np.concatenate(rows), float(np.linalg.norm(tip - target)), aligned
+
+        residual, error, aligned = residual_of(state)
+        iteration = 0
+        while not (error <= REACH_TOLERANCE and aligned):
+            if iteration == iterations:
                 return None
-            if jacobian is None or error > 0.1 * last_error:  # chord steps while they contract
+            iteration += 1
+            if jacobian is None or error > 0.1 * last_error:
                 full = self.actuation_jacobian(state)
                 blocks = [full[:3] / length]
-                if weight > 0.0:  # d t = omega x t
-                    cross = np.array(
-                        [
-                            [0.0, -tangent[2], tangent[1]],
-                            [tangent[2], 0.0, -tangent[0]],
-                            [-tangent[1], tangent[0], 0.0],
-                        ]
-                    )
+                if weight > 0.0:
+                    u = state.tip_direction
+                    cross = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
                     blocks.append(-math.sqrt(weight) * cross @ full[3:])
                 jacobian = np.vstack(blocks)
                 jacobians += 1
             last_error = error
             step = np.linalg.lstsq(jacobian, -residual, rcond=None)[0]  # minimum norm
-            vector = np.clip(vector + step, -bound, bound)
+            objective = float(residual @ residual)
+            for _ in range(11):  # backtracking on |r|^2
+                trial = np.clip(vector + step, -bound, bound)
+                try:
+                    candidate = self.solve(trial, warm_start=state.angles)
+                except ConvergenceError:
+                    candidate = None
+                solves += 1
+                if candidate is not None:
+                    trial_residual, trial_error, trial_aligned = residual_of(candidate)
+                    if float(trial_residual @ trial_residual) < objective:
+                        break
+                step = 0.5 * step
+            else:
+                return None
+            assert candidate is not None
+            vector, state = trial, candidate
+            residual, error, aligned = trial_residual, trial_error, trial_aligned
         try:
             final = self.solve(vector)  # from the unloaded state, as every Reach's state
         except ConvergenceError:
@@ -842,15 +873,13 @@ class Catheter:
         if target_direction is not None:
             cosine = float(np.clip(final.tip_direction @ direction, -1.0, 1.0))
             direction_error = math.acos(cosine)
-        reached = remaining <= REACH_TOLERANCE and (
-            direction_error is None or direction_error < 1e-6
-        )
-        if not reached:
+        if not (
+            remaining <= REACH_TOLERANCE and (direction_error is None or direction_error < 1e-6)
+        ):
             return None
         diagnostics: dict[str, object] = {
-            "method": "tracking",
             "iterations": iteration,
-            "warm_solves": solves,
+            "forward_solves": solves + 1,
             "jacobians": jacobians,
         }
         return Reach(self._as_dict(vector), final, remaining, direction_error, True, diagnostics)

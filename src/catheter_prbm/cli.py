@@ -438,9 +438,10 @@ def _reach(args: argparse.Namespace) -> int:
         "error": result.error,
         "reached": result.reached,
         "solver": {
-            "return_status": result.diagnostics.get("return_status"),
+            "method": result.diagnostics.get("method"),
             "iterations": result.diagnostics.get("iterations"),
-            "starts": result.diagnostics.get("starts"),
+            "return_status": result.diagnostics.get("return_status"),  # IPOPT's
+            "starts": result.diagnostics.get("starts"),  # IPOPT's
         },
     }
     if direction is not None:
