@@ -19,7 +19,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from . import __version__
+from . import __version__, _warmup
 from ._signals import interrupt_guard
 from .config import MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
 from .errors import CatheterPrbmError, ConvergenceError
@@ -351,7 +351,9 @@ def _deflect(args: argparse.Namespace) -> int:
         else:
             from .rod import RodModel
 
-            solution = RodModel(config).solve(loads)
+            _warmup.start(args.config, ["rod"])
+            with _warmup.compile_notice(_stderr):
+                solution = RodModel(config).solve(loads)
             applied = list(solution.loads)
     if args.plot:
         from .plots import plot_deflection
@@ -555,8 +557,10 @@ def _identify(args: argparse.Namespace) -> int:
     from .rod import RodModel
 
     check_output_directory(args.out, OUTPUTS)  # before the work, not after it
+    _warmup.start(args.config, ["rod", "validation", "segments"])  # compile on the other core
     rod = RodModel(config)
-    result = identify(config, seed=seed, joints=joints, progress=_stderr, rod=rod)
+    with _warmup.compile_notice(_stderr):
+        result = identify(config, seed=seed, joints=joints, progress=_stderr, rod=rod)
     _stderr("validation: rod reference and PRBM under the validation loads")
     validation, baseline = validate_with_baseline(config, result.parameters, result.topology, rod)
     written = write_outputs(args.out, config, result, validation, baseline, rod)
@@ -578,6 +582,7 @@ def _validate(args: argparse.Namespace) -> int:
     from .rod import RodModel
 
     parameters, topology = _parameters(config, args.params)
+    _warmup.start(args.config, ["rod", "validation", "segments"])
     rod = RodModel(config)
     kind = args.joint_type
     planes = validate_planes(config, parameters, topology or None, rod, joint_types=(kind,))

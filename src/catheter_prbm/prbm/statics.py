@@ -305,6 +305,40 @@ class BatchResult:
         return np.flatnonzero(~self.converged)
 
 
+def _residual_symbols(statics: PrbmStatics, layout: str) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(q, p, rho) of a load layout: joint angles, p = [r, k, loads] and the normalised residual,
+    with the load columns the layout leaves out set to zero (see :class:`_Kernel`)."""
+    chain, kin = statics.chain, statics.kinematics
+    k = ca.SX.sym("k", chain.n_joints)
+    w = ca.SX.sym("w", statics.n_loads)
+    used = w
+    if layout != "full":
+        keep_columns = [FORCE_WORLD, MOMENT_WORLD]
+        if layout == "magnetic":
+            keep_columns += [DIPOLE_BODY, FIELD]
+        mask = np.zeros(statics.n_loads, dtype=bool)
+        mask[statics.n_point_loads :] = True  # the distributed force is world-fixed
+        for i in range(statics.n_points):
+            for columns in keep_columns:
+                mask[LOAD_WIDTH * i + columns.start : LOAD_WIDTH * i + columns.stop] = True
+        used = ca.vertcat(*[w[i] if keep else 0 for i, keep in enumerate(mask)])
+    rho = residual_expression(kin, k, used)
+    return kin.q, ca.vertcat(kin.r, k, w), rho
+
+
+def _parameter_jacobian(statics: PrbmStatics) -> ca.Function:
+    """``parameter_jacobian(q, p) -> (d rho / d q, d rho / d p)`` of every load column."""
+    q, p, rho = _residual_symbols(statics, "full")
+    return ca.Function(
+        "parameter_jacobian",
+        [q, p],
+        [ca.densify(ca.jacobian(rho, q)), ca.densify(ca.jacobian(rho, p))],
+        ["q", "p"],
+        ["drho_dq", "drho_dp"],
+        {"cse": True},
+    )
+
+
 class _Kernel:
     """Equilibrium functions for one load layout: ``"world"`` (world forces and moments),
     ``"magnetic"`` (and coil dipoles) or ``"full"`` (and body-fixed loads).
@@ -314,23 +348,8 @@ class _Kernel:
     """
 
     def __init__(self, statics: PrbmStatics, layout: str) -> None:
-        chain, kin = statics.chain, statics.kinematics
-        k = ca.SX.sym("k", chain.n_joints)
-        w = ca.SX.sym("w", statics.n_loads)
-        used = w
-        if layout != "full":
-            keep_columns = [FORCE_WORLD, MOMENT_WORLD]
-            if layout == "magnetic":
-                keep_columns += [DIPOLE_BODY, FIELD]
-            mask = np.zeros(statics.n_loads, dtype=bool)
-            mask[statics.n_point_loads :] = True  # the distributed force is world-fixed
-            for i in range(statics.n_points):
-                for columns in keep_columns:
-                    mask[LOAD_WIDTH * i + columns.start : LOAD_WIDTH * i + columns.stop] = True
-            used = ca.vertcat(*[w[i] if keep else 0 for i, keep in enumerate(mask)])
-        rho = residual_expression(kin, k, used)
-        q = kin.q
-        p = ca.vertcat(kin.r, k, w)
+        chain = statics.chain
+        q, p, rho = _residual_symbols(statics, layout)
         cse = {"cse": True}  # common subexpressions: ~25 % fewer instructions in the tangent
         self.residual = ca.Function("residual", [q, p], [rho], ["q", "p"], ["rho"], cse)
         tangent = ca.densify(ca.jacobian(rho, q))
@@ -389,14 +408,6 @@ class _Kernel:
             [qs, rho_s, tangent_s, pivots_s, asymmetry_s, summary, positions_s, rotations_s],
             ["q0", "p"],
             ["q", "rho", "tangent", "pivots", "asymmetry", "summary", "positions", "rotations"],
-        )
-        self.parameter_jacobian = ca.Function(
-            "parameter_jacobian",
-            [q, p],
-            [tangent, ca.densify(ca.jacobian(rho, p))],
-            ["q", "p"],
-            ["drho_dq", "drho_dp"],
-            cse,
         )
         self.sensitivity = ca.Function(
             "sensitivity", [q0, pm], [qs, ca.jacobian(qs, pm)], ["q0", "p"], ["q", "dq_dp"]
@@ -467,7 +478,6 @@ class PrbmStatics:
         self._pose_batch = compiled[f"map{_BATCH}_poses"]
         self._lock = threading.RLock()  # guards the kernels and functions built on first use
         self._kernels: dict[str, _Kernel] = {}
-        self._world_kernel = self.kernel(False)
         self._zero = np.zeros(self.n_dofs)
         self._zero.setflags(write=False)
         self._jacobian_buffers: ThreadBuffers | None = None
@@ -504,7 +514,7 @@ class PrbmStatics:
             return self.kernel("full")
         if columns[:, DIPOLE_BODY].any():
             return self.kernel("magnetic")
-        return self._world_kernel
+        return self.kernel("world")
 
     # ------------------------------------------------------------------------------------------
 
@@ -964,7 +974,8 @@ class PrbmStatics:
         if buffers is None:
             with self._lock:
                 if self._jacobian_buffers is None:
-                    function = self.kernel("full").parameter_jacobian
+                    # only the residual's Jacobians: not the full kernel's rootfinder
+                    function = _parameter_jacobian(self)
                     compiled = compile_buffers(
                         f"prbm_{self.chain.n_joints}_{self.chain.structure_name}_jacobians",
                         [function],

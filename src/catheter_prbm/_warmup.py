@@ -1,0 +1,159 @@
+"""Compile kernels in a background process while the command starts its work (issue 12).
+
+A first run compiles the rod's numba kernels (~25 s on the 2-core machine, one core) and the
+PRBM statics' C (seconds per chain). The command's own process compiles what it needs first
+(the rod's single-shooting Newton); this process, on the other core, compiles what comes next
+into the same caches: the rod's stability test (Jacobi fields, Cayley phase), its state
+between nodes and its multiple shooting, and for ``identify`` the spatial statics the
+validation uses. Each process then finds the other's work in the cache (numba's cache files,
+the PRBM library cache, both written whole); if it is not there yet, it compiles it itself, so
+the warm-up only ever saves time. On a warm cache the process only loads and exits (~2 s of
+the other core).
+
+Run as ``python -m catheter_prbm._warmup --parent PID [--config FILE] rod|segments|validation
+...``; it dies with its parent (Linux ``PR_SET_PDEATHSIG``) and prints nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import os
+import platform
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Callable, Iterator
+
+# Seconds into a call after which a compile in progress is announced.
+NOTICE_AFTER = 3.0
+
+
+def start(config: str | None, parts: list[str]) -> subprocess.Popen[bytes] | None:
+    """Start the warm-up of ``parts`` (``"rod"``, ``"segments"``, ``"validation"``, done in that
+    order) in the background; None if it cannot be started (the command then compiles
+    everything itself, as before). ``CATHETER_PRBM_WARMUP=0`` turns it off."""
+    if os.environ.get("CATHETER_PRBM_WARMUP", "1") == "0":
+        return None
+    command = [sys.executable, "-m", "catheter_prbm._warmup", "--parent", str(os.getpid())]
+    if config is not None:
+        command += ["--config", str(config)]
+    try:
+        return subprocess.Popen(
+            [*command, *parts],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    except OSError:
+        return None
+
+
+def _numba_compiling() -> bool:
+    try:
+        from numba.core.compiler_lock import global_compiler_lock
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return False
+    return bool(global_compiler_lock.is_locked())
+
+
+@contextlib.contextmanager
+def compile_notice(
+    say: Callable[[str], None], compiling: Callable[[], bool] = _numba_compiling
+) -> Iterator[None]:
+    """Say once, if the block is still running after :data:`NOTICE_AFTER` seconds and numba is
+    compiling then, that the first run compiles the rod's kernels (and that it is cached)."""
+
+    def notice() -> None:
+        if compiling():
+            say(
+                "first run: compiling the rod's numba kernels (about 15 to 25 s on 2 cores, "
+                "the statics' C alongside on the other core); later runs load them from the cache"
+            )
+
+    timer = threading.Timer(NOTICE_AFTER, notice)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
+def _die_with_parent(parent: int) -> None:
+    if platform.system() == "Linux":
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:
+        sys.exit(0)
+
+
+def _rod(config) -> None:  # type: ignore[no-untyped-def]
+    """The rod kernels the first solve does not compile itself first, with the solver's
+    argument types: stability (on the straight tube) and the state between nodes."""
+    import numpy as np
+
+    from .loads import PointLoad
+    from .rod import RodModel
+
+    rod = RodModel(config)
+    layout = rod._layout([PointLoad.at(config, "tip", force=(1e-3, 0.0, 0.0))])
+    states = np.zeros((len(layout.nodes), 18))
+    states[:, 2] = layout.nodes
+    states[:, 3:12] = np.eye(3).ravel()
+    rod.stability(states, layout)
+    from .rod import _kernels
+
+    _kernels.advance(states[0], 1e-3, layout.fd, rod._binv, rod._cinv, rod.model == "cosserat")
+
+
+def _segments(config) -> None:  # type: ignore[no-untyped-def]
+    """The rod's multiple shooting (a 1 N lateral tip force needs it)."""
+    from .loads import PointLoad
+    from .rod import RodModel
+
+    RodModel(config).solve([PointLoad.at(config, "tip", force=(1.0, 0.0, 0.0))])
+
+
+def _validation(config) -> None:  # type: ignore[no-untyped-def]
+    """The PRBM statics ``validate`` builds: the spatial chain (world loads) and the actuated
+    catheter (torsion, coil dipoles), with both joint models (the report compares them)."""
+    from .identify.plan import initial_parameters, topology_for
+    from .prbm import PrbmChain, statics_for
+
+    n = config.identify.joints
+    topology = topology_for(config, n)
+    parameters = initial_parameters(config, topology, n)
+    for torsion, layout in ((False, "world"), (True, "magnetic")):
+        for joint_type in ("rotation-vector", "gimbal"):
+            chain = PrbmChain.from_config(
+                config,
+                parameters,
+                spatial=True,
+                torsion=torsion,
+                topology=topology,
+                joint_type=joint_type,
+            )
+            statics_for(chain).kernel(layout)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="python -m catheter_prbm._warmup")
+    parser.add_argument("--parent", type=int, required=True)
+    parser.add_argument("--config")
+    parser.add_argument("parts", nargs="+", choices=("rod", "segments", "validation"))
+    args = parser.parse_args()
+    _die_with_parent(args.parent)
+    from .config import load_config
+
+    config = load_config(args.config)
+    for part in args.parts:
+        try:
+            {"rod": _rod, "segments": _segments, "validation": _validation}[part](config)
+        except Exception:  # a warm-up failure only costs the time it would have saved
+            pass
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,100 @@
+"""First runs (issue 12): kernels are built once, into their caches, and reused by later
+processes; the background warm-up compiles the rod's later kernels for the command's process;
+a compile in progress is announced. Each check runs fresh processes on temporary caches."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from catheter_prbm import _warmup
+
+PRBM_PROBE = """
+import json
+import catheter_prbm.prbm._compile as C
+calls = []
+original = C._run_compiler
+C._run_compiler = lambda command: (calls.append(command[-3]), original(command))[1]
+from catheter_prbm import PointLoad, default_config
+from catheter_prbm.prbm import PrbmModel
+config = default_config()
+model = PrbmModel(config, spatial=False)
+angles = model.solve([PointLoad.at(config, "tip", force=(5e-3, 0.0, -2e-3))]).angles
+print(json.dumps({"compiled": len(calls), "angles": angles.tolist()}))
+"""
+
+ROD_PROBE = """
+import json
+from catheter_prbm import PointLoad, RodModel, default_config
+from catheter_prbm.rod import _kernels as K
+config = default_config()
+RodModel(config).solve([PointLoad.at(config, "tip", force=(1e-3, 0.0, 0.0))])
+stats = {name: [getattr(K, name).stats.cache_hits, getattr(K, name).stats.cache_misses]
+         for name in ("newton", "jacobi_fields", "cayley_phase")}
+print(json.dumps({name: [sum(v[0].values()), sum(v[1].values())] for name, v in stats.items()}))
+"""
+
+
+def _run(script, **env):
+    result = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **env},
+        check=True,
+        timeout=600,
+    )
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_prbm_kernels_are_compiled_once_and_reused(tmp_path):
+    cache = str(tmp_path / "prbm")
+    first = _run(PRBM_PROBE, CATHETER_PRBM_CACHE=cache)
+    second = _run(PRBM_PROBE, CATHETER_PRBM_CACHE=cache)
+    assert first["compiled"] >= 2  # the poses and the world kernel (with the C driver)
+    assert second["compiled"] == 0  # loaded from the cache
+    assert first["angles"] == second["angles"]
+    assert len(list((tmp_path / "prbm").glob("*.so"))) == first["compiled"]
+
+
+def test_warmup_compiles_the_rods_later_kernels_for_the_next_process(tmp_path):
+    """`python -m catheter_prbm._warmup rod` on an empty numba cache: a later process loads the
+    stability kernels from the cache and compiles only its own Newton; a third loads all."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    subprocess.run(
+        [sys.executable, "-m", "catheter_prbm._warmup", "--parent", str(os.getpid()), "rod"],
+        env={**os.environ, **env},
+        check=True,
+        timeout=600,
+    )
+    second = _run(ROD_PROBE, **env)
+    assert second["jacobi_fields"] == [1, 0] and second["cayley_phase"] == [1, 0]
+    assert second["newton"] == [0, 1]  # the warm-up leaves the first solve's own kernel
+    third = _run(ROD_PROBE, **env)
+    assert all(value == [1, 0] for value in third.values())
+
+
+def test_compile_notice_speaks_only_while_compiling(monkeypatch):
+    monkeypatch.setattr(_warmup, "NOTICE_AFTER", 0.05)
+    said: list[str] = []
+    with _warmup.compile_notice(said.append, compiling=lambda: True):
+        time.sleep(0.3)
+    assert len(said) == 1 and "first run" in said[0]
+    said.clear()
+    with _warmup.compile_notice(said.append, compiling=lambda: False):
+        time.sleep(0.3)
+    with _warmup.compile_notice(said.append, compiling=lambda: True):
+        pass  # done before the notice is due
+    time.sleep(0.2)
+    assert said == []
+
+
+@pytest.mark.parametrize("value", ["0"])
+def test_warmup_can_be_turned_off(monkeypatch, value):
+    monkeypatch.setenv("CATHETER_PRBM_WARMUP", value)
+    assert _warmup.start(None, ["rod"]) is None
