@@ -19,9 +19,7 @@ Printed, each as the package's figure, the floor's, and their ratio:
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -30,16 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _floor
 from catheter_prbm import default_config, table_ii
 from catheter_prbm.prbm import PrbmModel
-from prbm_speed import random_cases
-
-
-def median_call(function, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+from prbm_speed import median_s, random_cases
 
 
 def batch_ratio(model, cases, repeats: int) -> tuple[float, float, int]:
@@ -47,8 +36,8 @@ def batch_ratio(model, cases, repeats: int) -> tuple[float, float, int]:
     _floor.check(model, arrays)
     fixed, loads = _floor.problem(model, arrays)
     p = model.parameters.to_vector()
-    package = median_call(lambda: model.statics.solve_arrays(arrays, p), repeats) / len(cases)
-    floor = median_call(lambda: _floor.solve_batch(*fixed, *loads), repeats) / len(cases)
+    package = median_s(lambda: model.statics.solve_arrays(arrays, p), repeats) / len(cases)
+    floor = median_s(lambda: _floor.solve_batch(*fixed, *loads), repeats) / len(cases)
     continued = int(model.statics.solve_arrays(arrays, p).continued.sum())
     return package, floor, continued
 
@@ -79,10 +68,8 @@ def main() -> None:
     times: dict[bool, list[tuple[float, float]]] = {False: [], True: []}
     for i, case in enumerate(cases[: args.singles]):
         model.solve(case)
-        package = median_call(lambda case=case: model.solve(case), args.repeats)
-        floor = median_call(
-            lambda i=i: _floor.solve_case(*fixed, fx[i], fz[i], my[i]), args.repeats
-        )
+        package = median_s(lambda case=case: model.solve(case), args.repeats)
+        floor = median_s(lambda i=i: _floor.solve_case(*fixed, fx[i], fz[i], my[i]), args.repeats)
         times[bool(continued[i])].append((package, floor))
     for kind, label in ((False, "direct"), (True, "continued")):
         if times[kind]:

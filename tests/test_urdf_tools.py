@@ -249,6 +249,17 @@ def test_drake_welds_it_to_the_world_and_its_kinematics_give_the_statics(
     np.testing.assert_allclose(angles, solution.angles, atol=ANGLE_TOLERANCE)
 
 
+def _drake_setter(plant, context, addresses):
+    """Set a Drake plant's positions: the chain's revolute angles at ``addresses``, others 0."""
+
+    def configure(q):
+        positions = np.zeros(plant.num_positions())
+        positions[addresses] = q
+        plant.SetPositions(context, positions)
+
+    return configure
+
+
 def _gravity_statics(direction, joint_type):
     """deflect --gravity: the coil weights and the tube's weight, with gravity along
     ``direction``."""
@@ -392,10 +403,7 @@ def test_drake_gravity_of_the_files_masses_gives_the_statics(exported, direction
     springs = _springs(exported)
     stiffness = np.array([springs[name] for name in names])
 
-    def configure(q):
-        positions = np.zeros(plant.num_positions())
-        positions[addresses] = q
-        plant.SetPositions(context, positions)
+    configure = _drake_setter(plant, context, addresses)
 
     def residual(q):
         configure(q)
@@ -474,10 +482,7 @@ def test_drake_rests_the_sdformat_conversion_at_the_statics(exported, tmp_path):
     world = plant.world_frame()
     forces = MultibodyForces(plant)
 
-    def configure(q):
-        positions = np.zeros(plant.num_positions())
-        positions[addresses] = q
-        plant.SetPositions(context, positions)
+    configure = _drake_setter(plant, context, addresses)
 
     def residual(q):
         configure(q)
