@@ -32,6 +32,7 @@ _TEMPLATE = r"""
 /* ---- catheter-prbm: equilibrium loop (prbm/_driver.py) ---- */
 #include <math.h>
 #define PRBM_ND @nd@
+#define PRBM_NPTS @n_points@
 #define PRBM_NP @n_parameters@
 #define PRBM_NL @n_loads@
 #define PRBM_SZ_ARG @sz_arg@
@@ -46,11 +47,15 @@ _TEMPLATE = r"""
 typedef int (*prbm_equilibrium_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*,
                                   int);
 
-/* One Newton solve from q0 with parameters p. Returns 1 (a result), 2 (defer: eigenvalues
-   needed). Sets q, the residual, stable, the margin and on_path as the Python batch path does. */
+/* One Newton solve from q0 with parameters p (equilibrium, or equilibrium_poses when positions
+   is not NULL: then the points' positions and rotations are written too). Returns 1 (a
+   result) or 2 (defer: a non-symmetric tangent whose symmetric part is not positive definite,
+   where eigenvalues decide). Sets q, the residual, stable, the margin, symmetric and on_path as
+   the Python batch path does. */
 static int prbm_newton(prbm_equilibrium_t f, const casadi_real* q0, const casadi_real* p,
                        casadi_real* q, casadi_real* residual, int* stable, casadi_real* margin,
-                       int* on_path, casadi_int* iw, casadi_real* w, int mem) {
+                       int* symmetric, int* on_path, casadi_real* positions,
+                       casadi_real* rotations, casadi_int* iw, casadi_real* w, int mem) {
   const casadi_real* arg[PRBM_SZ_ARG];
   casadi_real* res[PRBM_SZ_RES];
   casadi_real rho[PRBM_ND], tangent[PRBM_ND * PRBM_ND], pivots[PRBM_ND], asym[1], summary[5];
@@ -60,6 +65,7 @@ static int prbm_newton(prbm_equilibrium_t f, const casadi_real* q0, const casadi
   for (i = 0; i < PRBM_SZ_RES; ++i) res[i] = 0;
   arg[0] = q0; arg[1] = p;
   res[0] = q; res[1] = rho; res[2] = tangent; res[3] = pivots; res[4] = asym; res[5] = summary;
+  res[6] = positions; res[7] = rotations;
   f(arg, res, iw, w, mem);
   *residual = 0.0;
   for (i = 0; i < PRBM_ND; ++i) {
@@ -79,7 +85,8 @@ static int prbm_newton(prbm_equilibrium_t f, const casadi_real* q0, const casadi
   }
   *margin = finite_pivots ? smallest : -INFINITY;
   *stable = definite;
-  if (!definite && !(asym[0] <= 1e-10 * (size > 1.0 ? size : 1.0)) && finite_tangent) return 2;
+  *symmetric = asym[0] <= 1e-10 * (size > 1.0 ? size : 1.0);
+  if (!definite && !*symmetric && finite_tangent) return 2;
   moved = 0.0;
   for (i = 0; i < PRBM_ND; ++i) {
     casadi_real d = fabs(q[i] - q0[i]);
@@ -87,6 +94,56 @@ static int prbm_newton(prbm_equilibrium_t f, const casadi_real* q0, const casadi
   }
   *on_path = (summary[4] > 0.0) || (moved <= 1e-12);
   return 1;
+}
+
+static casadi_real prbm_jump(const casadi_real* a, const casadi_real* b) {
+  casadi_real jump = 0.0;
+  int i;
+  for (i = 0; i < PRBM_ND; ++i) {
+    casadi_real d = fabs(a[i] - b[i]);
+    if (!(d <= jump)) jump = d; /* NaN propagates */
+  }
+  return jump;
+}
+
+/* Load continuation of one case from the unloaded state (PrbmStatics._continuation's rules).
+   Returns 1 (reached the full load: q holds the angles), 0 (failed) or 2 (defer). */
+static int prbm_continue(prbm_equilibrium_t f, const casadi_real* pc, casadi_real* q,
+                         casadi_real* residual_out, casadi_real* margin_out, int* steps_out,
+                         casadi_real* factor_out, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real previous[PRBM_ND], guess[PRBM_ND], angles[PRBM_ND], ps[PRBM_NP + PRBM_NL];
+  casadi_real residual, margin, factor = 0.0, step = 0.25, previous_step = 0.25;
+  int stable, symmetric, on_path, have_previous = 0, steps = 0, i, r;
+  *residual_out = 0.0;
+  *margin_out = INFINITY;
+  for (i = 0; i < PRBM_ND; ++i) { q[i] = 0.0; previous[i] = 0.0; }
+  for (i = 0; i < PRBM_NP; ++i) ps[i] = pc[i];
+  for (r = 0; r < PRBM_MAX_ROUNDS; ++r) {
+    casadi_real target = factor + step < 1.0 ? factor + step : 1.0;
+    casadi_real h = target - factor;
+    casadi_real ratio = have_previous ? h / previous_step : 0.0;
+    int ok;
+    for (i = 0; i < PRBM_ND; ++i) guess[i] = q[i] + (q[i] - previous[i]) * ratio;
+    for (i = 0; i < PRBM_NL; ++i) ps[PRBM_NP + i] = target * pc[PRBM_NP + i];
+    if (prbm_newton(f, guess, ps, angles, &residual, &stable, &margin, &symmetric, &on_path, 0,
+                    0, iw, w, mem) == 2) return 2;
+    ok = residual <= PRBM_TOL && stable && prbm_jump(angles, guess) <= PRBM_MAX_STEP && on_path;
+    ++steps;
+    if (ok) {
+      for (i = 0; i < PRBM_ND; ++i) { previous[i] = q[i]; q[i] = angles[i]; }
+      have_previous = 1;
+      factor = target; previous_step = h;
+      *residual_out = residual; *margin_out = margin;
+      step = 2.0 * h < 0.5 ? 2.0 * h : 0.5;
+      if (factor >= 1.0) break;
+    } else {
+      step = 0.5 * h;
+      if (step < PRBM_MIN_STEP) break;
+    }
+  }
+  *steps_out = steps;
+  *factor_out = factor;
+  return factor >= 1.0;
 }
 
 /* count cases: warm starts q0 (count, ND), parameters and combined loads p (count, NP + NL).
@@ -98,89 +155,80 @@ CASADI_SYMBOL_EXPORT int prbm_drive(void* function, casadi_int count, casadi_int
                                     casadi_real* w, int mem) {
   prbm_equilibrium_t f = (prbm_equilibrium_t)function;
   casadi_int c;
-  int i, r;
+  int i;
   for (c = 0; c < count; ++c) {
     const casadi_real* qc = q0 + c * PRBM_ND;
     const casadi_real* pc = p + c * (PRBM_NP + PRBM_NL);
     casadi_real* qo = q_out + c * PRBM_ND;
     casadi_real* oc = out + c * 6;
-    casadi_real q[PRBM_ND], previous[PRBM_ND], guess[PRBM_ND], angles[PRBM_ND];
-    casadi_real ps[PRBM_NP + PRBM_NL];
-    casadi_real residual, margin, factor = 0.0, step = 0.25, previous_step = 0.25;
-    casadi_real best_residual = 0.0, best_margin = INFINITY;
-    int stable, on_path, have_previous = 0, steps = 0, status;
+    casadi_real angles[PRBM_ND], residual, margin, factor;
+    int stable, symmetric, on_path, steps, status;
     if (direct) {
-      status = prbm_newton(f, qc, pc, angles, &residual, &stable, &margin, &on_path, iw, w, mem);
+      status = prbm_newton(f, qc, pc, angles, &residual, &stable, &margin, &symmetric, &on_path,
+                           0, 0, iw, w, mem);
       if (status == 2) { oc[0] = 2.0; continue; }
-      {
-        casadi_real jump = 0.0;
-        for (i = 0; i < PRBM_ND; ++i) {
-          casadi_real d = fabs(angles[i] - qc[i]);
-          if (!(d <= jump)) jump = d;
-        }
-        if (residual <= PRBM_TOL && stable && jump <= PRBM_TRUST && on_path) {
-          for (i = 0; i < PRBM_ND; ++i) qo[i] = angles[i];
-          oc[0] = 1.0; oc[1] = residual; oc[2] = margin; oc[3] = 0.0; oc[4] = 0.0; oc[5] = 1.0;
-          continue;
-        }
+      if (residual <= PRBM_TOL && stable && prbm_jump(angles, qc) <= PRBM_TRUST && on_path) {
+        for (i = 0; i < PRBM_ND; ++i) qo[i] = angles[i];
+        oc[0] = 1.0; oc[1] = residual; oc[2] = margin; oc[3] = 0.0; oc[4] = 0.0; oc[5] = 1.0;
+        continue;
       }
     }
-    for (i = 0; i < PRBM_ND; ++i) { q[i] = 0.0; previous[i] = 0.0; }
-    for (i = 0; i < PRBM_NP; ++i) ps[i] = pc[i];
-    status = 1;
-    for (r = 0; r < PRBM_MAX_ROUNDS; ++r) {
-      casadi_real target = factor + step < 1.0 ? factor + step : 1.0;
-      casadi_real h = target - factor;
-      casadi_real ratio = have_previous ? h / previous_step : 0.0;
-      casadi_real jump = 0.0;
-      int ok;
-      for (i = 0; i < PRBM_ND; ++i) guess[i] = q[i] + (q[i] - previous[i]) * ratio;
-      for (i = 0; i < PRBM_NL; ++i) ps[PRBM_NP + i] = target * pc[PRBM_NP + i];
-      if (prbm_newton(f, guess, ps, angles, &residual, &stable, &margin, &on_path, iw, w, mem)
-          == 2) { status = 2; break; }
-      for (i = 0; i < PRBM_ND; ++i) {
-        casadi_real d = fabs(angles[i] - guess[i]);
-        if (!(d <= jump)) jump = d;
-      }
-      ok = residual <= PRBM_TOL && stable && jump <= PRBM_MAX_STEP && on_path;
-      ++steps;
-      if (ok) {
-        for (i = 0; i < PRBM_ND; ++i) { previous[i] = q[i]; q[i] = angles[i]; }
-        have_previous = 1;
-        factor = target; previous_step = h;
-        best_residual = residual; best_margin = margin;
-        step = 2.0 * h < 0.5 ? 2.0 * h : 0.5;
-        if (factor >= 1.0) break;
-      } else {
-        step = 0.5 * h;
-        if (step < PRBM_MIN_STEP) break;
-      }
-    }
+    status = prbm_continue(f, pc, angles, &residual, &margin, &steps, &factor, iw, w, mem);
     if (status == 2) { oc[0] = 2.0; continue; }
-    if (factor >= 1.0) {
-      for (i = 0; i < PRBM_ND; ++i) qo[i] = q[i];
-      oc[0] = 1.0; oc[1] = best_residual; oc[2] = best_margin;
-    } else {
-      for (i = 0; i < PRBM_ND; ++i) qo[i] = NAN;
-      oc[0] = 0.0; oc[1] = INFINITY; oc[2] = best_margin;
-    }
+    for (i = 0; i < PRBM_ND; ++i) qo[i] = status ? angles[i] : NAN;
+    oc[0] = status; oc[1] = status ? residual : INFINITY; oc[2] = margin;
     oc[3] = 1.0; oc[4] = (casadi_real)steps; oc[5] = factor;
   }
+  return 0;
+}
+
+/* One case with the frame poses (the function is equilibrium_poses). out: status, residual,
+   margin, symmetric, stable, continued, steps, load fraction, the continuation's margin, then
+   the angles (ND), the points' positions (3 NPTS) and rotations (9 NPTS, as the function
+   writes them). A continued root is solved once more from itself for its poses and stability,
+   as PrbmStatics.solve_pose does. */
+CASADI_SYMBOL_EXPORT int prbm_solve_pose(void* function, const casadi_real* q0,
+                                         const casadi_real* p, casadi_real* out, casadi_int* iw,
+                                         casadi_real* w, int mem) {
+  prbm_equilibrium_t f = (prbm_equilibrium_t)function;
+  casadi_real* angles = out + 9;
+  casadi_real* positions = angles + PRBM_ND;
+  casadi_real* rotations = positions + 3 * PRBM_NPTS;
+  casadi_real residual, margin, factor, q[PRBM_ND], root[PRBM_ND];
+  int stable, symmetric, on_path, steps, status, i;
+  status = prbm_newton(f, q0, p, angles, &residual, &stable, &margin, &symmetric, &on_path,
+                       positions, rotations, iw, w, mem);
+  if (status == 2) { out[0] = 2.0; return 0; }
+  if (residual <= PRBM_TOL && stable && prbm_jump(angles, q0) <= PRBM_TRUST && on_path) {
+    out[0] = 1.0; out[1] = residual; out[2] = margin; out[3] = symmetric; out[4] = stable;
+    out[5] = 0.0; out[6] = 0.0; out[7] = 1.0; out[8] = margin;
+    return 0;
+  }
+  status = prbm_continue(f, p, q, &residual, &out[8], &steps, &factor, iw, w, mem);
+  out[5] = 1.0; out[6] = (casadi_real)steps; out[7] = factor;
+  if (status != 1) { out[0] = status; out[1] = INFINITY; return 0; }
+  if (prbm_newton(f, q, p, root, &out[1], &stable, &margin, &symmetric, &on_path, positions,
+                  rotations, iw, w, mem) == 2) { out[0] = 2.0; return 0; }
+  for (i = 0; i < PRBM_ND; ++i) angles[i] = q[i];
+  out[0] = 1.0; out[1] = residual; out[2] = margin; out[3] = symmetric; out[4] = stable;
   return 0;
 }
 """
 
 
-def driver_source(function: ca.Function, n_parameters: int, constants: dict[str, float]) -> str:
-    """The C of :data:`_TEMPLATE` for the kernel's ``equilibrium`` function (its sizes and
-    work sizes) and the statics' constants (``tolerance``, ``margin``, ``trust``,
+def driver_source(
+    function: ca.Function, poses: ca.Function, n_parameters: int, constants: dict[str, float]
+) -> str:
+    """The C of :data:`_TEMPLATE` for the kernel's ``equilibrium`` and ``equilibrium_poses``
+    functions (their sizes) and the statics' constants (``tolerance``, ``margin``, ``trust``,
     ``max_step``, ``min_step``, ``max_rounds``)."""
     values = {
         "nd": function.size1_in(0),
+        "n_points": poses.numel_out(6) // 3,
         "n_parameters": n_parameters,
         "n_loads": function.size1_in(1) - n_parameters,
-        "sz_arg": max(function.sz_arg(), 2),
-        "sz_res": max(function.sz_res(), 6),
+        "sz_arg": max(function.sz_arg(), poses.sz_arg(), 2),
+        "sz_res": max(function.sz_res(), poses.sz_res(), 8),
         **constants,
     }
     source = _TEMPLATE
@@ -194,37 +242,71 @@ def driver_source(function: ca.Function, n_parameters: int, constants: dict[str,
 
 
 class Driver:
-    """Caller of ``prbm_drive`` in a compiled library, with per-thread work arrays.
+    """Caller of ``prbm_drive`` and ``prbm_solve_pose`` in a compiled library, with per-thread
+    work arrays and memory slots.
 
     Parameters
     ----------
-    function : casadi.Function
-        The compiled (External) ``equilibrium`` function of that library (work sizes).
+    function, poses : casadi.Function
+        The compiled (External) ``equilibrium`` and ``equilibrium_poses`` functions of that
+        library (sizes).
     library : ctypes.CDLL
-        The library, which holds ``prbm_drive`` and ``equilibrium``.
+        The library, which holds the driver and both functions.
     """
 
-    def __init__(self, function: ca.Function, library: ctypes.CDLL) -> None:
+    def __init__(self, function: ca.Function, poses: ca.Function, library: ctypes.CDLL) -> None:
         self.n_dofs = function.size1_in(0)
         self.width = function.size1_in(1)
-        self._sizes = (max(function.sz_iw(), 1), max(function.sz_w(), 1))
+        self.n_points = poses.numel_out(6) // 3
+        self._sizes = (
+            max(function.sz_iw(), poses.sz_iw(), 1),
+            max(function.sz_w(), poses.sz_w(), 1),
+        )
         self._entry = library.prbm_drive
         self._entry.restype = ctypes.c_int
         self._entry.argtypes = [ctypes.c_void_p, ctypes.c_longlong, ctypes.c_longlong]
         self._entry.argtypes += [ctypes.c_void_p] * 6 + [ctypes.c_int]
-        self._function = ctypes.cast(library.equilibrium, ctypes.c_void_p).value
-        self._checkout = library.equilibrium_checkout
-        self._checkout.restype = ctypes.c_int
-        self._release = library.equilibrium_release
-        self._release.argtypes = [ctypes.c_int]
+        self._pose_entry = library.prbm_solve_pose
+        self._pose_entry.restype = ctypes.c_int
+        self._pose_entry.argtypes = [ctypes.c_void_p] * 6 + [ctypes.c_int]
+        self._slots: dict[str, tuple[int, Any, Any]] = {}
+        for name in ("equilibrium", "equilibrium_poses"):
+            checkout = getattr(library, f"{name}_checkout")
+            checkout.restype = ctypes.c_int
+            release = getattr(library, f"{name}_release")
+            release.argtypes = [ctypes.c_int]
+            address = ctypes.cast(getattr(library, name), ctypes.c_void_p).value or 0
+            self._slots[name] = (address, checkout, release)
         self._local = threading.local()
 
-    def _work(self) -> _Work:
-        try:
-            return self._local.work
-        except AttributeError:
-            work = self._local.work = _Work(self._sizes, self._checkout, self._release)
-            return work
+    def _work(self, name: str = "equilibrium") -> tuple[int, _Work]:
+        """This thread's work arrays and memory slot for function ``name``, and its address."""
+        address, checkout, release = self._slots[name]
+        works = self._local.__dict__.setdefault("works", {})
+        work = works.get(name)
+        if work is None:
+            size = 9 + self.n_dofs + 12 * self.n_points
+            work = works[name] = _Work(
+                self._sizes, checkout, release, self.n_dofs, self.width, size
+            )
+        return address, work
+
+    def solve_pose(self, q0: np.ndarray, parameters: np.ndarray, loads: np.ndarray) -> np.ndarray:
+        """One case with its frame poses (``prbm_solve_pose``) from ``q0`` (n_dofs,) [rad],
+        ``parameters`` [r, k] and combined ``loads``: the output array, shape (9 + n_dofs + 12
+        n_points,): status, residual, margin, symmetric, stable, continued, steps, load
+        fraction, the continuation's margin, angles [rad], positions [m] (n_points, 3),
+        rotations (3 x 3 column-major blocks). A fresh array: views of it may be kept.
+
+        The inputs are copied into this thread's buffers, whose addresses are computed once
+        (``ndarray.ctypes`` costs ~2.5 us per access: more than the call's Python rest)."""
+        address, work = self._work("equilibrium_poses")
+        work.q[:] = q0
+        split = len(parameters)
+        work.p[:split] = parameters
+        work.p[split:] = loads
+        self._pose_entry(address, *work.addresses)
+        return work.out.copy()
 
     def solve(
         self, q0: np.ndarray, p: np.ndarray, direct: bool = True
@@ -245,30 +327,42 @@ class Driver:
         count = len(q0)
         angles = np.empty((count, self.n_dofs))
         out = np.zeros((count, OUT_WIDTH))
-        work = self._work()
+        address, work = self._work()
         self._entry(
-            self._function,
+            address,
             count,
             int(direct),
             q0.ctypes.data,
             p.ctypes.data,
             angles.ctypes.data,
             out.ctypes.data,
-            work.iw.ctypes.data,
-            work.w.ctypes.data,
-            work.mem,
+            *work.addresses[3:],  # iw, w, mem
         )
         return angles, out
 
 
 class _Work:
-    """One thread's work arrays and memory slot of the compiled function (released with it)."""
+    """One thread's work arrays, call buffers and memory slot of a compiled function (released
+    with it); ``addresses`` are the single-case call's pointer arguments after the function."""
 
-    def __init__(self, sizes: tuple[int, int], checkout: Any, release: Any) -> None:
+    def __init__(
+        self, sizes: tuple[int, int], checkout: Any, release: Any, nd: int, width: int, out: int
+    ) -> None:
         self.iw = np.zeros(sizes[0], dtype=np.int64)
         self.w = np.zeros(sizes[1])
+        self.q = np.zeros(nd)
+        self.p = np.zeros(width)
+        self.out = np.zeros(out)
         self._release = release
         self.mem = checkout()
+        self.addresses = (
+            self.q.ctypes.data,
+            self.p.ctypes.data,
+            self.out.ctypes.data,
+            self.iw.ctypes.data,
+            self.w.ctypes.data,
+            self.mem,
+        )
 
     def __del__(self) -> None:
         self._release(self.mem)

@@ -428,7 +428,9 @@ class _Kernel:
                 self.equilibrium.map(_SMALL_BATCH),
                 self.equilibrium_poses,
             ],
-            driver_source(self.equilibrium, statics.n_parameters, constants),
+            driver_source(
+                self.equilibrium, self.equilibrium_poses, statics.n_parameters, constants
+            ),
         )
         # Shared compiled functions, per-thread buffers. One case: the equilibrium with the
         # frame poses (outputs 0-5 as the batch's).
@@ -437,7 +439,9 @@ class _Kernel:
         self.small_batch = compiled[f"map{_SMALL_BATCH}_equilibrium"]
         # The direct solve and continuation loop in C (None in the virtual machine).
         plain = compiled["equilibrium"]
-        self.driver = Driver(plain.function, plain.library) if plain.library else None
+        self.driver = (
+            Driver(plain.function, self.single.function, plain.library) if plain.library else None
+        )
 
 
 class PrbmStatics:
@@ -852,6 +856,36 @@ class PrbmStatics:
         diagnostics = {"load_fraction": factor, "continuation_steps": steps}
         return q, residual, margin, success, diagnostics
 
+    def _pose_result(
+        self, out: np.ndarray
+    ) -> tuple[np.ndarray, float, Stability, dict[str, object], np.ndarray, np.ndarray]:
+        """:meth:`solve_pose`'s result from the C driver's output (see
+        :meth:`~._driver.Driver.solve_pose`); raises as it does."""
+        nd, n = self.n_dofs, self.n_points
+        angles = out[9 : 9 + nd]
+        positions = out[9 + nd : 9 + nd + 3 * n].reshape(n, 3)
+        rotations = out[9 + nd + 3 * n :].reshape(n, 3, 3).transpose(0, 2, 1)
+        status, residual, margin, symmetric, stable, continued, steps, fraction, path_margin = out[
+            :9
+        ].tolist()
+        diagnostics: dict[str, object]
+        if continued:
+            diagnostics = {
+                "method": "continuation",
+                "load_fraction": fraction,
+                "continuation_steps": int(steps),
+                "residual": residual,
+                "stability_margin": path_margin,
+            }
+            if status != CONVERGED:
+                raise ConvergenceError(
+                    "PRBM statics: no stable equilibrium reached by load continuation", diagnostics
+                )
+        else:
+            diagnostics = {"method": "newton", "residual": residual}
+        stability = Stability(bool(stable), margin, "energy" if symmetric else "divergence")
+        return angles, residual, stability, diagnostics, positions, rotations
+
     def _continue_one(
         self, kernel: _Kernel, parameters: np.ndarray, loads: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
@@ -915,6 +949,10 @@ class PrbmStatics:
         parameters = np.asarray(parameters, dtype=float)
         q0 = self._zero if warm_start is None else np.asarray(warm_start, dtype=float)
         kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
+        if kernel.driver is not None:  # the whole case in C, unless it defers
+            out = kernel.driver.solve_pose(q0, parameters, loads)
+            if out[0] != DEFER:
+                return self._pose_result(out)
         root = self._solve_one(q0, parameters, loads, kernel)
         diagnostics: dict[str, object] = {"method": "newton", "residual": root.residual}
         if not (
