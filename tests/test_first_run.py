@@ -94,6 +94,28 @@ def test_compile_notice_speaks_only_while_compiling(monkeypatch):
     assert said == []
 
 
+def test_a_compile_is_seen_from_another_thread():
+    """The notice's test: numba's compiler lock held by one thread (a compile) is seen from the
+    timer's thread, and not when it is free."""
+    import threading
+
+    from numba.core.compiler_lock import global_compiler_lock
+
+    seen: list[bool] = []
+
+    def look() -> None:
+        seen.append(_warmup._numba_compiling())
+
+    with global_compiler_lock:
+        thread = threading.Thread(target=look)
+        thread.start()
+        thread.join()
+    thread = threading.Thread(target=look)
+    thread.start()
+    thread.join()
+    assert seen == [True, False]
+
+
 @pytest.mark.parametrize("value", ["0"])
 def test_warmup_can_be_turned_off(monkeypatch, value):
     monkeypatch.setenv("CATHETER_PRBM_WARMUP", value)

@@ -52,11 +52,17 @@ def start(config: str | None, parts: list[str]) -> subprocess.Popen[bytes] | Non
 
 
 def _numba_compiling() -> bool:
+    """Whether another thread holds numba's compiler lock (compiles) now. The lock's own
+    ``is_locked`` answers for the calling thread only, so this tries to take it."""
     try:
         from numba.core.compiler_lock import global_compiler_lock
     except ImportError:  # pragma: no cover - numba is a dependency
         return False
-    return bool(global_compiler_lock.is_locked())
+    lock = global_compiler_lock._lock
+    if lock.acquire(blocking=False):
+        lock.release()
+        return False
+    return True
 
 
 @contextlib.contextmanager
@@ -69,8 +75,8 @@ def compile_notice(
     def notice() -> None:
         if compiling():
             say(
-                "first run: compiling the rod's numba kernels (about 15 to 25 s on 2 cores, "
-                "the statics' C alongside on the other core); later runs load them from the cache"
+                "first run: compiling the rod's numba kernels (about 15 to 25 s on 2 cores, part "
+                "of it in a background process); later runs load them from the cache"
             )
 
     timer = threading.Timer(NOTICE_AFTER, notice)

@@ -230,6 +230,51 @@ def _jump(y, T, nd, idx, sign, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM):  # type: i
 
 
 @njit(cache=True, nogil=True)
+def _solve_linear(a, b, x):  # type: ignore[no-untyped-def]
+    """x = a^-1 b by LU with partial pivoting (LAPACK dgetf2's order: the first largest pivot,
+    the column scaled by the pivot's reciprocal, a rank-one update; then the two triangular
+    solves); ``a`` and ``b`` are overwritten. False if singular: |det a| < 1e-300, the test
+    of ``np.linalg.det`` it replaces. Hand-written because numba's np.linalg.det and solve
+    take ~8 s to compile on the first run, for a 6 x 6 (or 6 + 9 (S - 1)) system."""
+    n = b.shape[0]
+    det = 1.0
+    for j in range(n):
+        pivot = j
+        largest = abs(a[j, j])
+        for i in range(j + 1, n):
+            if abs(a[i, j]) > largest:
+                largest = abs(a[i, j])
+                pivot = i
+        if pivot != j:
+            for c in range(n):
+                a[j, c], a[pivot, c] = a[pivot, c], a[j, c]
+            b[j], b[pivot] = b[pivot], b[j]
+        det *= a[j, j]
+        if a[j, j] == 0.0:
+            return False
+        reciprocal = 1.0 / a[j, j]
+        for i in range(j + 1, n):
+            a[i, j] *= reciprocal
+        for i in range(j + 1, n):
+            factor = a[i, j]
+            for c in range(j + 1, n):
+                a[i, c] -= factor * a[j, c]
+    if not abs(det) >= 1e-300:
+        return False
+    for i in range(n):  # L y = b (unit diagonal)
+        value = b[i]
+        for c in range(i):
+            value -= a[i, c] * x[c]
+        x[i] = value
+    for i in range(n - 1, -1, -1):  # U x = y
+        value = x[i]
+        for c in range(i + 1, n):
+            value -= a[i, c] * x[c]
+        x[i] = value / a[i, i]
+    return True
+
+
+@njit(cache=True, nogil=True)
 def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat, res, jac, traj):  # type: ignore[no-untyped-def]
     """Integrate from the clamped base with base wrench ``w`` = (n(0), m(0)) to the tip.
 
@@ -365,9 +410,9 @@ def newton(  # type: ignore[no-untyped-def]
             rs[i] = -res[i] * scale[i]
             for j in range(6):
                 js[i, j] = scale[i] * jac[i, j] / scale[j]
-        if abs(np.linalg.det(js)) < 1e-300:
+        step = np.empty(6)
+        if not _solve_linear(js, rs, step):
             return 2, it, norm
-        step = np.linalg.solve(js, rs)
         for i in range(6):
             w[i] += step[i] / scale[i]
     return 1, max_iter, norm
@@ -890,9 +935,9 @@ def newton_segments(  # type: ignore[no-untyped-def]
             rs[i] = -res[i] * row_scale[i]
             for j in range(n):
                 js[i, j] = row_scale[i] * jac[i, j] / unknown_scale[j]
-        if abs(np.linalg.det(js)) < 1e-300:
+        step = np.empty(n)
+        if not _solve_linear(js, rs, step):
             return 2, it, norm
-        step = np.linalg.solve(js, rs)
         for i in range(n):
             step[i] /= unknown_scale[i]
         for i in range(6):
