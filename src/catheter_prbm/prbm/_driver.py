@@ -300,7 +300,10 @@ class Driver:
 
         The inputs are copied into this thread's buffers, whose addresses are computed once
         (``ndarray.ctypes`` costs ~2.5 us per access: more than the call's Python rest)."""
-        address, work = self._work("equilibrium_poses")
+        try:
+            address, work = self._local.pose_work
+        except AttributeError:
+            address, work = self._local.pose_work = self._work("equilibrium_poses")
         work.q[:] = q0
         split = len(parameters)
         work.p[:split] = parameters

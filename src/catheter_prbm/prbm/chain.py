@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -362,8 +363,15 @@ class PrbmChain:
             f"{', '.join(p.name for p in self.points)}"
         )
 
+    @cached_property
+    def _point_indices(self) -> dict[float, int]:
+        return {point.s: index for index, point in enumerate(self.points)}
+
     def point_index(self, s: float) -> int:
         """Index of the reference point at arc length ``s`` [m]."""
+        index = self._point_indices.get(s)  # the common case: the point's own arc length
+        if index is not None:
+            return index
         for index, point in enumerate(self.points):
             if abs(point.s - s) <= 1e-12 * self.length:
                 return index

@@ -198,14 +198,14 @@ class PrbmModel:
             No stable equilibrium reached.
         """
         statics = self.statics
-        if gravity or (gravity is None and self.config.gravity.enabled):
+        heavy = gravity or (gravity is None and self.config.gravity.enabled)
+        if heavy:
             loads = [*loads, *gravity_loads(self.config, force_enabled=True)]
         combined = np.zeros(statics.n_loads)  # point columns, then the distributed force
         points = combined[: statics.n_point_loads].reshape(statics.n_points, LOAD_WIDTH)
         layout = fill_loads(self.chain, loads, points)
-        per_length = self.distributed(gravity)
-        if per_length is not None:
-            combined[statics.n_point_loads :] = per_length
+        if heavy and self.config.gravity.tube:
+            combined[statics.n_point_loads :] = tube_weight(self.config, force_enabled=True)
         angles, residual, stability, diagnostics, positions, rotations = statics.solve_pose(
             combined, self._parameter_vector, warm_start, layout
         )

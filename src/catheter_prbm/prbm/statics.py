@@ -469,6 +469,7 @@ class PrbmStatics:
         self.n_parameters = 2 * chain.n_joints + 1
         self.n_point_loads = LOAD_WIDTH * self.n_points
         self.n_loads = self.n_point_loads + DISTRIBUTED_WIDTH  # and the distributed force
+        self._shape = (self.n_loads,)
         self.kinematics = kin = ChainKinematics(chain)
         # dense: a point on the base link has constant (structurally sparse) pose entries
         positions = ca.densify(ca.horzcat(*[pose.position for pose in kin.points]))
@@ -945,10 +946,13 @@ class PrbmStatics:
         angles [rad] (n_dofs,), residual, stability, diagnostics, positions [m] (n_points, 3)
         and rotations (n_points, 3, 3) of the reference frames.
         """
-        loads = self.combined_loads(loads, distributed)[0]
+        if not (distributed is None and type(loads) is np.ndarray and loads.shape == self._shape):
+            loads = self.combined_loads(loads, distributed)[0]  # (else: combined already)
         parameters = np.asarray(parameters, dtype=float)
         q0 = self._zero if warm_start is None else np.asarray(warm_start, dtype=float)
-        kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
+        kernel = self._kernels.get(layout) if layout is not None else None
+        if kernel is None:
+            kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
         if kernel.driver is not None:  # the whole case in C, unless it defers
             out = kernel.driver.solve_pose(q0, parameters, loads)
             if out[0] != DEFER:
