@@ -1,9 +1,15 @@
+import os
 import sys
 from pathlib import Path
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
+
+# The CLI's background warm-up compiles on the other core for first runs; in the suite the
+# caches are warm after the first tests and every CLI call would start one for nothing
+# (test_first_run.py runs the warm-up itself).
+os.environ.setdefault("CATHETER_PRBM_WARMUP", "0")
 
 from catheter_prbm import RodModel, default_config
 

@@ -10,8 +10,6 @@ import subprocess
 import sys
 import time
 
-import pytest
-
 from catheter_prbm import _warmup
 
 PRBM_PROBE = """
@@ -116,7 +114,10 @@ def test_a_compile_is_seen_from_another_thread():
     assert seen == [True, False]
 
 
-@pytest.mark.parametrize("value", ["0"])
-def test_warmup_can_be_turned_off(monkeypatch, value):
-    monkeypatch.setenv("CATHETER_PRBM_WARMUP", value)
+def test_warmup_starts_quietly_and_can_be_turned_off(monkeypatch):
+    monkeypatch.setenv("CATHETER_PRBM_WARMUP", "1")
+    process = _warmup.start(None, ["rod"])
+    assert process is not None
+    assert process.wait(timeout=600) == 0  # warm caches here: loads and exits
+    monkeypatch.setenv("CATHETER_PRBM_WARMUP", "0")
     assert _warmup.start(None, ["rod"]) is None
