@@ -599,7 +599,8 @@ class Catheter:
         p = self.prbm.parameters.to_vector()
         dtheta_dp = self.prbm.statics.implicit_jacobian(state.angles, p, state.load_columns)
         dtheta_di = dtheta_dp[:, len(p) :] @ self._per_ampere.T
-        jacobian: np.ndarray = self.prbm.pinocchio.jacobians(state.angles)["tip"] @ dtheta_di
+        tip = self.prbm.pinocchio.jacobians(state.angles, ("tip",))["tip"]
+        jacobian: np.ndarray = tip @ dtheta_di
         return jacobian
 
     @staticmethod

@@ -300,9 +300,10 @@ class PrbmChain:
         """Number of PRBM joints n."""
         return self.parameters.n_joints
 
-    @property
+    @cached_property
     def joint_model(self) -> JointModel:
-        """Kinematics of every joint (:mod:`~catheter_prbm.prbm.joints`)."""
+        """Kinematics of every joint (:mod:`~catheter_prbm.prbm.joints`); made once (hot paths
+        ask for it, and for ``axes`` and ``n_dofs``, on every call)."""
         return joint_model(self.spatial, self.torsion, self.joint_type)
 
     @property

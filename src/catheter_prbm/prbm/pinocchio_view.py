@@ -19,6 +19,7 @@ Thread safety: the model is shared, each thread computes in a ``pinocchio.Data``
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -192,14 +193,24 @@ class PinocchioChain:
             result[name] = (placement.rotation.copy(), placement.translation.copy())
         return result
 
-    def jacobians(self, angles: np.ndarray) -> dict[str, np.ndarray]:
+    def jacobians(
+        self, angles: np.ndarray, frames: Sequence[str] | None = None
+    ) -> dict[str, np.ndarray]:
         """Frame Jacobians, LOCAL_WORLD_ALIGNED, columns in the chain's order, shape (6, n_dofs).
 
         Rows 0-2 linear velocity of the frame origin [m/rad], rows 3-5 angular velocity [1], per
         unit rate of each joint coordinate (for rotation-vector joints, of each component of
         theta_j: Pinocchio's spherical-joint columns times ``Jexp3(theta_j)``).
+
+        Parameters
+        ----------
+        angles : ndarray, shape (n_dofs,)
+            Joint angles [rad].
+        frames : sequence of str, optional
+            Names of the frames wanted (default: every reference point).
         """
         angles = self._angles(angles)
+        wanted = self.frame_ids if frames is None else {n: self.frame_ids[n] for n in frames}
         q = self.configuration(angles)
         data = self.data
         pin.computeJointJacobians(self.model, data, q)
@@ -212,7 +223,7 @@ class PinocchioChain:
                 v = self._velocity_index[j]
                 chart[v : v + 3, j * width : (j + 1) * width] = pin.Jexp3(vector)[:, columns]
         result = {}
-        for name, frame in self.frame_ids.items():
+        for name, frame in wanted.items():
             jac = pin.getFrameJacobian(
                 self.model, data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
             )
