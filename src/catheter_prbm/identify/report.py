@@ -25,6 +25,14 @@ from .validate import (
 )
 
 
+def _ipopt_status(item: dict[str, object]) -> str:
+    """One IPOPT run's status for the report: its iteration limit said in words."""
+    status = str(item.get("return_status"))
+    if status == "Maximum_Iterations_Exceeded":
+        return f"iteration limit ({item.get('iter_count', '?')})"
+    return status
+
+
 def params_document(
     result: Identification, validation: Validation, baseline: Validation | None
 ) -> dict[str, Any]:
@@ -100,12 +108,18 @@ def report_markdown(
         "|---|---|---|---|---|---|---|",
     ]
     for stage in result.stages:
-        statuses = ", ".join(str(item.get("return_status")) for item in stage.ipopt) or "-"
+        statuses = ", ".join(_ipopt_status(item) for item in stage.ipopt) or "-"
         lines.append(
             f"| {stage.point} | {stage.cases} | {stage.pso_objective:.6g} | "
             f"{stage.objective:.6g} | {statuses} | {stage.seconds['pso']:.2f} | "
             f"{stage.seconds['ipopt']:.2f} |"
         )
+    lines += [
+        "",
+        "IPOPT runs from the best distinct PSO candidates; it usually stops at its iteration",
+        "limit once the objective no longer moves in its leading digits, and every result is",
+        "re-evaluated with the exact (2a), the value in the table (`docs/identification.md`).",
+    ]
     ours = validation.metrics()
     theirs = {} if baseline is None else baseline.metrics()
     header = [
