@@ -177,11 +177,12 @@ class Reach:
     reached : bool
         ``error <= REACH_TOLERANCE`` (and, with a direction, its error below 1e-6 rad).
     diagnostics : dict
-        IPOPT's status and iterations of the run returned, ``starts`` (how many runs were
-        made) and ``runs`` (status, iterations, forward error of each). Zero currents are the
-        first start; on a miss, four symmetry-breaking starts follow and the closest forward
-        solve is returned. A miss is the closest of these local solutions, not a proven
-        global optimum.
+        ``method``: ``"gauss-newton"``, ``"tracking"`` (``previous=``) or ``"ipopt"``.
+        Gauss-Newton's: ``iterations``, ``forward_solves``, ``jacobians``. IPOPT's: status and
+        iterations of the run returned, ``starts`` (how many runs were made) and ``runs``
+        (status, iterations, forward error of each); zero currents are the first start, on a
+        miss four symmetry-breaking starts follow and the closest forward solve is returned. A
+        miss is the closest of these local solutions, not a proven global optimum.
     """
 
     currents: dict[str, np.ndarray]
@@ -673,8 +674,13 @@ class Catheter:
         direction_weight: float = 1.0,
         previous: Reach | None = None,
     ) -> Reach:
-        """Coil currents that bring the tip to a target, with IPOPT and the PRBM equilibrium as a
-        constraint; reports the remaining error of a forward solve of the result.
+        """Coil currents that bring the tip to a target; reports the remaining error of a forward
+        solve of the result from the unloaded state.
+
+        First Gauss-Newton on the currents (see :meth:`_gauss_newton`; from ``previous`` when
+        tracking); if that does not reach, IPOPT over joint angles and currents with the PRBM
+        equilibrium as a constraint, from zero currents (or ``initial``) and, on a miss, four
+        symmetry-breaking starts (``docs/actuation.md``).
 
         Parameters
         ----------
