@@ -187,7 +187,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
 
     reach = commands.add_parser(
         "reach",
-        help="coil currents that bring the tip to a target (IPOPT on the PRBM)",
+        help="coil currents that bring the tip to a target (Gauss-Newton, then IPOPT, on the PRBM)",
         description="Currents for a tip target [m] (and optionally a tip direction), with the "
         "remaining error of a forward solve.",
     )
