@@ -1,6 +1,7 @@
 """Magnetic actuation: m x B by hand, closed-form coil deflection, self-consistency of the
 reported loads, the actuation Jacobian, currents_for, PRBM vs rod, and bad input."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -277,3 +278,6 @@ def test_currents_for_from_previous_reaches_what_a_cold_solve_reaches(catheter):
     assert far.diagnostics["method"] == "ipopt" and not far.reached
     with pytest.raises(ConfigError, match="previous"):
         catheter.currents_for(moved, previous="last")
+    other = dataclasses.replace(previous, currents={"coil9": np.zeros(3)})
+    with pytest.raises(ConfigError, match="this PRBM catheter"):
+        catheter.currents_for(moved, previous=other)

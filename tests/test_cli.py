@@ -413,6 +413,14 @@ def test_deflect_without_currents_also_lists_loads():
     )
     assert len(data["loads"]) == 3  # the tip force and two coil weights
     assert data["loads"][0]["force"] == [1e-3, 0.0, 0.0]
+    # the tube's weight along the body, rho A g along the default gravity (-x)
+    from catheter_prbm import default_config
+
+    tube = default_config().tube
+    expected = [-tube.density * tube.area * 9.81, 0.0, 0.0]
+    np.testing.assert_allclose(data["distributed_force"], expected, rtol=1e-15)
+    plain = json.loads(run("deflect", "--model", "rod", "--json").stdout)
+    assert plain["distributed_force"] == [0.0, 0.0, 0.0]
 
 
 def test_reach_json(tmp_path):

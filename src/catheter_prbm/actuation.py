@@ -50,6 +50,8 @@ AXES = "xyz"
 # the tip within this of it [m] (IPOPT's own tolerance is far tighter; the forward solve is the
 # honest check, since it re-derives the equilibrium from the currents alone).
 REACH_TOLERANCE = 1e-8
+# ... and its tangent within this of a target direction [rad].
+DIRECTION_TOLERANCE = 1e-6
 # Gauss-Newton iterations of currents_for before it hands over to IPOPT: from the previous
 # Reach of a target ~0.1 mm away (previous=), 2 to 4 reach REACH_TOLERANCE; from zero currents,
 # 4 to 6 for the reachable targets of benchmarks/actuation_speed.py.
@@ -597,7 +599,7 @@ class Catheter:
         """
         self._require_prbm(state, "actuation_jacobian")
         assert state.angles is not None and state.load_columns is not None
-        p = self.prbm.parameters.to_vector()
+        p = self._parameter_vector
         dtheta_dp = self.prbm.statics.implicit_jacobian(state.angles, p, state.load_columns)
         dtheta_di = dtheta_dp[:, len(p) :] @ self._per_ampere.T
         tip = self.prbm.pinocchio.jacobians(state.angles, ("tip",))["tip"]
@@ -746,8 +748,15 @@ class Catheter:
             bound[3 * c : 3 * c + 3] = np.minimum(bound[3 * c : 3 * c + 3], value)
         if previous is not None and not isinstance(previous, Reach):
             raise ConfigError(f"previous = {previous!r}: expected a Reach from currents_for")
-        if previous is not None and previous.state.angles is None:
-            raise ConfigError("previous: expected a Reach of this PRBM catheter")
+        if previous is not None and (
+            previous.state.angles is None
+            or previous.state.angles.shape != (self.prbm.chain.n_dofs,)
+            or set(previous.currents) != set(self.coils)
+        ):
+            raise ConfigError(
+                "previous: expected a Reach of this PRBM catheter (its coil sets "
+                f"{', '.join(self.coils)} and {self.prbm.chain.n_dofs} joint coordinates)"
+            )
         start = self.current_vector(initial, bound)
         # Gauss-Newton first: from the previous Reach when tracking, else from the start
         if previous is not None:
@@ -769,7 +778,6 @@ class Catheter:
                 found.diagnostics["method"] = method
                 return found
         starts = [start]
-        angles: list[np.ndarray | None] = [None]
         if not np.any(start):
             # Zero currents are a stationary point of the objective for targets on the tube's
             # axis (every side-coil direction is alike there), where IPOPT stops at once; the
@@ -782,12 +790,11 @@ class Catheter:
                     other[3 * c] = 0.5 * bound[3 * c] * math.cos(turn)
                     other[3 * c + 1] = 0.5 * bound[3 * c + 1] * math.sin(turn)
                 starts.append(other)
-                angles.append(None)
         best: Reach | None = None
         runs = []
         for index, currents in enumerate(starts):
             reach, info = self._currents_from(
-                currents, bound, target, direction, weight, target_direction, angles[index]
+                currents, bound, target, direction, weight, target_direction
             )
             runs.append({"start": index, **info, "error": None if reach is None else reach.error})
             if reach is not None and (best is None or reach.error < best.error):
@@ -833,7 +840,7 @@ class Catheter:
             if weight > 0.0:
                 rows.append(math.sqrt(weight) * (tangent - direction))
             cosine = float(np.clip(tangent @ direction, -1.0, 1.0))
-            aligned = target_direction is None or math.acos(cosine) < 1e-6
+            aligned = target_direction is None or math.acos(cosine) < DIRECTION_TOLERANCE
             return np.concatenate(rows), float(np.linalg.norm(tip - target)), aligned
 
         residual, error, aligned = residual_of(state)
@@ -871,25 +878,14 @@ class Catheter:
             assert candidate is not None
             vector, state = trial, candidate
             residual, error, aligned = trial_residual, trial_error, trial_aligned
-        try:
-            final = self.solve(vector)  # from the unloaded state, as every Reach's state
-        except ConvergenceError:
-            return None
-        remaining = float(np.linalg.norm(final.tip_position - target))
-        direction_error = None
-        if target_direction is not None:
-            cosine = float(np.clip(final.tip_direction @ direction, -1.0, 1.0))
-            direction_error = math.acos(cosine)
-        if not (
-            remaining <= REACH_TOLERANCE and (direction_error is None or direction_error < 1e-6)
-        ):
-            return None
         diagnostics: dict[str, object] = {
             "iterations": iteration,
             "forward_solves": solves + 1,
             "jacobians": jacobians,
         }
-        return Reach(self._as_dict(vector), final, remaining, direction_error, True, diagnostics)
+        # from the unloaded state, as every Reach's state (the warm solves could sit elsewhere)
+        reach = self._confirmed(vector, target, direction, target_direction, diagnostics)
+        return reach if reach is not None and reach.reached else None
 
     def _currents_from(
         self,
@@ -899,19 +895,16 @@ class Catheter:
         direction: np.ndarray,
         weight: float,
         target_direction: Sequence[float] | None,
-        angles: np.ndarray | None = None,
     ) -> tuple[Reach | None, dict[str, object]]:
-        """One IPOPT run of :meth:`currents_for` from ``start`` [A] (and joint ``angles``
-        [rad], else those of a forward solve of ``start``) and the forward solve of its result
-        (None when that has no stable equilibrium), with IPOPT's status."""
+        """One IPOPT run of :meth:`currents_for` from ``start`` [A] and the forward solve of
+        its result (None when that has no stable equilibrium), with IPOPT's status."""
         solver, n_dofs, _ = self._inverse_solver
         extra = self._base_loads
-        if angles is None:
-            try:
-                angles = self.solve(start).angles if np.any(start) else None
-            except ConvergenceError:
-                angles = None
-        x0 = np.concatenate([angles if angles is not None else np.zeros(n_dofs), start])
+        try:
+            warm = self.solve(start) if np.any(start) else None
+        except ConvergenceError:
+            warm = None
+        x0 = np.concatenate([warm.angles if warm is not None else np.zeros(n_dofs), start])
         lbx = np.concatenate([np.full(n_dofs, -np.inf), -bound])
         ubx = np.concatenate([np.full(n_dofs, np.inf), bound])
         with CASADI_LOCK:  # IPOPT (MUMPS) is not thread-safe; its stats are per solver
@@ -931,17 +924,28 @@ class Catheter:
             "return_status": stats.get("return_status"),
             "iterations": int(stats.get("iter_count", 0)),
         }
+        return self._confirmed(found, target, direction, target_direction, diagnostics), diagnostics
+
+    def _confirmed(
+        self,
+        vector: np.ndarray,
+        target: np.ndarray,
+        direction: np.ndarray,
+        target_direction: Sequence[float] | None,
+        diagnostics: dict[str, object],
+    ) -> Reach | None:
+        """The Reach of currents ``vector`` [A]: a forward solve from the unloaded state and
+        its remaining errors; None if it has no stable equilibrium."""
         try:
-            state = self.solve(self._as_dict(found))
+            state = self.solve(vector)
         except ConvergenceError:
-            return None, diagnostics
+            return None
         remaining = float(np.linalg.norm(state.tip_position - target))
         direction_error = None
         if target_direction is not None:
             cosine = float(np.clip(state.tip_direction @ direction, -1.0, 1.0))
             direction_error = math.acos(cosine)
         reached = remaining <= REACH_TOLERANCE and (
-            direction_error is None or direction_error < 1e-6
+            direction_error is None or direction_error < DIRECTION_TOLERANCE
         )
-        reach = Reach(self._as_dict(found), state, remaining, direction_error, reached, diagnostics)
-        return reach, diagnostics
+        return Reach(self._as_dict(vector), state, remaining, direction_error, reached, diagnostics)

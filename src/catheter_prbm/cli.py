@@ -23,7 +23,7 @@ from . import __version__, _warmup
 from ._signals import interrupt_guard
 from .config import MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
 from .errors import CatheterPrbmError, ConvergenceError
-from .loads import PointLoad, gravity_loads
+from .loads import PointLoad, gravity_loads, tube_weight
 from .prbm.joints import JOINT_TYPES
 
 PROG = "catheter-prbm"
@@ -389,6 +389,8 @@ def _deflect(args: argparse.Namespace) -> int:
             "points": entries,
             "field": list(config.magnetic_field.vector),
             "loads": world_wrenches(solution, applied),
+            # the tube's weight along the body (gravity with gravity.tube), not a point wrench
+            "distributed_force": tube_weight(config).tolist(),
         }
         print(json.dumps(document, indent=2))
     else:

@@ -161,8 +161,8 @@ CASADI_SYMBOL_EXPORT int prbm_drive(void* function, casadi_int count, casadi_int
     const casadi_real* pc = p + c * (PRBM_NP + PRBM_NL);
     casadi_real* qo = q_out + c * PRBM_ND;
     casadi_real* oc = out + c * 6;
-    casadi_real angles[PRBM_ND], residual, margin, factor;
-    int stable, symmetric, on_path, steps, status;
+    casadi_real angles[PRBM_ND], residual, margin, factor = 0.0;
+    int stable, symmetric, on_path, steps = 0, status;
     if (direct) {
       status = prbm_newton(f, qc, pc, angles, &residual, &stable, &margin, &symmetric, &on_path,
                            0, 0, iw, w, mem);
@@ -194,8 +194,8 @@ CASADI_SYMBOL_EXPORT int prbm_solve_pose(void* function, const casadi_real* q0,
   casadi_real* angles = out + 9;
   casadi_real* positions = angles + PRBM_ND;
   casadi_real* rotations = positions + 3 * PRBM_NPTS;
-  casadi_real residual, margin, factor, q[PRBM_ND], root[PRBM_ND];
-  int stable, symmetric, on_path, steps, status, i;
+  casadi_real residual, margin, again, factor = 0.0, q[PRBM_ND], root[PRBM_ND];
+  int stable, symmetric, on_path, steps = 0, status, i;
   status = prbm_newton(f, q0, p, angles, &residual, &stable, &margin, &symmetric, &on_path,
                        positions, rotations, iw, w, mem);
   if (status == 2) { out[0] = 2.0; return 0; }
@@ -207,7 +207,8 @@ CASADI_SYMBOL_EXPORT int prbm_solve_pose(void* function, const casadi_real* q0,
   status = prbm_continue(f, p, q, &residual, &out[8], &steps, &factor, iw, w, mem);
   out[5] = 1.0; out[6] = (casadi_real)steps; out[7] = factor;
   if (status != 1) { out[0] = status; out[1] = INFINITY; return 0; }
-  if (prbm_newton(f, q, p, root, &out[1], &stable, &margin, &symmetric, &on_path, positions,
+  /* the continued root once more, for its poses and stability (its residual: the path's) */
+  if (prbm_newton(f, q, p, root, &again, &stable, &margin, &symmetric, &on_path, positions,
                   rotations, iw, w, mem) == 2) { out[0] = 2.0; return 0; }
   for (i = 0; i < PRBM_ND; ++i) angles[i] = q[i];
   out[0] = 1.0; out[1] = residual; out[2] = margin; out[3] = symmetric; out[4] = stable;
@@ -280,16 +281,16 @@ class Driver:
         self._local = threading.local()
 
     def _work(self, name: str = "equilibrium") -> tuple[int, _Work]:
-        """This thread's work arrays and memory slot for function ``name``, and its address."""
-        address, checkout, release = self._slots[name]
-        works = self._local.__dict__.setdefault("works", {})
-        work = works.get(name)
-        if work is None:
+        """This thread's work arrays and memory slot for function ``name``, and its address
+        (made on the thread's first call; looked up as an attribute: this is the hot path)."""
+        try:
+            return getattr(self._local, name)
+        except AttributeError:
+            address, checkout, release = self._slots[name]
             size = 9 + self.n_dofs + 12 * self.n_points
-            work = works[name] = _Work(
-                self._sizes, checkout, release, self.n_dofs, self.width, size
-            )
-        return address, work
+            work = _Work(self._sizes, checkout, release, self.n_dofs, self.width, size)
+            setattr(self._local, name, (address, work))
+            return address, work
 
     def solve_pose(self, q0: np.ndarray, parameters: np.ndarray, loads: np.ndarray) -> np.ndarray:
         """One case with its frame poses (``prbm_solve_pose``) from ``q0`` (n_dofs,) [rad],
@@ -300,10 +301,7 @@ class Driver:
 
         The inputs are copied into this thread's buffers, whose addresses are computed once
         (``ndarray.ctypes`` costs ~2.5 us per access: more than the call's Python rest)."""
-        try:
-            address, work = self._local.pose_work
-        except AttributeError:
-            address, work = self._local.pose_work = self._work("equilibrium_poses")
+        address, work = self._work("equilibrium_poses")
         work.q[:] = q0
         split = len(parameters)
         work.p[:split] = parameters
