@@ -59,6 +59,8 @@ MAX_ITERATIONS = 100_000  # any iteration or step count (rod Newton and continua
 MAX_PARTICLES = 10_000  # PSO swarm size
 MAX_LOAD_CASES = 100_000  # load cases in the training or the validation set
 MAX_SEED = 2**32 - 1  # NumPy's legacy generator, which pyswarms draws from, takes < 2^32
+# Joint layouts of the identification (IdentifySpec.layout).
+LAYOUTS = ("auto", "apportioned", "search")
 
 
 def _integer(name: str, value: object, minimum: int, maximum: int | None = None) -> int:
@@ -497,8 +499,13 @@ class IdentifySpec:
     joints : int
         Number of PRBM joints n, >= 1.
     topology : tuple of (str, int)
-        Joints preceding each reference point; empty: ``ceil(n s / L)`` (2, 3, 4 for the default
-        catheter, the paper's layout), kept increasing.
+        Joints preceding each reference point (fixes the layout); empty: chosen by ``layout``.
+    layout : {"auto", "apportioned", "search"}
+        How the joints are laid out between reference points when ``topology`` is empty:
+        ``apportioned`` in proportion to the intervals' lengths (2, 3, 4 for the default
+        catheter at n = 4, the paper's layout), ``search`` the layout of least final-stage (2a)
+        found by a local search from the apportioned one (:mod:`~catheter_prbm.identify.layout`),
+        ``auto`` (default) ``search`` for more than 4 joints and ``apportioned`` otherwise.
     link_length_bounds : (float, float)
         r_min, r_max of (2b) [unitless], 0 <= r_min < r_max <= 1.
     stiffness_bounds : (float, float)
@@ -522,6 +529,7 @@ class IdentifySpec:
 
     joints: int = 4
     topology: tuple[tuple[str, int], ...] = ()
+    layout: str = "auto"
     link_length_bounds: tuple[float, float] = (0.005, 0.6)
     stiffness_bounds: tuple[float, float] = (0.5, 40.0)
     bound_width: float = 0.3
@@ -536,6 +544,15 @@ class IdentifySpec:
     def __post_init__(self) -> None:
         _integer("identify.joints", self.joints, 1, MAX_JOINTS)
         _integer("identify.seed", self.seed, 0, MAX_SEED)
+        if self.layout not in LAYOUTS:
+            raise ConfigError(
+                f"identify.layout = {self.layout!r}: expected one of {', '.join(LAYOUTS)}"
+            )
+        if self.topology and self.layout == "search":
+            raise ConfigError(
+                "identify.layout = 'search' with identify.topology: the topology fixes the "
+                "layout; give one of them"
+            )
         low, high = self.link_length_bounds
         if not 0.0 <= low < high <= 1.0:
             raise ConfigError(
@@ -686,6 +703,7 @@ _TOP_KEYS = ("tube", "coils", "gravity", "rod", "identify", "field")
 _IDENTIFY_KEYS = (
     "joints",
     "topology",
+    "layout",
     "link_length_bounds",
     "stiffness_bounds",
     "bound_width",
@@ -724,7 +742,7 @@ def _array_of_tables(name: str, value: object) -> list[dict[str, Any]]:
 def _identify_from_dict(data: dict[str, Any], points: dict[str, float]) -> IdentifySpec:
     _no_unknown_keys("identify", data, _IDENTIFY_KEYS)
     kwargs: dict[str, Any] = {}
-    for key in ("joints", "seed"):
+    for key in ("joints", "seed", "layout"):
         if key in data:
             kwargs[key] = data[key]
     for key in ("bound_width", "lateral_seed_force"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -9,11 +10,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._signals import check_interrupt, guarded
-from ..config import CatheterConfig, IdentifySpec
+from ..config import CatheterConfig, IdentifySpec, IpoptSpec
 from ..errors import ConfigError, ConvergenceError
 from ..loads import LoadCase, gravity_loads, tube_weight
 from ..prbm import PrbmChain, PrbmParameters
 from ..rod import RodModel
+from .layout import (
+    Trial,
+    layout_index,
+    layout_of,
+    minimum_counts,
+    open_intervals,
+    search_layout,
+    topology_of,
+)
 from .objective import ReferenceData, rod_reference
 from .plan import Stage, initial_parameters, stages_for, topology_for
 from .pso import run_pso
@@ -69,6 +79,8 @@ class Identification:
         The identification settings used (for params.json).
     seconds : float
         Total wall time [s].
+    layout : LayoutChoice
+        How the joint layout was chosen.
     """
 
     parameters: PrbmParameters
@@ -78,6 +90,7 @@ class Identification:
     seed: int
     settings: dict[str, object]
     seconds: float
+    layout: LayoutChoice
 
 
 def _bounds(
@@ -114,69 +127,135 @@ def _extend(
     return np.concatenate([r, k])
 
 
-@guarded
-def identify(
-    config: CatheterConfig,
-    seed: int | None = None,
-    joints: int | None = None,
-    progress: Progress | None = None,
-    rod: RodModel | None = None,
-) -> Identification:
-    """Identify a PRBM of ``config``'s catheter with Algorithm 1.
+@dataclass(frozen=True)
+class LayoutChoice:
+    """How the joint layout was chosen.
 
-    Parameters
+    Attributes
     ----------
-    config : CatheterConfig
-        Catheter and ``identify`` settings.
-    seed : int, optional
-        Random seed (default ``identify.seed``): the same seed gives the same parameters.
-    joints : int, optional
-        Number of joints (default ``identify.joints``).
-    progress : callable, optional
-        Receives one line per stage and step.
-    rod : RodModel, optional
-        Reference model (default ``RodModel(config)``).
-
-    Raises
-    ------
-    ConfigError
-        Inconsistent plan or settings.
-    ConvergenceError
-        No stage candidate with stable equilibria under every training load.
+    mode : {"given", "apportioned", "search"}
+        ``identify.topology``, the apportioned layout, or the layout search.
+    layout : tuple of int
+        Joints per interval between reference points, proximal first.
+    trials : list of Trial
+        The search's screening runs, in order (empty unless ``mode`` is ``search``).
+    full : dict of tuple to float
+        Final-stage (2a) of every layout run in full (the apportioned one and the search's
+        best); the least is kept.
+    seconds : float
+        Wall time of the search [s] (0 without one).
     """
-    started = time.perf_counter()
-    spec = config.identify
-    seed = spec.seed if seed is None else seed
-    n = spec.joints if joints is None else joints
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ConfigError(f"joints = {n!r}: expected an integer >= 1")
-    say = progress or (lambda message: None)
-    topology = topology_for(config, n)
-    stages = stages_for(config, n, topology)
-    chain = PrbmChain.from_config(
-        config, initial_parameters(config, topology, n), spatial=False, topology=topology
-    )
-    rod = rod or RodModel(config)
-    arc_lengths = [point.s for point in chain.points]
-    base = chain.parameters.to_vector()
-    previous: np.ndarray | None = None
-    previous_joints = 0
-    results: list[StageResult] = []
-    # The stages' load sets are cumulative: solve the rod once per distinct case.
-    solved: dict[LoadCase, int] = {}
-    clock = time.perf_counter()
-    for stage in stages:
-        for case in stage.cases(config):
-            solved.setdefault(case, len(solved))
-    everything = rod_reference(rod, list(solved), arc_lengths)
-    say(
-        f"rod reference for {len(solved)} training load cases ({time.perf_counter() - clock:.1f} s)"
-    )
-    for index, stage in enumerate(stages, start=1):
-        label = f"[{index}/{len(stages)}] {stage.point}"
+
+    mode: str
+    layout: tuple[int, ...]
+    trials: list[Trial] = field(default_factory=list)
+    full: dict[tuple[int, ...], float] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+# IPOPT candidates per stage when the layout search screens a layout: the best PSO candidate
+# alone. Its final (2a) ranks the default catheter's 21 layouts at n = 8 like the full runs
+# with 3 candidates (docs/identification.md) at half the cost.
+SCREEN_CANDIDATES = 1
+SCREEN_ITERATIONS = 60
+
+
+@dataclass
+class _Run:
+    """One Algorithm 1 run on one layout."""
+
+    topology: dict[str, int]
+    stages: list[StageResult]
+    variables: np.ndarray
+    problem: StageProblem
+
+    @property
+    def objective(self) -> float:
+        return self.stages[-1].objective
+
+
+class _Runner:
+    """Algorithm 1 on any layout of one catheter and n: the rod reference is solved once, and
+    stage results are shared between layouts with the same joints up to the stage point."""
+
+    def __init__(
+        self, config: CatheterConfig, n: int, seed: int, rod: RodModel, say: Progress
+    ) -> None:
+        self.config = config
+        self.n = n
+        self.seed = seed
+        self.rod = rod
+        self.say = say
+        self.memo: dict[tuple[object, ...], tuple[StageResult, np.ndarray, StageProblem]] = {}
+        self.reference: ReferenceData | None = None
+        self.solved: dict[LoadCase, int] = {}
+        # With gravity on, every case carries the weights of all coils and of the whole tube,
+        # so a stage's result depends on the joints after its point too: no sharing.
+        self.share = not config.gravity.enabled
+
+    def _rod_reference(self, stages: list[Stage], arc_lengths: list[float]) -> ReferenceData:
+        if self.reference is None:
+            clock = time.perf_counter()
+            for stage in stages:
+                for case in stage.cases(self.config):
+                    self.solved.setdefault(case, len(self.solved))
+            self.reference = rod_reference(self.rod, list(self.solved), arc_lengths)
+            self.say(
+                f"rod reference for {len(self.solved)} training load cases "
+                f"({time.perf_counter() - clock:.1f} s)"
+            )
+        return self.reference
+
+    def run(self, topology: dict[str, int], ipopt: IpoptSpec, verbose: bool) -> _Run:
+        """Every stage of Algorithm 1 on ``topology`` with the IPOPT settings ``ipopt``;
+        ``verbose`` reports each PSO and IPOPT step."""
+        config, n = self.config, self.n
+        say = self.say if verbose else (lambda message: None)
+        stages = stages_for(config, n, topology)
+        chain = PrbmChain.from_config(
+            config, initial_parameters(config, topology, n), spatial=False, topology=topology
+        )
+        self._rod_reference(stages, [point.s for point in chain.points])
+        base = chain.parameters.to_vector()
+        previous: np.ndarray | None = None
+        previous_joints = 0
+        results: list[StageResult] = []
+        layout = layout_of(config, topology)
+        problem: StageProblem | None = None
+        for index, stage in enumerate(stages, start=1):
+            label = f"[{index}/{len(stages)}] {stage.point}"
+            prefix = layout if not self.share else layout[: layout_index(config, stage.point)]
+            key = (index, prefix, ipopt)
+            if key in self.memo:
+                result, best_x, problem = self.memo[key]
+                say(f"{label}: as found for the same joints before {stage.point}")
+            else:
+                result, best_x, problem = self._stage(
+                    chain, stage, index, label, base, previous, previous_joints, ipopt, say
+                )
+                self.memo[key] = (result, best_x, problem)
+            results.append(result)
+            previous, previous_joints = best_x, stage.joints
+        assert previous is not None and problem is not None
+        return _Run(topology, results, previous, problem)
+
+    def _stage(
+        self,
+        chain: PrbmChain,
+        stage: Stage,
+        index: int,
+        label: str,
+        base: np.ndarray,
+        previous: np.ndarray | None,
+        previous_joints: int,
+        ipopt: IpoptSpec,
+        say: Progress,
+    ) -> tuple[StageResult, np.ndarray, StageProblem]:
+        config, spec = self.config, self.config.identify
+        assert self.reference is not None
         cases = stage.cases(config)
-        rows = [solved[case] for case in cases]
-        reference = ReferenceData(everything.positions[rows], everything.tangents[rows])
+        rows = [self.solved[case] for case in cases]
+        reference = ReferenceData(self.reference.positions[rows], self.reference.tangents[rows])
         lower, upper = _bounds(spec, stage, previous, previous_joints)
         # the rod reference carries the weights when gravity is on; so must the PRBM
         weights = tuple(gravity_loads(config))
@@ -192,11 +271,7 @@ def identify(
         )
         warm: dict[str, np.ndarray] = {}
 
-        def cost(
-            variables: np.ndarray,
-            problem: StageProblem = problem,
-            warm: dict[str, np.ndarray] = warm,
-        ) -> np.ndarray:
+        def cost(variables: np.ndarray) -> np.ndarray:
             start = warm.get("angles")
             if start is not None and start.shape[0] != len(variables):
                 start = None
@@ -205,16 +280,14 @@ def identify(
             return evaluation.objective
 
         clock = time.perf_counter()
-        start = _extend(previous, previous_joints, stage, base, n)
+        start = _extend(previous, previous_joints, stage, base, self.n)
         report_every = max(1, spec.pso.iterations // 4)
 
-        def on_iteration(
-            i: int, best: float, label: str = label, report_every: int = report_every
-        ) -> None:
+        def on_iteration(i: int, best: float) -> None:
             if i % report_every == 0 or i == spec.pso.iterations:
                 say(f"{label}: PSO iteration {i}/{spec.pso.iterations}, best (2a) {best:.6g}")
 
-        outcome = run_pso(cost, lower, upper, spec.pso, seed + index, start, on_iteration)
+        outcome = run_pso(cost, lower, upper, spec.pso, self.seed + index, start, on_iteration)
         pso_seconds = time.perf_counter() - clock
         best_x = outcome.best_position
         best_eval = problem.evaluate(best_x[None])
@@ -223,12 +296,11 @@ def identify(
         pso_cost = best_cost
         clock = time.perf_counter()
         refinements: list[dict[str, object]] = []
-        candidates = _distinct(outcome.personal_best, spec.ipopt.candidates)
-        for candidate in candidates:
+        for candidate in _distinct(outcome.personal_best, ipopt.candidates):
             evaluation = problem.evaluate(candidate[None])
             if evaluation.failed[0] or evaluation.violation[0] > 0:
                 continue
-            x, info = problem.refine(candidate, evaluation.angles[0], spec.ipopt)
+            x, info = problem.refine(candidate, evaluation.angles[0], ipopt)
             check_interrupt()  # IPOPT swallows a Ctrl-C; raise it here
             after = problem.evaluate(x[None])
             exact = float(after.objective[0])
@@ -247,29 +319,135 @@ def identify(
             f"{label}: PSO (2a) {pso_cost:.6g} in {pso_seconds:.1f} s; IPOPT (2a) "
             f"{best_cost:.6g} in {ipopt_seconds:.1f} s"
         )
-        results.append(
-            StageResult(
-                point=stage.point,
-                cases=len(cases),
-                variables={
-                    "link_lengths": best_x[:m].tolist(),
-                    "stiffness": best_x[m:].tolist(),
-                },
-                pso_objective=pso_cost,
-                objective=best_cost,
-                ipopt=refinements,
-                seconds={"pso": pso_seconds, "ipopt": ipopt_seconds},
-            )
+        result = StageResult(
+            point=stage.point,
+            cases=len(cases),
+            variables={"link_lengths": best_x[:m].tolist(), "stiffness": best_x[m:].tolist()},
+            pso_objective=pso_cost,
+            objective=best_cost,
+            ipopt=refinements,
+            seconds={"pso": pso_seconds, "ipopt": ipopt_seconds},
         )
-        previous, previous_joints = best_x, m
-    assert previous is not None
-    full = problem.full_parameters(previous[None])[0]
+        return result, best_x, problem
+
+
+def layout_mode(spec: IdentifySpec, joints: int) -> str:
+    """The layout rule in force: ``given`` (``identify.topology``), ``apportioned`` or
+    ``search`` (``identify.layout``; ``auto`` searches for more than 4 joints)."""
+    if spec.topology:
+        return "given"
+    if spec.layout == "auto":
+        return "search" if joints > 4 else "apportioned"
+    return spec.layout
+
+
+def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
+    """The layout search: screening runs from the apportioned layout, then full runs of the
+    apportioned layout and of the best screened one; the better full run is kept."""
+    config, n = runner.config, runner.n
+    clock = time.perf_counter()
+    start = layout_of(config, topology_for(config, n))
+    closed = tuple(bool(not o) for o in open_intervals(config))
+    failures: dict[tuple[int, ...], str] = {}
+    ipopt = config.identify.ipopt
+    screening = dataclasses.replace(
+        ipopt,
+        candidates=min(ipopt.candidates, SCREEN_CANDIDATES),
+        max_iterations=min(ipopt.max_iterations, SCREEN_ITERATIONS),
+    )
+
+    def score(layout: tuple[int, ...]) -> float:
+        try:
+            run = runner.run(topology_of(config, layout), screening, verbose=False)
+        except ConvergenceError as error:
+            failures[layout] = str(error)
+            return float("inf")
+        return run.objective
+
+    def report(trial: Trial) -> None:
+        joined = ", ".join(str(c) for c in trial.layout)
+        value = f"{trial.objective:.6g}" if np.isfinite(trial.objective) else "no stable fit"
+        say(f"layout search step {trial.step}: joints per interval {joined}, (2a) {value}")
+
+    best, trials = search_layout(start, minimum_counts(config, n), score, closed, report)
+    full: dict[tuple[int, ...], float] = {}
+    runs: list[_Run] = []
+    for layout in dict.fromkeys((start, best)):
+        joined = ", ".join(str(c) for c in layout)
+        say(f"layout {joined}: full run ({ipopt.candidates} IPOPT candidates)")
+        try:
+            run = runner.run(topology_of(config, layout), ipopt, True)
+        except ConvergenceError:
+            full[layout] = float("inf")
+            continue
+        full[layout] = run.objective
+        runs.append(run)
+    if not runs:
+        raise ConvergenceError(
+            "identification: no layout with stable equilibria under every training load",
+            {"layouts": {str(k): v for k, v in failures.items()}},
+        )
+    chosen = min(runs, key=lambda run: run.objective)
+    layout = layout_of(config, chosen.topology)
+    return chosen, LayoutChoice("search", layout, trials, full, time.perf_counter() - clock)
+
+
+@guarded
+def identify(
+    config: CatheterConfig,
+    seed: int | None = None,
+    joints: int | None = None,
+    progress: Progress | None = None,
+    rod: RodModel | None = None,
+) -> Identification:
+    """Identify a PRBM of ``config``'s catheter with Algorithm 1.
+
+    Parameters
+    ----------
+    config : CatheterConfig
+        Catheter and ``identify`` settings.
+    seed : int, optional
+        Random seed (default ``identify.seed``): the same seed gives the same layout and
+        parameters.
+    joints : int, optional
+        Number of joints (default ``identify.joints``).
+    progress : callable, optional
+        Receives one line per stage and step (and per layout of a layout search).
+    rod : RodModel, optional
+        Reference model (default ``RodModel(config)``).
+
+    Raises
+    ------
+    ConfigError
+        Inconsistent plan or settings.
+    ConvergenceError
+        No stage candidate with stable equilibria under every training load.
+    """
+    started = time.perf_counter()
+    spec = config.identify
+    seed = spec.seed if seed is None else seed
+    n = spec.joints if joints is None else joints
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ConfigError(f"joints = {n!r}: expected an integer >= 1")
+    say = progress or (lambda message: None)
+    runner = _Runner(config, n, seed, rod or RodModel(config), say)
+    mode = layout_mode(spec, n)
+    if mode == "search":
+        run, choice = _search(runner, say)
+    else:
+        run = runner.run(topology_for(config, n), spec.ipopt, verbose=True)
+        layout = layout_of(config, run.topology)
+        choice = LayoutChoice(mode, layout, full={layout: run.objective})
+    topology = run.topology
+    full = run.problem.full_parameters(run.variables[None])[0]
     r = full[: n + 1]
     parameters = PrbmParameters(tuple(r / r.sum()), tuple(full[n + 1 :]))
-    final_chain = chain.with_parameters(parameters)
+    final_chain = run.problem.chain.with_parameters(parameters)
+    stages = stages_for(config, n, topology)
     settings = {
         "joints": n,
         "seed": seed,
+        "layout": spec.layout,
         "link_length_bounds": list(spec.link_length_bounds),
         "stiffness_bounds": list(spec.stiffness_bounds),
         "bound_width": spec.bound_width,
@@ -295,10 +473,11 @@ def identify(
         parameters=parameters,
         topology=topology,
         chain=final_chain,
-        stages=results,
+        stages=run.stages,
         seed=seed,
         settings=settings,
         seconds=time.perf_counter() - started,
+        layout=choice,
     )
 
 
