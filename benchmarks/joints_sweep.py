@@ -1,76 +1,181 @@
-"""Validation error against the number of PRBM joints (n = 2 to 8), the paper's plan each time.
+"""Validation error against the number of PRBM joints: the layout search, the apportioned
+layout, and the best free fit to the validation loads as the bound.
 
-Run: ``python benchmarks/joints_sweep.py [--figure docs/figures/error_vs_joints.png]``. For each
-n: the default identification with ``--joints n`` (topology ceil(n s / L)), then the 3D
-validation (Table IV, both directions). Prints RMS position [L] and angle [rad] per reference
-point and the wall time, and draws the figure.
+Run: ``python benchmarks/joints_sweep.py [--joints 4 5 ... 10] [--figure FILE] [--json FILE]``.
+
+For each n, three parameter sets of the default catheter (seed 0):
+
+- ``search``: ``identify`` with ``identify.layout = "search"`` (trained on Table II);
+- ``apportioned``: ``identify`` with the joints apportioned to the intervals (Table II);
+- ``free fit``: the bound. ``identify`` with the validation loads themselves as the training set
+  (Table IV's bending loads in the xz-plane, which by the tube's symmetry stand for every
+  bending plane and both directions, and its compressive tip loads), one subproblem at the tip
+  that weighs the position of every reference point (alpha 1, beta 0) and the layout search:
+  the best fit of a chain of n joints placed anywhere, as close as PSO and IPOPT get.
+
+Each is validated on the spatial chain (rotation-vector joints) against the rod:
+
+- Table IV turned to 0, 15, ..., 90 deg about the tube axis, one rod reference per azimuth:
+  the worst azimuth's RMS position error per point (the "every bending plane" figure);
+- the 24 random coil-current cases of ``validate_currents`` (combined 3D loads, torsion on):
+  RMS position error per point.
+
+Prints one row per n and parameter set (wall time of the identification included), the ratio of
+the search to the bound, and draws the figure.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 from catheter_prbm import RodModel, default_config
+from catheter_prbm.config import CatheterConfig, LoadRangeSpec, SubproblemSpec
 from catheter_prbm.identify import identify
-from catheter_prbm.identify.validate import validate_with_baseline
+from catheter_prbm.identify.objective import rod_reference
+from catheter_prbm.identify.validate import AZIMUTHS, validate, validate_currents, validation_cases
+from catheter_prbm.loads import table_iv
+
+KINDS = ("search", "apportioned", "free fit")
+
+
+def with_identify(config: CatheterConfig, **changes: object) -> CatheterConfig:
+    return dataclasses.replace(config, identify=dataclasses.replace(config.identify, **changes))
+
+
+def free_fit_config(config: CatheterConfig) -> CatheterConfig:
+    """The bound's settings: Table IV as training, positions of every point weighed."""
+    specs = []
+    for item in table_iv(config).ranges:
+        # a y force (an x moment) is an x force (a y moment) turned by 90 deg: the same errors
+        if (item.quantity, item.axis) in (("force", "y"), ("moment", "x")):
+            continue
+        specs.append(
+            LoadRangeSpec(
+                str(item.at), item.quantity, item.axis, item.start, item.stop, item.increment
+            )
+        )
+    points = len(config.named_points)
+    plan = (SubproblemSpec("tip", (1.0,) * points, (0.0,) * points),)
+    return with_identify(config, training=tuple(specs), subproblems=plan, layout="search")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--joints", type=int, nargs="+", default=list(range(4, 11)))
     parser.add_argument("--figure", default="docs/figures/error_vs_joints.png")
-    parser.add_argument("--joints", type=int, nargs="+", default=list(range(2, 9)))
+    parser.add_argument("--json", default=None, help="also write the figures as JSON")
     args = parser.parse_args()
     config = default_config()
     rod = RodModel(config)
-    rows = []
-    baseline = None
-    for n in args.joints:
-        start = time.perf_counter()
-        result = identify(config, joints=n, rod=rod)
-        seconds = time.perf_counter() - start
-        ours, table_iii = validate_with_baseline(config, result.parameters, result.topology, rod)
-        baseline = table_iii.metrics() if table_iii else None
-        metrics = ours.metrics()
-        rows.append((n, metrics, seconds, result.topology))
-        print(
-            f"n = {n}: {seconds:5.1f} s, topology {result.topology}; RMS position [L] "
-            + ", ".join(f"{k} {v['position_rms_L']:.2e}" for k, v in metrics.items())
-            + "; RMS angle [rad] "
-            + ", ".join(f"{k} {v['angle_rms']:.2e}" for k, v in metrics.items())
+    names = list(config.named_points)
+    # one rod reference per azimuth, shared by every parameter set
+    references = {}
+    for azimuth in AZIMUTHS:
+        cases, _ = validation_cases(config, azimuth)
+        references[azimuth] = rod_reference(
+            rod, cases, [config.named_points[name] for name in names]
         )
+    settings = {
+        "search": with_identify(config, layout="search"),
+        "apportioned": with_identify(config, layout="apportioned"),
+        "free fit": free_fit_config(config),
+    }
+    rows: dict[str, dict[int, dict[str, object]]] = {kind: {} for kind in KINDS}
+    for n in args.joints:
+        for kind in KINDS:
+            start = time.perf_counter()
+            result = identify(settings[kind], joints=n, rod=rod)
+            seconds = time.perf_counter() - start
+            planes = np.array(
+                [
+                    [
+                        m["position_rms"]
+                        for m in validate(
+                            config,
+                            result.parameters,
+                            result.topology,
+                            rod,
+                            references[azimuth],
+                            azimuth=azimuth,
+                        )
+                        .metrics()
+                        .values()
+                    ]
+                    for azimuth in AZIMUTHS
+                ]
+            )
+            currents = validate_currents(config, result.parameters, result.topology, rod)
+            row = {
+                "layout": list(result.layout.layout),
+                "seconds": seconds,
+                "planes_worst_mm": (1e3 * planes.max(axis=0)).tolist(),
+                "planes_spread": float(planes.max() / planes.min()),
+                "currents_mm": [1e3 * m["position_rms"] for m in currents.metrics().values()],
+            }
+            rows[kind][n] = row
+            print(
+                f"n = {n:2d} {kind:11s} layout {row['layout']} {seconds:6.1f} s | Table IV, "
+                "worst plane, RMS [mm] "
+                + " / ".join(f"{v:.3f}" for v in row["planes_worst_mm"])
+                + " | currents RMS [mm] "
+                + " / ".join(f"{v:.3f}" for v in row["currents_mm"]),
+                flush=True,
+            )
+        ratio = np.array(rows["search"][n]["planes_worst_mm"]) / np.array(
+            rows["free fit"][n]["planes_worst_mm"]
+        )
+        print(
+            f"n = {n:2d} search / free fit (Table IV, worst plane): "
+            + " / ".join(f"{v:.2f}" for v in ratio),
+            flush=True,
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
-    joints = [row[0] for row in rows]
-    for index, name in enumerate(rows[0][1]):
-        color = f"C{index}"
-        left.semilogy(
-            joints, [row[1][name]["position_rms_L"] for row in rows], "o-", color=color, label=name
-        )
-        right.semilogy(
-            joints, [row[1][name]["angle_rms"] for row in rows], "o-", color=color, label=name
-        )
-        if baseline:
-            left.axhline(baseline[name]["position_rms_L"], color=color, ls=":", lw=1)
-            right.axhline(baseline[name]["angle_rms"], color=color, ls=":", lw=1)
-    left.set_xlabel("joints n")
-    right.set_xlabel("joints n")
-    left.set_ylabel("RMS position error [fraction of L]")
-    right.set_ylabel("RMS angle error [rad]")
-    left.legend(title="dotted: Table III")
-    figure.suptitle("Identified PRBM vs rod, validation loads (Table IV, both directions)")
+    figure, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    styles = {"search": "o-", "apportioned": "s--", "free fit": ":"}
+    for index, name in enumerate(names):
+        for kind in KINDS:
+            joints = sorted(rows[kind])
+            label = f"{name}, {kind}"
+            left.semilogy(
+                joints,
+                [rows[kind][n]["planes_worst_mm"][index] for n in joints],  # type: ignore[index]
+                styles[kind],
+                color=f"C{index}",
+                label=label,
+            )
+            right.semilogy(
+                joints,
+                [rows[kind][n]["currents_mm"][index] for n in joints],  # type: ignore[index]
+                styles[kind],
+                color=f"C{index}",
+            )
+    for axis in (left, right):
+        axis.axhline(0.06, color="k", lw=0.8, alpha=0.5)
+        axis.set_xlabel("joints n")
+        axis.grid(True, which="both", alpha=0.3)
+    left.set_ylabel("RMS position error [mm]")
+    left.set_title("Table IV, worst of 7 bending planes")
+    right.set_title("24 random coil-current cases (3D, torsion)")
+    left.legend(fontsize=7, ncol=3)
+    figure.suptitle(
+        "PRBM vs rod: layout search, apportioned layout, free-fit bound (line: 0.1 % L)"
+    )
     figure.tight_layout()
     Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(args.figure, dpi=120)
     print(f"wrote {args.figure}")
-    np.set_printoptions(precision=3)
 
 
 if __name__ == "__main__":
