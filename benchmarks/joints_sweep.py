@@ -9,9 +9,9 @@ For each n, three parameter sets of the default catheter (seed 0):
 - ``apportioned``: ``identify`` with the joints apportioned to the intervals (Table II);
 - ``free fit``: the bound. ``identify`` with the validation loads themselves as the training set
   (Table IV's bending loads in the xz-plane, which by the tube's symmetry stand for every
-  bending plane and both directions, and its compressive tip loads), one subproblem at the tip
-  that weighs the position of every reference point (alpha 1, beta 0) and the layout search:
-  the best fit of a chain of n joints placed anywhere, as close as PSO and IPOPT get.
+  bending plane and both directions, and its compressive tip loads), subproblems that weigh
+  the position of every reference point up to theirs (alpha 1, beta 0.1), and the layout
+  search: the best fit of a chain of n joints placed anywhere, as close as PSO and IPOPT get.
 
 Each is validated on the spatial chain (rotation-vector joints) against the rod:
 
@@ -42,6 +42,8 @@ from catheter_prbm.identify.validate import AZIMUTHS, validate, validate_current
 from catheter_prbm.loads import table_iv
 
 KINDS = ("search", "apportioned", "free fit")
+# Weight of the angle errors in the free fit's objective, beside 1 on the positions [unitless].
+FREE_FIT_ANGLE_WEIGHT = 0.1
 
 
 def with_identify(config: CatheterConfig, **changes: object) -> CatheterConfig:
@@ -60,8 +62,14 @@ def free_fit_config(config: CatheterConfig) -> CatheterConfig:
                 str(item.at), item.quantity, item.axis, item.start, item.stop, item.increment
             )
         )
-    points = len(config.named_points)
-    plan = (SubproblemSpec("tip", (1.0,) * points, (0.0,) * points),)
+    # Algorithm 1's stages (one per point), each weighing the positions of every point up to
+    # it, with a light weight on the angles (a single stage over all joints at once is a far
+    # harder search and ends worse)
+    order = sorted(config.named_points, key=config.named_points.__getitem__)
+    plan = tuple(
+        SubproblemSpec(name, (1.0,) * (i + 1), (FREE_FIT_ANGLE_WEIGHT,) * (i + 1))
+        for i, name in enumerate(order)
+    )
     return with_identify(config, training=tuple(specs), subproblems=plan, layout="search")
 
 

@@ -8,6 +8,7 @@ that does not converge exits with status 3.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -21,7 +22,7 @@ import numpy as np
 
 from . import __version__, _warmup
 from ._signals import interrupt_guard
-from .config import MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
+from .config import LAYOUTS, MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
 from .errors import CatheterPrbmError, ConvergenceError
 from .loads import PointLoad, gravity_loads, tube_weight
 from .prbm.joints import JOINT_TYPES
@@ -215,6 +216,12 @@ def get_argument_parser() -> argparse.ArgumentParser:
     ident.add_argument("--out", metavar="DIR", default="identification", help="output directory")
     ident.add_argument("--seed", metavar="N", help="random seed (default: identify.seed)")
     ident.add_argument("--joints", metavar="N", help="number of joints (default: identify.joints)")
+    ident.add_argument(
+        "--layout",
+        choices=LAYOUTS,
+        help="joints between reference points: apportioned to the intervals' lengths, or the "
+        "layout search (default: identify.layout; auto searches for more than 4 joints)",
+    )
     ident.set_defaults(handler=_identify)
 
     check = commands.add_parser(
@@ -552,6 +559,10 @@ def _identify(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     seed = _count("--seed", args.seed, 0, MAX_SEED)
     joints = _count("--joints", args.joints, 1, MAX_JOINTS)
+    if args.layout is not None:
+        config = dataclasses.replace(
+            config, identify=dataclasses.replace(config.identify, layout=args.layout)
+        )
     from ._io import check_output_directory
     from .identify import identify
     from .identify.report import OUTPUTS, write_outputs
@@ -569,6 +580,13 @@ def _identify(args: argparse.Namespace) -> int:
     print(
         f"identified {result.parameters.n_joints}-joint PRBM in {result.seconds:.1f} s "
         f"(seed {result.seed})"
+    )
+    choice = result.layout
+    searched = f", the best of {len(choice.trials)} screened" if choice.mode == "search" else ""
+    print(
+        "joints per interval between reference points: "
+        + ", ".join(str(c) for c in choice.layout)
+        + f" ({choice.mode}{searched}; topology {result.topology})"
     )
     print("link lengths r: " + ", ".join(f"{v:.4f}" for v in result.parameters.link_lengths))
     print("stiffness k:    " + ", ".join(f"{v:.3f}" for v in result.parameters.stiffness))

@@ -61,6 +61,8 @@ MAX_LOAD_CASES = 100_000  # load cases in the training or the validation set
 MAX_SEED = 2**32 - 1  # NumPy's legacy generator, which pyswarms draws from, takes < 2^32
 # Joint layouts of the identification (IdentifySpec.layout).
 LAYOUTS = ("auto", "apportioned", "search")
+# Whose positions the default plan weighs (IdentifySpec.positions).
+POSITION_WEIGHTS = ("auto", "stage", "all")
 
 
 def _integer(name: str, value: object, minimum: int, maximum: int | None = None) -> int:
@@ -491,6 +493,40 @@ class IpoptSpec:
 
 
 @dataclass(frozen=True)
+class CombinedSpec:
+    """Extra training loads: random combinations of the training components
+    (``[identify.combined]``).
+
+    Parameters
+    ----------
+    cases : int
+        Combined load cases added to the training set, >= 0 (0: none, the default).
+    components : int
+        Components per case, each drawn from a different training range (a random value of
+        its grid), >= 2.
+    planes : bool
+        Turn every component but the first by a random azimuth about the tube axis (uniform in
+        [0, 360) deg), so that the cases bend the tube out of one plane; the identification then
+        runs on the spatial chain (rotation-vector joints). False: every component stays in its
+        training plane (the xz-plane for Table II).
+    seed : int
+        Seed of the draw (the cases do not change with ``identify.seed``), >= 0.
+    """
+
+    cases: int = 0
+    components: int = 2
+    planes: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _integer("identify.combined.cases", self.cases, 0, MAX_LOAD_CASES)
+        _integer("identify.combined.components", self.components, 2, MAX_LOAD_CASES)
+        if not isinstance(self.planes, bool):
+            raise ConfigError(f"identify.combined.planes = {self.planes!r}: expected true or false")
+        _integer("identify.combined.seed", self.seed, 0, MAX_SEED)
+
+
+@dataclass(frozen=True)
 class IdentifySpec:
     """How ``catheter-prbm identify`` builds the PRBM (``[identify]`` table).
 
@@ -506,6 +542,11 @@ class IdentifySpec:
         catheter at n = 4, the paper's layout), ``search`` the layout of least final-stage (2a)
         found by a local search from the apportioned one (:mod:`~catheter_prbm.identify.layout`),
         ``auto`` (default) ``search`` for more than 4 joints and ``apportioned`` otherwise.
+    positions : {"auto", "stage", "all"}
+        Whose positions the default plan's subproblems weigh (when ``subproblems`` is empty):
+        ``stage`` the stage point's only (the paper's alpha = [1], [0, 1], [0, 0, 1]), ``all``
+        every point up to it (alpha all ones), ``auto`` (default) ``all`` for more than 4
+        joints and ``stage`` otherwise.
     link_length_bounds : (float, float)
         r_min, r_max of (2b) [unitless], 0 <= r_min < r_max <= 1.
     stiffness_bounds : (float, float)
@@ -524,12 +565,15 @@ class IdentifySpec:
     training, validation : tuple of LoadRangeSpec
         Load ranges, each component on its own; empty: Table II (training) and Table IV, in both
         directions (validation), which need coils named coil1 and coil2.
+    combined : CombinedSpec
+        Extra training cases that combine several components (default none).
     pso, ipopt : PsoSpec, IpoptSpec
     """
 
     joints: int = 4
     topology: tuple[tuple[str, int], ...] = ()
     layout: str = "auto"
+    positions: str = "auto"
     link_length_bounds: tuple[float, float] = (0.005, 0.6)
     stiffness_bounds: tuple[float, float] = (0.5, 40.0)
     bound_width: float = 0.3
@@ -538,6 +582,7 @@ class IdentifySpec:
     subproblems: tuple[SubproblemSpec, ...] = ()
     training: tuple[LoadRangeSpec, ...] = ()
     validation: tuple[LoadRangeSpec, ...] = ()
+    combined: CombinedSpec = field(default_factory=CombinedSpec)
     pso: PsoSpec = field(default_factory=PsoSpec)
     ipopt: IpoptSpec = field(default_factory=IpoptSpec)
 
@@ -547,6 +592,11 @@ class IdentifySpec:
         if self.layout not in LAYOUTS:
             raise ConfigError(
                 f"identify.layout = {self.layout!r}: expected one of {', '.join(LAYOUTS)}"
+            )
+        if self.positions not in POSITION_WEIGHTS:
+            raise ConfigError(
+                f"identify.positions = {self.positions!r}: expected one of "
+                f"{', '.join(POSITION_WEIGHTS)}"
             )
         if self.topology and self.layout == "search":
             raise ConfigError(
@@ -704,6 +754,7 @@ _IDENTIFY_KEYS = (
     "joints",
     "topology",
     "layout",
+    "positions",
     "link_length_bounds",
     "stiffness_bounds",
     "bound_width",
@@ -712,9 +763,11 @@ _IDENTIFY_KEYS = (
     "subproblem",
     "training",
     "validation",
+    "combined",
     "pso",
     "ipopt",
 )
+_COMBINED_KEYS = ("cases", "components", "planes", "seed")
 _SUBPROBLEM_KEYS = ("point", "alpha", "beta")
 _RANGE_KEYS = ("at", "quantity", "axis", "start", "stop", "increment")
 _PSO_KEYS = ("particles", "iterations", "cognitive", "social", "inertia")
@@ -742,7 +795,7 @@ def _array_of_tables(name: str, value: object) -> list[dict[str, Any]]:
 def _identify_from_dict(data: dict[str, Any], points: dict[str, float]) -> IdentifySpec:
     _no_unknown_keys("identify", data, _IDENTIFY_KEYS)
     kwargs: dict[str, Any] = {}
-    for key in ("joints", "seed", "layout"):
+    for key in ("joints", "seed", "layout", "positions"):
         if key in data:
             kwargs[key] = data[key]
     for key in ("bound_width", "lateral_seed_force"):
@@ -797,6 +850,10 @@ def _identify_from_dict(data: dict[str, Any], points: dict[str, float]) -> Ident
                 )
             ranges.append(LoadRangeSpec(**table))
         kwargs[key] = tuple(ranges)
+    if "combined" in data:
+        combined = _table("identify.combined", data["combined"])
+        _no_unknown_keys("identify.combined", combined, _COMBINED_KEYS)
+        kwargs["combined"] = CombinedSpec(**combined)
     if "pso" in data:
         pso = _table("identify.pso", data["pso"])
         _no_unknown_keys("identify.pso", pso, _PSO_KEYS)

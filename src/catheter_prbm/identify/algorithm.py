@@ -192,6 +192,10 @@ class _Runner:
         # With gravity on, every case carries the weights of all coils and of the whole tube,
         # so a stage's result depends on the joints after its point too: no sharing.
         self.share = not config.gravity.enabled
+        # Training loads out of the xz-plane need the spatial chain (rotation-vector joints,
+        # the bending stiffness shared by both axes: the same variables).
+        combined = config.identify.combined
+        self.spatial = bool(combined.cases and combined.planes)
 
     def _rod_reference(self, stages: list[Stage], arc_lengths: list[float]) -> ReferenceData:
         if self.reference is None:
@@ -213,7 +217,10 @@ class _Runner:
         say = self.say if verbose else (lambda message: None)
         stages = stages_for(config, n, topology)
         chain = PrbmChain.from_config(
-            config, initial_parameters(config, topology, n), spatial=False, topology=topology
+            config,
+            initial_parameters(config, topology, n),
+            spatial=self.spatial,
+            topology=topology,
         )
         self._rod_reference(stages, [point.s for point in chain.points])
         base = chain.parameters.to_vector()
@@ -442,16 +449,18 @@ def identify(
     full = run.problem.full_parameters(run.variables[None])[0]
     r = full[: n + 1]
     parameters = PrbmParameters(tuple(r / r.sum()), tuple(full[n + 1 :]))
-    final_chain = run.problem.chain.with_parameters(parameters)
+    final_chain = PrbmChain.from_config(config, parameters, spatial=False, topology=topology)
     stages = stages_for(config, n, topology)
     settings = {
         "joints": n,
         "seed": seed,
         "layout": spec.layout,
+        "positions": spec.positions,
         "link_length_bounds": list(spec.link_length_bounds),
         "stiffness_bounds": list(spec.stiffness_bounds),
         "bound_width": spec.bound_width,
         "lateral_seed_force": spec.lateral_seed_force,
+        "combined": dataclasses.asdict(spec.combined),
         "pso": {
             "particles": spec.pso.particles,
             "iterations": spec.pso.iterations,

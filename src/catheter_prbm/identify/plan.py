@@ -3,11 +3,13 @@ Algorithm 1, resolved from the configuration."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import CatheterConfig, LoadRangeSpec
+from ..config import CatheterConfig, IdentifySpec, LoadRangeSpec
 from ..errors import ConfigError
 from ..loads import LoadCase, LoadRange, PointLoad, table_ii, table_iv
 from ..prbm import PrbmParameters
@@ -33,6 +35,9 @@ class Stage:
         Every joint is identified here: the last link length follows from (2d).
     ranges : tuple of LoadRange
         Training load ranges at points up to ``point``.
+    combined : tuple of load cases
+        Combined training cases (``identify.combined``) whose loads all act at points up to
+        ``point``.
     """
 
     point: str
@@ -43,10 +48,12 @@ class Stage:
     new_joints: int
     final: bool
     ranges: tuple[LoadRange, ...]
+    combined: tuple[LoadCase, ...] = ()
 
     def cases(self, config: CatheterConfig) -> list[LoadCase]:
-        """The stage's load cases, each component on its own."""
-        return [case for item in self.ranges for case in item.loads(config)]
+        """The stage's load cases: each component of its ranges on its own, then the combined
+        cases."""
+        return [case for item in self.ranges for case in item.loads(config)] + list(self.combined)
 
 
 def topology_for(config: CatheterConfig, joints: int) -> dict[str, int]:
@@ -158,16 +165,71 @@ def validation_ranges(config: CatheterConfig) -> tuple[LoadRange, ...]:
     return tuple(ranges)
 
 
+def turned(case: LoadCase, azimuth: float) -> list[PointLoad]:
+    """A load case turned by ``azimuth`` [deg] about the base axis: world-fixed forces and
+    moments rotated by R_z(azimuth)."""
+    c, s = math.cos(math.radians(azimuth)), math.sin(math.radians(azimuth))
+    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    result = []
+    for load in case:
+        if load.frame != "world":
+            raise ValueError("turned: world-fixed loads only")
+        fx, fy, fz = (float(v) for v in rotation @ np.asarray(load.force))
+        mx, my, mz = (float(v) for v in rotation @ np.asarray(load.moment))
+        force, moment = (fx, fy, fz), (mx, my, mz)
+        result.append(dataclasses.replace(load, force=force, moment=moment))
+    return result
+
+
+def combined_cases(config: CatheterConfig) -> list[LoadCase]:
+    """The combined training cases of ``identify.combined``: each sums ``components`` load
+    cases drawn from different training ranges (a uniformly drawn range, then a uniformly
+    drawn value of its grid), every component but the first turned by a uniform random
+    azimuth when ``planes`` is on. Seeded by ``identify.combined.seed``."""
+    spec = config.identify.combined
+    if not spec.cases:
+        return []
+    ranges = training_ranges(config)
+    if spec.components > len(ranges):
+        raise ConfigError(
+            f"identify.combined.components = {spec.components}: expected at most "
+            f"{len(ranges)}, the number of training ranges"
+        )
+    grids = [item.loads(config) for item in ranges]
+    rng = np.random.default_rng(spec.seed)
+    cases: list[LoadCase] = []
+    for _ in range(spec.cases):
+        chosen = rng.choice(len(ranges), size=spec.components, replace=False)
+        loads: list[PointLoad] = []
+        for order, index in enumerate(chosen):
+            case = grids[index][int(rng.integers(len(grids[index])))]
+            azimuth = float(rng.uniform(0.0, 360.0)) if spec.planes else 0.0
+            loads += turned(case, azimuth) if order and azimuth else list(case)
+        cases.append(tuple(loads))
+    return cases
+
+
+def position_weights(spec: IdentifySpec, joints: int) -> str:
+    """Whose positions the default plan weighs: ``stage`` (the paper's plan) or ``all``
+    (``identify.positions``; ``auto`` is ``all`` for more than 4 joints)."""
+    if spec.positions == "auto":
+        return "all" if joints > 4 else "stage"
+    return spec.positions
+
+
 def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) -> list[Stage]:
-    """The subproblems of Algorithm 1 (``identify.subproblem`` or the paper's plan)."""
+    """The subproblems of Algorithm 1: ``identify.subproblem``, or one per coil and then the
+    tip, weighing every angle up to the stage point and the positions of
+    :func:`position_weights` (the paper's plan weighs the stage point's only)."""
     points = sorted(config.named_points.items(), key=lambda item: item[1])
     order = [name for name, _ in points]
     specs = list(config.identify.subproblems)
     if not specs:
         from ..config import SubproblemSpec
 
+        every = position_weights(config.identify, joints) == "all"
         for index, name in enumerate(order):
-            alpha = tuple(1.0 if i == index else 0.0 for i in range(index + 1))
+            alpha = tuple(1.0 if i == index or every else 0.0 for i in range(index + 1))
             specs.append(SubproblemSpec(name, alpha, (1.0,) * (index + 1)))
     if specs[-1].point != order[-1]:
         raise ConfigError(
@@ -175,6 +237,7 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
             f"{order[-1]!r}, so that every joint is identified"
         )
     ranges = training_ranges(config)
+    combined = combined_cases(config)
     stages = []
     done = 0
     for spec in specs:
@@ -202,6 +265,9 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
                 new_joints=count - done,
                 final=spec.point == order[-1],
                 ranges=stage_ranges,
+                combined=tuple(
+                    case for case in combined if max(load.s for load in case) <= s + 1e-15
+                ),
             )
         )
         done = count

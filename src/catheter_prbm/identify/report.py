@@ -48,9 +48,49 @@ def params_document(
         "validation": validation.metrics(),
         "baseline_table_iii_validation": None if baseline is None else baseline.metrics(),
         "settings": result.settings,
+        "layout": layout_document(result),
         "seconds": result.seconds,
     }
     return params_to_dict(result.chain, extra)
+
+
+def layout_document(result: Identification) -> dict[str, Any]:
+    """How the layout was chosen, for params.json: the rule, the joints per interval, every
+    screened layout with its (2a), and the full runs."""
+    choice = result.layout
+    return {
+        "mode": choice.mode,
+        "joints_per_interval": list(choice.layout),
+        "screened": [
+            {"layout": list(t.layout), "objective_2a": t.objective, "step": t.step}
+            for t in choice.trials
+        ],
+        "full": [{"layout": list(k), "objective_2a": v} for k, v in choice.full.items()],
+        "seconds": choice.seconds,
+    }
+
+
+def _layout_lines(result: Identification) -> list[str]:
+    choice = result.layout
+    joined = ", ".join(str(c) for c in choice.layout)
+    if choice.mode != "search":
+        rule = {"given": "identify.topology", "apportioned": "apportioned to the intervals"}
+        return [f"Joints per interval between reference points: {joined} ({rule[choice.mode]})."]
+    lines = [
+        f"Joints per interval between reference points: {joined}, chosen by the layout search "
+        f"({len(choice.trials)} layouts screened in {choice.seconds:.1f} s, "
+        "`docs/identification.md`):",
+        "",
+        "| step | joints per interval | screening (2a) | full run (2a) |",
+        "|---|---|---|---|",
+    ]
+    for trial in choice.trials:
+        full = choice.full.get(trial.layout)
+        lines.append(
+            f"| {trial.step} | {', '.join(str(c) for c in trial.layout)} | "
+            f"{trial.objective:.6g} | {'-' if full is None else f'{full:.6g}'} |"
+        )
+    return lines
 
 
 def _table_v_rows(metrics: dict[str, dict[str, float]]) -> list[str]:
@@ -85,6 +125,8 @@ def report_markdown(
         f"Joints: {p.n_joints} (topology {result.topology}); seed {result.seed}; "
         f"PSO {result.settings['pso']}; IPOPT {result.settings['ipopt']}; "
         f"total {result.seconds:.1f} s.",
+        "",
+        *_layout_lines(result),
         "",
         "## Parameters",
         "",

@@ -10,7 +10,6 @@ both coil sets in random directions (:func:`validate_currents`).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -19,11 +18,11 @@ import numpy as np
 
 from ..config import CatheterConfig
 from ..errors import ConvergenceError
-from ..loads import DipoleLoad, LoadCase, PointLoad
+from ..loads import DipoleLoad, LoadCase
 from ..prbm import PrbmModel, PrbmParameters
 from ..rod import RodModel
 from .objective import ReferenceData, pose_errors, rod_reference
-from .plan import validation_ranges
+from .plan import turned, validation_ranges
 
 # Table V of the seed paper: RMS and max errors; positions printed in mm, read here as fractions
 # of L (the issue's reading: 2.65e-3 "mm" RMS is 2.65e-3 L), angles in rad.
@@ -115,22 +114,6 @@ def validation_cases(
         cases = [tuple(turned(case, azimuth)) for case in cases]
         labels = [f"{label} @ {azimuth:g} deg" for label in labels]
     return cases, labels
-
-
-def turned(case: LoadCase, azimuth: float) -> list[PointLoad]:
-    """A load case turned by ``azimuth`` [deg] about the base axis: world-fixed forces and
-    moments rotated by R_z(azimuth)."""
-    c, s = math.cos(math.radians(azimuth)), math.sin(math.radians(azimuth))
-    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    result = []
-    for load in case:
-        if load.frame != "world":
-            raise ValueError("turned: world-fixed loads only")
-        fx, fy, fz = (float(v) for v in rotation @ np.asarray(load.force))
-        mx, my, mz = (float(v) for v in rotation @ np.asarray(load.moment))
-        force, moment = (fx, fy, fz), (mx, my, mz)
-        result.append(dataclasses.replace(load, force=force, moment=moment))
-    return result
 
 
 def validate(
