@@ -279,8 +279,12 @@ def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
         "2",
         "--joints",
         "4",
+        "--layout",
+        "search",
     )
     assert "[1/3] coil1" in result.stderr and "[3/3] tip" in result.stderr
+    assert "layout search step 1" in result.stderr
+    assert "joints per interval between reference points" in result.stdout
     assert "validation (3D" in result.stdout
     names = sorted(path.name for path in out.iterdir())
     assert names == [
@@ -295,7 +299,11 @@ def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
     document = json.loads((out / "params.json").read_text())
     assert document["seed"] == 2 and document["settings"]["pso"]["particles"] == 8
     assert set(document["objective_2a"]) == {"coil1", "coil2", "tip"}
-    assert topology == {"coil1": 2, "coil2": 3, "tip": 4}
+    layout = document["layout"]
+    assert layout["mode"] == "search" and layout["screened"][0]["layout"] == [2, 1, 1]
+    assert {tuple(row["layout"]) for row in layout["full"]} >= {(2, 1, 1)}
+    counts = layout["joints_per_interval"]
+    assert topology == {"coil1": counts[0], "coil2": sum(counts[:2]), "tip": 4}
     chain = chain_from_urdf((out / "prbm.urdf").read_text())
     assert chain.spatial and chain.parameters.stiffness == pytest.approx(parameters.stiffness)
     report = (out / "report.md").read_text()
@@ -324,6 +332,7 @@ def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
         (["--seed", "-1"], "--seed '-1': expected an integer >= 0 and <= 4294967295"),
         (["--seed", "x"], "--seed 'x': expected an integer"),
         (["--config", "missing.toml"], "cannot be read"),
+        (["--layout", "free"], "argument --layout: invalid choice: 'free'"),
     ],
 )
 def test_identify_bad_input_exits_2_and_writes_nothing(tmp_path, args, message):

@@ -1,5 +1,6 @@
 """Configuration: the embedded default, derived quantities and validation messages."""
 
+import dataclasses
 import math
 
 import pytest
@@ -111,6 +112,30 @@ def test_named_points(config):
             r"gravity\.direction = \[0, 0, 0\]: expected a nonzero",
         ),
         ("gravity", "enabled", "yes", r"gravity\.enabled = 'yes': expected true or false"),
+        (
+            "identify",
+            "positions",
+            "some",
+            r"identify\.positions = 'some': expected one of auto, stage, all",
+        ),
+        (
+            "identify",
+            "combined",
+            {"cases": 4, "components": 1},
+            r"identify\.combined\.components = 1: expected an integer >= 2",
+        ),
+        (
+            "identify",
+            "combined",
+            {"cases": 4, "planes": "yes"},
+            r"identify\.combined\.planes = 'yes': expected true or false",
+        ),
+        (
+            "identify",
+            "combined",
+            {"count": 4},
+            r"identify\.combined\.count: unknown key; expected one of cases, components",
+        ),
     ],
 )
 def test_bad_fields_give_one_clear_error(section, key, value, message):
@@ -144,3 +169,35 @@ def test_unreadable_and_malformed_files(tmp_path):
     bad.write_text("[tube\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(bad)
+
+
+def test_combined_training_cases_are_seeded_and_sit_in_their_stages():
+    from catheter_prbm.config import CombinedSpec
+    from catheter_prbm.identify.plan import combined_cases, stages_for, topology_for
+
+    base = load_config(None)
+
+    def with_combined(**kwargs):
+        spec = dataclasses.replace(base.identify, combined=CombinedSpec(**kwargs))
+        return dataclasses.replace(base, identify=spec)
+
+    planar = with_combined(cases=12, components=3)
+    cases = combined_cases(planar)
+    assert cases == combined_cases(planar)  # the same seed, the same cases
+    assert cases != combined_cases(with_combined(cases=12, components=3, seed=1))
+    assert len(cases) == 12
+    for case in cases:
+        # three components (a compressive tip range brings its lateral seed force along)
+        assert 3 <= len(case) <= 4
+        for load in case:  # in the xz-plane: no f_y, m_x, m_z
+            assert load.force[1] == 0.0 and load.moment[0] == 0.0 and load.moment[2] == 0.0
+    turned = combined_cases(with_combined(cases=12, planes=True))
+    assert any(load.force[1] != 0.0 or load.moment[0] != 0.0 for c in turned for load in c)
+    # each case joins the stages at or beyond its most distal load
+    stages = stages_for(planar, 4, topology_for(planar, 4))
+    assert sum(len(stage.combined) for stage in stages[-1:]) == 12
+    for stage in stages:
+        s = planar.named_points[stage.point]
+        assert all(max(load.s for load in case) <= s for case in stage.combined)
+    with pytest.raises(ConfigError, match="components = 20: expected at most 6"):
+        combined_cases(with_combined(cases=1, components=20))
