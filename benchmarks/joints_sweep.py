@@ -37,8 +37,7 @@ import numpy as np
 from catheter_prbm import RodModel, default_config
 from catheter_prbm.config import CatheterConfig, LoadRangeSpec, SubproblemSpec
 from catheter_prbm.identify import identify
-from catheter_prbm.identify.objective import rod_reference
-from catheter_prbm.identify.validate import AZIMUTHS, validate, validate_currents, validation_cases
+from catheter_prbm.identify.validate import plane_references, validate_currents, validate_planes
 from catheter_prbm.loads import table_iv
 
 KINDS = ("search", "apportioned", "free fit")
@@ -83,12 +82,7 @@ def main() -> None:
     rod = RodModel(config)
     names = list(config.named_points)
     # one rod reference per azimuth, shared by every parameter set
-    references = {}
-    for azimuth in AZIMUTHS:
-        cases, _ = validation_cases(config, azimuth)
-        references[azimuth] = rod_reference(
-            rod, cases, [config.named_points[name] for name in names]
-        )
+    references = plane_references(config, rod, sorted(config.named_points.values()))
     settings = {
         "search": with_identify(config, layout="search"),
         "apportioned": with_identify(config, layout="apportioned"),
@@ -100,30 +94,21 @@ def main() -> None:
             start = time.perf_counter()
             result = identify(settings[kind], joints=n, rod=rod)
             seconds = time.perf_counter() - start
-            planes = np.array(
-                [
-                    [
-                        m["position_rms"]
-                        for m in validate(
-                            config,
-                            result.parameters,
-                            result.topology,
-                            rod,
-                            references[azimuth],
-                            azimuth=azimuth,
-                        )
-                        .metrics()
-                        .values()
-                    ]
-                    for azimuth in AZIMUTHS
-                ]
-            )
+            planes = validate_planes(
+                config,
+                result.parameters,
+                result.topology,
+                rod,
+                joint_types=("rotation-vector",),
+                references=references,
+            ).rms("rotation-vector")
             currents = validate_currents(config, result.parameters, result.topology, rod)
             row = {
                 "layout": list(result.layout.layout),
                 "seconds": seconds,
                 "planes_worst_mm": (1e3 * planes.max(axis=0)).tolist(),
-                "planes_spread": float(planes.max() / planes.min()),
+                # worst over best plane, the largest of the points (1: axisymmetric)
+                "planes_spread": float((planes.max(axis=0) / planes.min(axis=0)).max()),
                 "currents_mm": [1e3 * m["position_rms"] for m in currents.metrics().values()],
             }
             rows[kind][n] = row

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-import numpy as np
 from scipy.optimize import minimize_scalar
 
 from catheter_prbm import RodModel, default_config
@@ -81,7 +80,6 @@ def main() -> None:
                 for name, m in metrics.items()
             )
         )
-    np.set_printoptions(precision=4)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ from catheter_prbm.identify import identify
 from catheter_prbm.identify.layout import topology_of
 from catheter_prbm.identify.objective import pose_errors, rod_reference
 from catheter_prbm.identify.plan import turned, validation_ranges
-from catheter_prbm.identify.validate import AZIMUTHS, validate, validate_currents, validation_cases
+from catheter_prbm.identify.validate import plane_references, validate_currents, validate_planes
 from catheter_prbm.prbm import PrbmModel
 
 
@@ -57,10 +57,7 @@ def main() -> None:
     rod = RodModel(config)
     names = list(config.named_points)
     arc = [config.named_points[name] for name in names]
-    references = {}
-    for azimuth in AZIMUTHS:
-        cases, _ = validation_cases(config, azimuth)
-        references[azimuth] = rod_reference(rod, cases, arc)
+    references = plane_references(config, rod, arc)
     combined_cases = held_out_combined(config)
     combined_reference = rod_reference(rod, combined_cases, arc)
     topology = tuple(topology_of(config, tuple(args.layout)).items())
@@ -80,19 +77,18 @@ def main() -> None:
         start = time.perf_counter()
         result = identify(settings, rod=rod)
         seconds = time.perf_counter() - start
-        planes = np.array(
-            [
-                [
-                    m["position_rms"]
-                    for m in validate(
-                        config, result.parameters, result.topology, rod, references[a], azimuth=a
-                    )
-                    .metrics()
-                    .values()
-                ]
-                for a in AZIMUTHS
-            ]
-        ).max(axis=0)
+        planes = (
+            validate_planes(
+                config,
+                result.parameters,
+                result.topology,
+                rod,
+                joint_types=("rotation-vector",),
+                references=references,
+            )
+            .rms("rotation-vector")
+            .max(axis=0)
+        )
         currents = validate_currents(config, result.parameters, result.topology, rod).metrics()
         model = PrbmModel(config, result.parameters, spatial=True, topology=result.topology)
         solved = model.solve_batch(combined_cases, on_failure="mask")

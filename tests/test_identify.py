@@ -13,7 +13,12 @@ import pytest
 from catheter_prbm import ConfigError, PointLoad, RodModel, default_config
 from catheter_prbm.config import IpoptSpec, PsoSpec, config_from_dict
 from catheter_prbm.identify import identify, objective_2a, stages_for, topology_for
-from catheter_prbm.identify.objective import ReferenceData, pose_errors, smooth_objective
+from catheter_prbm.identify.objective import (
+    ReferenceData,
+    pose_errors,
+    rod_reference,
+    smooth_objective,
+)
 from catheter_prbm.identify.validate import validate_with_baseline
 from catheter_prbm.prbm import PrbmModel, PrbmParameters, load_params
 
@@ -241,3 +246,35 @@ def test_packaged_default_parameters_are_the_committed_ones():
     urdf/catheter_prbm.params.json (both written by scripts/update_default_prbm.py)."""
     packaged = ROOT / "src" / "catheter_prbm" / "data" / "default_params.json"
     assert packaged.read_text() == (ROOT / "urdf" / "catheter_prbm.params.json").read_text()
+
+
+def test_combined_training_in_other_planes_is_fitted_on_the_spatial_chain():
+    """identify.combined with planes: the final stage's (2a), as reported, equals (2a) evaluated
+    independently, by the spatial PrbmModel under every stage case (out-of-plane ones
+    included) against a fresh rod reference."""
+    from catheter_prbm.config import CombinedSpec
+
+    base = default_config()
+    spec = dataclasses.replace(
+        base.identify,
+        joints=4,
+        combined=CombinedSpec(cases=4, components=2, planes=True, seed=2),
+        pso=PsoSpec(particles=8, iterations=6),
+        ipopt=IpoptSpec(candidates=1, max_iterations=15),
+    )
+    config = dataclasses.replace(base, identify=spec)
+    rod = RodModel(config)
+    result = identify(config, rod=rod)
+    final = stages_for(config, 4, result.topology)[-1]
+    cases = final.cases(config)
+    assert result.stages[-1].cases == len(cases) == 30 + 4
+    assert any(load.force[1] or load.moment[0] for case in final.combined for load in case)
+    model = PrbmModel(config, result.parameters, spatial=True, topology=result.topology)
+    solved = model.solve_batch(cases)
+    points = [point.s for point in model.chain.points]
+    reference = rod_reference(rod, cases, points)
+    e_x, e_u = pose_errors(solved.positions, solved.rotations[..., 2], reference, config.length)
+    # tolerance: the two Newton solves agree to ~1e-12 rad; (2a) sums 34 x 3 terms
+    assert objective_2a(e_x, e_u, final.alpha, final.beta) == pytest.approx(
+        result.stages[-1].objective, rel=1e-8
+    )

@@ -16,7 +16,6 @@ from catheter_prbm import RodModel, default_config
 from catheter_prbm.config import CatheterConfig, config_from_dict
 from catheter_prbm.errors import ConfigError
 from catheter_prbm.identify import identify
-from catheter_prbm.identify.algorithm import layout_mode
 from catheter_prbm.identify.layout import (
     layout_of,
     minimum_counts,
@@ -24,6 +23,7 @@ from catheter_prbm.identify.layout import (
     search_layout,
     topology_of,
 )
+from catheter_prbm.identify.plan import layout_mode
 
 
 def _identify_settings(config: CatheterConfig, **changes: object) -> CatheterConfig:

@@ -25,7 +25,7 @@ from .layout import (
     topology_of,
 )
 from .objective import ReferenceData, rod_reference
-from .plan import Stage, initial_parameters, stages_for, topology_for
+from .plan import Stage, initial_parameters, layout_mode, stages_for, topology_for
 from .pso import run_pso
 from .stage import StageProblem
 
@@ -153,9 +153,10 @@ class LayoutChoice:
     seconds: float = 0.0
 
 
-# IPOPT candidates per stage when the layout search screens a layout: the best PSO candidate
-# alone. Its final (2a) ranks the default catheter's 21 layouts at n = 8 like the full runs
-# with 3 candidates (docs/identification.md) at half the cost.
+# IPOPT per stage when the layout search screens a layout: the best PSO candidate alone, for at
+# most 60 iterations. At n = 8 a screening run costs about half a full run, and its final (2a)
+# orders the layouts the search visits as the full runs do, but for the two worst
+# (docs/identification.md, "Joint layout").
 SCREEN_CANDIDATES = 1
 SCREEN_ITERATIONS = 60
 
@@ -336,16 +337,6 @@ class _Runner:
             seconds={"pso": pso_seconds, "ipopt": ipopt_seconds},
         )
         return result, best_x, problem
-
-
-def layout_mode(spec: IdentifySpec, joints: int) -> str:
-    """The layout rule in force: ``given`` (``identify.topology``), ``apportioned`` or
-    ``search`` (``identify.layout``; ``auto`` searches for more than 4 joints)."""
-    if spec.topology:
-        return "given"
-    if spec.layout == "auto":
-        return "search" if joints > 4 else "apportioned"
-    return spec.layout
 
 
 def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:

@@ -203,17 +203,31 @@ def combined_cases(config: CatheterConfig) -> list[LoadCase]:
         loads: list[PointLoad] = []
         for order, index in enumerate(chosen):
             case = grids[index][int(rng.integers(len(grids[index])))]
-            azimuth = float(rng.uniform(0.0, 360.0)) if spec.planes else 0.0
-            loads += turned(case, azimuth) if order and azimuth else list(case)
+            azimuth = float(rng.uniform(0.0, 360.0)) if spec.planes and order else 0.0
+            loads += turned(case, azimuth) if azimuth else list(case)
         cases.append(tuple(loads))
     return cases
+
+
+# The paper's number of joints: ``auto`` settings keep its plan up to it and go beyond it above.
+PAPER_JOINTS = 4
+
+
+def layout_mode(spec: IdentifySpec, joints: int) -> str:
+    """The layout rule in force: ``given`` (``identify.topology``), ``apportioned`` or
+    ``search`` (``identify.layout``; ``auto`` searches for more than 4 joints)."""
+    if spec.topology:
+        return "given"
+    if spec.layout == "auto":
+        return "search" if joints > PAPER_JOINTS else "apportioned"
+    return spec.layout
 
 
 def position_weights(spec: IdentifySpec, joints: int) -> str:
     """Whose positions the default plan weighs: ``stage`` (the paper's plan) or ``all``
     (``identify.positions``; ``auto`` is ``all`` for more than 4 joints)."""
     if spec.positions == "auto":
-        return "all" if joints > 4 else "stage"
+        return "all" if joints > PAPER_JOINTS else "stage"
     return spec.positions
 
 
@@ -265,9 +279,7 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
                 new_joints=count - done,
                 final=spec.point == order[-1],
                 ranges=stage_ranges,
-                combined=tuple(
-                    case for case in combined if max(load.s for load in case) <= s + 1e-15
-                ),
+                combined=tuple(case for case in combined if max(load.s for load in case) <= s),
             )
         )
         done = count

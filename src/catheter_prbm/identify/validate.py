@@ -11,7 +11,7 @@ both coil sets in random directions (:func:`validate_currents`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -219,6 +219,19 @@ class PlaneSweep:
         )
 
 
+def plane_references(
+    config: CatheterConfig,
+    rod: RodModel,
+    arc_lengths: Sequence[float],
+    azimuths: Sequence[float] = AZIMUTHS,
+) -> dict[float, ReferenceData]:
+    """Rod poses at ``arc_lengths`` [m] for the validation loads turned to each azimuth [deg]."""
+    return {
+        azimuth: rod_reference(rod, validation_cases(config, azimuth)[0], list(arc_lengths))
+        for azimuth in azimuths
+    }
+
+
 def validate_planes(
     config: CatheterConfig,
     parameters: PrbmParameters,
@@ -227,15 +240,24 @@ def validate_planes(
     joint_types: Sequence[str] = ("rotation-vector", "gimbal"),
     azimuths: Sequence[float] = AZIMUTHS,
     torsion: bool = False,
+    references: Mapping[float, ReferenceData] | None = None,
 ) -> PlaneSweep:
     """The validation loads turned to each azimuth [deg], for each joint type, on one rod
-    reference per azimuth (the rod is solved at every azimuth, not rotated)."""
+    reference per azimuth (the rod is solved at every azimuth, not rotated).
+
+    Parameters
+    ----------
+    references : mapping of float to ReferenceData, optional
+        Rod poses of the chain's points for :func:`validation_cases` at each azimuth [deg]
+        (:func:`plane_references`; pass them to compare many parameter sets on one reference).
+    """
     rod = rod or RodModel(config)
     points = PrbmModel(config, parameters, spatial=True, topology=topology).chain.points
+    if references is None:
+        references = plane_references(config, rod, [point.s for point in points], azimuths)
     results: dict[str, list[Validation]] = {kind: [] for kind in joint_types}
     for azimuth in azimuths:
-        cases, _ = validation_cases(config, azimuth)
-        reference = rod_reference(rod, cases, [point.s for point in points])
+        reference = references[azimuth]
         for kind in joint_types:
             results[kind].append(
                 validate(
