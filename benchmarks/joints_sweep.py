@@ -10,7 +10,8 @@ For each n, three parameter sets of the default catheter (seed 0):
 - ``free fit``: the bound. ``identify`` with the validation loads themselves as the training set
   (Table IV's bending loads in the xz-plane, which by the tube's symmetry stand for every
   bending plane and both directions, and its compressive tip loads), subproblems that weigh
-  the position of every reference point up to theirs (alpha 1, beta 0.1), and the layout
+  the position of every reference point up to theirs (alpha 1, beta 0.1 as
+  ``identify.angle_weight`` beyond 4 joints), and the layout
   search: the best fit of a chain of n joints placed anywhere, as close as PSO and IPOPT get.
 
 Each is validated on the spatial chain (rotation-vector joints) against the rod:
@@ -37,12 +38,14 @@ import numpy as np
 from catheter_prbm import RodModel, default_config
 from catheter_prbm.config import CatheterConfig, LoadRangeSpec, SubproblemSpec
 from catheter_prbm.identify import identify
+from catheter_prbm.identify.plan import ANGLE_WEIGHT_BEYOND
 from catheter_prbm.identify.validate import plane_references, validate_currents, validate_planes
 from catheter_prbm.loads import table_iv
 
 KINDS = ("search", "apportioned", "free fit")
-# Weight of the angle errors in the free fit's objective, beside 1 on the positions [unitless].
-FREE_FIT_ANGLE_WEIGHT = 0.1
+# Weight of the angle errors in the free fit's objective, beside 1 on the positions: the same as
+# the identification's beyond 4 joints, so that the bound makes the same trade [unitless].
+FREE_FIT_ANGLE_WEIGHT = ANGLE_WEIGHT_BEYOND
 
 
 def with_identify(config: CatheterConfig, **changes: object) -> CatheterConfig:

@@ -120,6 +120,18 @@ def test_named_points(config):
         ),
         (
             "identify",
+            "angle_weight",
+            "light",
+            r"identify\.angle_weight = 'light': expected 'auto' or a number >= 0",
+        ),
+        (
+            "identify",
+            "angle_weight",
+            -0.5,
+            r"identify\.angle_weight = -0\.5: expected 'auto' or a number >= 0",
+        ),
+        (
+            "identify",
             "combined",
             {"cases": 4, "components": 1},
             r"identify\.combined\.components = 1: expected an integer >= 2",

@@ -93,6 +93,20 @@ def test_default_plan_is_the_papers(config):
     assert topology_for(config, 8) == {"coil1": 3, "coil2": 5, "tip": 8}
 
 
+def test_plan_beyond_four_joints_weighs_every_position_and_the_angles_lightly(config):
+    stages = stages_for(config, 8, topology_for(config, 8))
+    assert [s.alpha.tolist() for s in stages] == [[1.0], [1.0, 1.0], [1.0, 1.0, 1.0]]
+    assert [s.beta.tolist() for s in stages] == [[0.1], [0.1, 0.1], [0.1, 0.1, 0.1]]
+    # both are settings: the paper's weights on eight joints
+    paper = dataclasses.replace(
+        config,
+        identify=dataclasses.replace(config.identify, positions="stage", angle_weight=1),
+    )
+    stages = stages_for(paper, 8, topology_for(paper, 8))
+    assert [s.alpha.tolist() for s in stages] == [[1.0], [0.0, 1.0], [0.0, 0.0, 1.0]]
+    assert [s.beta.tolist() for s in stages] == [[1.0], [1.0, 1.0], [1.0, 1.0, 1.0]]
+
+
 def config_with(identify_table):
     data = {
         "tube": {

@@ -547,6 +547,10 @@ class IdentifySpec:
         ``stage`` the stage point's only (the paper's alpha = [1], [0, 1], [0, 0, 1]), ``all``
         every point up to it (alpha all ones), ``auto`` (default) ``all`` for more than 4
         joints and ``stage`` otherwise.
+    angle_weight : float or "auto"
+        beta of the default plan's subproblems, on every angle up to the stage point
+        [unitless], >= 0; ``auto`` (default) 1 (the paper's) for up to 4 joints and 0.1 for
+        more (docs/identification.md, "Angle weight").
     link_length_bounds : (float, float)
         r_min, r_max of (2b) [unitless], 0 <= r_min < r_max <= 1.
     stiffness_bounds : (float, float)
@@ -574,6 +578,7 @@ class IdentifySpec:
     topology: tuple[tuple[str, int], ...] = ()
     layout: str = "auto"
     positions: str = "auto"
+    angle_weight: float | str = "auto"
     link_length_bounds: tuple[float, float] = (0.005, 0.6)
     stiffness_bounds: tuple[float, float] = (0.5, 40.0)
     bound_width: float = 0.3
@@ -598,6 +603,17 @@ class IdentifySpec:
                 f"identify.positions = {self.positions!r}: expected one of "
                 f"{', '.join(POSITION_WEIGHTS)}"
             )
+        if self.angle_weight != "auto":
+            weight = self.angle_weight
+            if (
+                isinstance(weight, bool)
+                or not isinstance(weight, (int, float))
+                or not (math.isfinite(weight) and weight >= 0.0)
+            ):
+                raise ConfigError(
+                    f"identify.angle_weight = {weight!r}: expected 'auto' or a number >= 0 "
+                    "[unitless]"
+                )
         if self.topology and self.layout == "search":
             raise ConfigError(
                 "identify.layout = 'search' with identify.topology: the topology fixes the "
@@ -755,6 +771,7 @@ _IDENTIFY_KEYS = (
     "topology",
     "layout",
     "positions",
+    "angle_weight",
     "link_length_bounds",
     "stiffness_bounds",
     "bound_width",
@@ -795,7 +812,7 @@ def _array_of_tables(name: str, value: object) -> list[dict[str, Any]]:
 def _identify_from_dict(data: dict[str, Any], points: dict[str, float]) -> IdentifySpec:
     _no_unknown_keys("identify", data, _IDENTIFY_KEYS)
     kwargs: dict[str, Any] = {}
-    for key in ("joints", "seed", "layout", "positions"):
+    for key in ("joints", "seed", "layout", "positions", "angle_weight"):
         if key in data:
             kwargs[key] = data[key]
     for key in ("bound_width", "lateral_seed_force"):

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._signals import check_interrupt, guarded
-from ..config import CatheterConfig, IdentifySpec, IpoptSpec
+from ..config import CatheterConfig, IdentifySpec, IpoptSpec, PsoSpec
 from ..errors import ConfigError, ConvergenceError
 from ..loads import LoadCase, gravity_loads, tube_weight
 from ..prbm import PrbmChain, PrbmParameters
@@ -153,12 +153,15 @@ class LayoutChoice:
     seconds: float = 0.0
 
 
-# IPOPT per stage when the layout search screens a layout: the best PSO candidate alone, for at
-# most 60 iterations. At n = 8 a screening run costs about half a full run, and its final (2a)
-# orders the layouts the search visits as the full runs do, but for the two worst
+# A screening run of the layout search, per stage: PSO for at most 30 iterations (its best
+# (2a) moves by under 1 % after that at n = 8), then IPOPT from the best PSO candidate alone for
+# at most 100 iterations. At n = 8 this costs a quarter less than 100 PSO and 60 IPOPT
+# iterations and its (2a) lies closer to the full runs' (5, 2, 1: 0.050 against 0.059, full run
+# 0.049), ordering the layouts the search visits as the full runs do
 # (docs/identification.md, "Joint layout").
+SCREEN_PSO_ITERATIONS = 30
 SCREEN_CANDIDATES = 1
-SCREEN_ITERATIONS = 60
+SCREEN_ITERATIONS = 100
 
 
 @dataclass
@@ -211,10 +214,18 @@ class _Runner:
             )
         return self.reference
 
-    def run(self, topology: dict[str, int], ipopt: IpoptSpec, verbose: bool) -> _Run:
-        """Every stage of Algorithm 1 on ``topology`` with the IPOPT settings ``ipopt``;
-        ``verbose`` reports each PSO and IPOPT step."""
+    def run(
+        self,
+        topology: dict[str, int],
+        ipopt: IpoptSpec,
+        verbose: bool,
+        pso: PsoSpec | None = None,
+    ) -> _Run:
+        """Every stage of Algorithm 1 on ``topology`` with the IPOPT settings ``ipopt`` and the
+        PSO settings ``pso`` (default ``identify.pso``); ``verbose`` reports each PSO and IPOPT
+        step."""
         config, n = self.config, self.n
+        pso = pso or config.identify.pso
         say = self.say if verbose else (lambda message: None)
         stages = stages_for(config, n, topology)
         chain = PrbmChain.from_config(
@@ -233,13 +244,13 @@ class _Runner:
         for index, stage in enumerate(stages, start=1):
             label = f"[{index}/{len(stages)}] {stage.point}"
             prefix = layout if not self.share else layout[: layout_index(config, stage.point)]
-            key = (index, prefix, ipopt)
+            key = (index, prefix, ipopt, pso)
             if key in self.memo:
                 result, best_x, problem = self.memo[key]
                 say(f"{label}: as found for the same joints before {stage.point}")
             else:
                 result, best_x, problem = self._stage(
-                    chain, stage, index, label, base, previous, previous_joints, ipopt, say
+                    chain, stage, index, label, base, previous, previous_joints, ipopt, pso, say
                 )
                 self.memo[key] = (result, best_x, problem)
             results.append(result)
@@ -257,6 +268,7 @@ class _Runner:
         previous: np.ndarray | None,
         previous_joints: int,
         ipopt: IpoptSpec,
+        pso: PsoSpec,
         say: Progress,
     ) -> tuple[StageResult, np.ndarray, StageProblem]:
         config, spec = self.config, self.config.identify
@@ -289,13 +301,13 @@ class _Runner:
 
         clock = time.perf_counter()
         start = _extend(previous, previous_joints, stage, base, self.n)
-        report_every = max(1, spec.pso.iterations // 4)
+        report_every = max(1, pso.iterations // 4)
 
         def on_iteration(i: int, best: float) -> None:
-            if i % report_every == 0 or i == spec.pso.iterations:
-                say(f"{label}: PSO iteration {i}/{spec.pso.iterations}, best (2a) {best:.6g}")
+            if i % report_every == 0 or i == pso.iterations:
+                say(f"{label}: PSO iteration {i}/{pso.iterations}, best (2a) {best:.6g}")
 
-        outcome = run_pso(cost, lower, upper, spec.pso, self.seed + index, start, on_iteration)
+        outcome = run_pso(cost, lower, upper, pso, self.seed + index, start, on_iteration)
         pso_seconds = time.perf_counter() - clock
         best_x = outcome.best_position
         best_eval = problem.evaluate(best_x[None])
@@ -353,10 +365,12 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
         candidates=min(ipopt.candidates, SCREEN_CANDIDATES),
         max_iterations=min(ipopt.max_iterations, SCREEN_ITERATIONS),
     )
+    pso = config.identify.pso
+    screening_pso = dataclasses.replace(pso, iterations=min(pso.iterations, SCREEN_PSO_ITERATIONS))
 
     def score(layout: tuple[int, ...]) -> float:
         try:
-            run = runner.run(topology_of(config, layout), screening, verbose=False)
+            run = runner.run(topology_of(config, layout), screening, False, screening_pso)
         except ConvergenceError as error:
             failures[layout] = str(error)
             return float("inf")
@@ -447,6 +461,7 @@ def identify(
         "seed": seed,
         "layout": spec.layout,
         "positions": spec.positions,
+        "angle_weight": spec.angle_weight,
         "link_length_bounds": list(spec.link_length_bounds),
         "stiffness_bounds": list(spec.stiffness_bounds),
         "bound_width": spec.bound_width,

@@ -231,10 +231,25 @@ def position_weights(spec: IdentifySpec, joints: int) -> str:
     return spec.positions
 
 
+# beta of the default plan beyond the paper's joints (identify.angle_weight = "auto"): with
+# beta = 1 the angle terms (1 mrad costs as much as 0.019 mm of position) outweigh the position
+# terms once the chain reaches a few hundredths of a mm; at 0.1 they balance at 0.19 mm per
+# mrad. Measured at n = 6 to 10 (docs/identification.md, "Angle weight").
+ANGLE_WEIGHT_BEYOND = 0.1
+
+
+def angle_weight(spec: IdentifySpec, joints: int) -> float:
+    """beta of the default plan [unitless]: ``identify.angle_weight``; ``auto`` is 1 (the
+    paper's) for up to 4 joints and :data:`ANGLE_WEIGHT_BEYOND` for more."""
+    if spec.angle_weight == "auto":
+        return ANGLE_WEIGHT_BEYOND if joints > PAPER_JOINTS else 1.0
+    return float(spec.angle_weight)
+
+
 def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) -> list[Stage]:
     """The subproblems of Algorithm 1: ``identify.subproblem``, or one per coil and then the
-    tip, weighing every angle up to the stage point and the positions of
-    :func:`position_weights` (the paper's plan weighs the stage point's only)."""
+    tip, weighing every angle up to the stage point by :func:`angle_weight` and the positions
+    of :func:`position_weights` (the paper's plan: the stage point's only, beta 1)."""
     points = sorted(config.named_points.items(), key=lambda item: item[1])
     order = [name for name, _ in points]
     specs = list(config.identify.subproblems)
@@ -242,9 +257,10 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
         from ..config import SubproblemSpec
 
         every = position_weights(config.identify, joints) == "all"
+        beta = angle_weight(config.identify, joints)
         for index, name in enumerate(order):
             alpha = tuple(1.0 if i == index or every else 0.0 for i in range(index + 1))
-            specs.append(SubproblemSpec(name, alpha, (1.0,) * (index + 1)))
+            specs.append(SubproblemSpec(name, alpha, (beta,) * (index + 1)))
     if specs[-1].point != order[-1]:
         raise ConfigError(
             f"identify.subproblem: the last subproblem is at {specs[-1].point!r}: expected "
