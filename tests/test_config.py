@@ -120,6 +120,12 @@ def test_named_points(config):
         ),
         (
             "identify",
+            "norm",
+            "l3",
+            r"identify\.norm = 'l3': expected one of auto, l1, l2",
+        ),
+        (
+            "identify",
             "angle_weight",
             "light",
             r"identify\.angle_weight = 'light': expected 'auto' or a number >= 0",

@@ -51,7 +51,25 @@ def test_objective_2a_as_written():
     assert value == pytest.approx(3.0 * 0.1 + 5.0 * (np.pi / 2) / np.pi, rel=1e-15)
 
 
-def test_smooth_objective_is_within_epsilon_of_2a():
+def test_objective_2a_in_the_l2_norm_as_written():
+    """The same errors as the hand-computed l1 case, squared and summed under a root."""
+    L = 0.05
+    reference = ReferenceData(
+        positions=np.zeros((2, 2, 3)), tangents=np.tile([0.0, 0.0, 1.0], (2, 2, 1))
+    )
+    positions = np.zeros((2, 2, 3))
+    positions[0, 1] = [3e-3, 4e-3, 0.0]  # |dx| = 0.1 L
+    tangents = np.tile([0.0, 0.0, 1.0], (2, 2, 1))
+    tangents[1, 0] = [1.0, 0.0, 0.0]  # 90 degrees
+    e_x, e_u = pose_errors(positions, tangents, reference, L)
+    value = objective_2a(e_x, e_u, np.array([2.0, 3.0]), np.array([5.0, 7.0]), "l2")
+    assert value == pytest.approx(np.sqrt(3.0 * 0.1**2 + 5.0 * 0.5**2), rel=1e-15)
+    with pytest.raises(ValueError, match="norm = 'l3'"):
+        objective_2a(e_x, e_u, np.ones(2), np.ones(2), "l3")
+
+
+@pytest.mark.parametrize("norm", ["l1", "l2"])
+def test_smooth_objective_is_within_epsilon_of_2a(norm):
     """Each smoothed term exceeds the exact one by at most eps (norms) or ~eps (angles)."""
     rng = np.random.default_rng(0)
     count, points, L, eps = 6, 3, 0.06, 1e-6
@@ -64,7 +82,7 @@ def test_smooth_objective_is_within_epsilon_of_2a():
     positions = reference.positions + rng.normal(size=(count, points, 3)) * 1e-4
     positions[1, 2] = reference.positions[1, 2]
     alpha, beta = np.array([1.0, 0.5, 2.0]), np.array([1.0, 1.0, 0.0])
-    exact = objective_2a(*pose_errors(positions, tangents, reference, L), alpha, beta)
+    exact = objective_2a(*pose_errors(positions, tangents, reference, L), alpha, beta, norm)
     smooth = float(
         smooth_objective(
             ca.DM(positions.reshape(-1, 3).T),
@@ -74,9 +92,18 @@ def test_smooth_objective_is_within_epsilon_of_2a():
             beta,
             L,
             eps,
+            norm,
         )
     )
-    bound = count * (alpha.sum() + beta.sum()) * eps
+    if norm == "l1":
+        bound = count * (alpha.sum() + beta.sum()) * eps
+    else:
+        # the root gains at most eps; each smoothed angle exceeds its exact value by at most
+        # ~eps, so each squared angle term by at most beta (2 e_u eps + eps^2) / pi^2 and the
+        # root by that over 2 sqrt(sum)
+        e_u = pose_errors(positions, tangents, reference, L)[1]
+        extra = (beta * (2.0 * e_u * eps + eps**2) / np.pi**2).sum()
+        bound = eps + extra / (2.0 * exact)
     assert exact <= smooth <= exact + bound
 
 
@@ -88,21 +115,24 @@ def test_default_plan_is_the_papers(config):
     assert [s.joints for s in stages] == [2, 3, 4]
     assert [s.alpha.tolist() for s in stages] == [[1.0], [0.0, 1.0], [0.0, 0.0, 1.0]]
     assert [s.beta.tolist() for s in stages] == [[1.0], [1.0, 1.0], [1.0, 1.0, 1.0]]
+    assert {s.norm for s in stages} == {"l1"}
     assert [len(s.cases(config)) for s in stages] == [10, 20, 30]  # Table II, cumulative
     assert stages[-1].final and not stages[0].final
     assert topology_for(config, 8) == {"coil1": 3, "coil2": 5, "tip": 8}
 
 
-def test_plan_beyond_four_joints_weighs_every_position_and_the_angles_lightly(config):
+def test_plan_beyond_four_joints_weighs_every_position_the_angles_lightly_in_l2(config):
     stages = stages_for(config, 8, topology_for(config, 8))
     assert [s.alpha.tolist() for s in stages] == [[1.0], [1.0, 1.0], [1.0, 1.0, 1.0]]
     assert [s.beta.tolist() for s in stages] == [[0.1], [0.1, 0.1], [0.1, 0.1, 0.1]]
+    assert {s.norm for s in stages} == {"l2"}
     # both are settings: the paper's weights on eight joints
     paper = dataclasses.replace(
         config,
-        identify=dataclasses.replace(config.identify, positions="stage", angle_weight=1),
+        identify=dataclasses.replace(config.identify, positions="stage", angle_weight=1, norm="l1"),
     )
     stages = stages_for(paper, 8, topology_for(paper, 8))
+    assert {s.norm for s in stages} == {"l1"}
     assert [s.alpha.tolist() for s in stages] == [[1.0], [0.0, 1.0], [0.0, 0.0, 1.0]]
     assert [s.beta.tolist() for s in stages] == [[1.0], [1.0, 1.0], [1.0, 1.0, 1.0]]
 
@@ -262,16 +292,18 @@ def test_packaged_default_parameters_are_the_committed_ones():
     assert packaged.read_text() == (ROOT / "urdf" / "catheter_prbm.params.json").read_text()
 
 
-def test_combined_training_in_other_planes_is_fitted_on_the_spatial_chain():
+@pytest.mark.parametrize("norm", ["l1", "l2"])
+def test_combined_training_in_other_planes_is_fitted_on_the_spatial_chain(norm):
     """identify.combined with planes: the final stage's (2a), as reported, equals (2a) evaluated
     independently, by the spatial PrbmModel under every stage case (out-of-plane ones
-    included) against a fresh rod reference."""
+    included) against a fresh rod reference, in either norm."""
     from catheter_prbm.config import CombinedSpec
 
     base = default_config()
     spec = dataclasses.replace(
         base.identify,
         joints=4,
+        norm=norm,
         combined=CombinedSpec(cases=4, components=2, planes=True, seed=2),
         pso=PsoSpec(particles=8, iterations=6),
         ipopt=IpoptSpec(candidates=1, max_iterations=15),
@@ -289,6 +321,7 @@ def test_combined_training_in_other_planes_is_fitted_on_the_spatial_chain():
     reference = rod_reference(rod, cases, points)
     e_x, e_u = pose_errors(solved.positions, solved.rotations[..., 2], reference, config.length)
     # tolerance: the two Newton solves agree to ~1e-12 rad; (2a) sums 34 x 3 terms
-    assert objective_2a(e_x, e_u, final.alpha, final.beta) == pytest.approx(
+    assert final.norm == norm
+    assert objective_2a(e_x, e_u, final.alpha, final.beta, norm) == pytest.approx(
         result.stages[-1].objective, rel=1e-8
     )

@@ -63,6 +63,8 @@ MAX_SEED = 2**32 - 1  # NumPy's legacy generator, which pyswarms draws from, tak
 LAYOUTS = ("auto", "apportioned", "search")
 # Whose positions the default plan weighs (IdentifySpec.positions).
 POSITION_WEIGHTS = ("auto", "stage", "all")
+# How (2a) sums the weighted errors (IdentifySpec.norm).
+OBJECTIVE_NORMS = ("auto", "l1", "l2")
 
 
 def _integer(name: str, value: object, minimum: int, maximum: int | None = None) -> int:
@@ -551,6 +553,10 @@ class IdentifySpec:
         beta of the default plan's subproblems, on every angle up to the stage point
         [unitless], >= 0; ``auto`` (default) 1 (the paper's) for up to 4 joints and 0.1 for
         more (docs/identification.md, "Angle weight").
+    norm : {"auto", "l1", "l2"}
+        How (2a) sums the weighted errors over cases and points: ``l1`` the paper's sum,
+        ``l2`` the root of the sum of squares (as the validation's RMS errors), ``auto``
+        (default) ``l2`` for more than 4 joints and ``l1`` otherwise.
     link_length_bounds : (float, float)
         r_min, r_max of (2b) [unitless], 0 <= r_min < r_max <= 1.
     stiffness_bounds : (float, float)
@@ -579,6 +585,7 @@ class IdentifySpec:
     layout: str = "auto"
     positions: str = "auto"
     angle_weight: float | str = "auto"
+    norm: str = "auto"
     link_length_bounds: tuple[float, float] = (0.005, 0.6)
     stiffness_bounds: tuple[float, float] = (0.5, 40.0)
     bound_width: float = 0.3
@@ -602,6 +609,10 @@ class IdentifySpec:
             raise ConfigError(
                 f"identify.positions = {self.positions!r}: expected one of "
                 f"{', '.join(POSITION_WEIGHTS)}"
+            )
+        if self.norm not in OBJECTIVE_NORMS:
+            raise ConfigError(
+                f"identify.norm = {self.norm!r}: expected one of {', '.join(OBJECTIVE_NORMS)}"
             )
         if self.angle_weight != "auto":
             weight = self.angle_weight
@@ -772,6 +783,7 @@ _IDENTIFY_KEYS = (
     "layout",
     "positions",
     "angle_weight",
+    "norm",
     "link_length_bounds",
     "stiffness_bounds",
     "bound_width",
@@ -812,7 +824,7 @@ def _array_of_tables(name: str, value: object) -> list[dict[str, Any]]:
 def _identify_from_dict(data: dict[str, Any], points: dict[str, float]) -> IdentifySpec:
     _no_unknown_keys("identify", data, _IDENTIFY_KEYS)
     kwargs: dict[str, Any] = {}
-    for key in ("joints", "seed", "layout", "positions", "angle_weight"):
+    for key in ("joints", "seed", "layout", "positions", "angle_weight", "norm"):
         if key in data:
             kwargs[key] = data[key]
     for key in ("bound_width", "lateral_seed_force"):

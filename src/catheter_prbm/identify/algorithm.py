@@ -462,6 +462,7 @@ def identify(
         "layout": spec.layout,
         "positions": spec.positions,
         "angle_weight": spec.angle_weight,
+        "norm": stages[-1].norm,
         "link_length_bounds": list(spec.link_length_bounds),
         "stiffness_bounds": list(spec.stiffness_bounds),
         "bound_width": spec.bound_width,

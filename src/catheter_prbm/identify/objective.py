@@ -5,12 +5,16 @@ For load case i and reference point j,
     e_x = |x_ij - x^_ij| / L,    e_u = arccos(u_ij . u^_ij),
     (2a) = sum_ij alpha_j e_x + beta_j e_u / pi,
 
-with x the point's position and u its unit tangent. :func:`objective_2a` evaluates it exactly
-as written. It is not differentiable where an error vanishes (a norm), and arccos has an
-infinite slope there, so the gradient-based stage minimises a smooth equivalent instead:
-``arccos(u . u^) = 2 asin(|u - u^| / 2)`` for unit vectors (same value, bounded slope), and each
-norm |e| becomes ``sqrt(|e|^2 + eps^2)``, which changes each term by at most eps (1e-9 by
-default, ``identify.ipopt.smoothing``) and makes it smooth everywhere.
+with x the point's position and u its unit tangent, or, in the ``l2`` norm
+(``identify.norm``), sqrt(sum_ij alpha_j e_x^2 + beta_j (e_u / pi)^2): the same weighted
+errors, squared before they are summed, as the RMS errors of the validation are.
+:func:`objective_2a` evaluates either exactly as written. It is not differentiable where an
+error vanishes (a norm), and arccos has an infinite slope there, so the gradient-based stage
+minimises a smooth equivalent instead: ``arccos(u . u^) = 2 asin(|u - u^| / 2)`` for unit
+vectors (same value, bounded slope), and each norm |e| becomes ``sqrt(|e|^2 + eps^2)``, which
+changes each term by at most eps (1e-9 by default, ``identify.ipopt.smoothing``) and makes it
+smooth everywhere; in the ``l2`` norm the squared position errors are smooth as they are, and
+the root of the sum becomes ``sqrt(sum + eps^2)``.
 """
 
 from __future__ import annotations
@@ -79,10 +83,19 @@ def pose_errors(
     return position_error, np.arccos(cosine)
 
 
+# The norms of the weighted errors over cases and points (IdentifySpec.norm resolved).
+NORMS = ("l1", "l2")
+
+
 def objective_2a(
-    position_error: np.ndarray, angle_error: np.ndarray, alpha: np.ndarray, beta: np.ndarray
+    position_error: np.ndarray,
+    angle_error: np.ndarray,
+    alpha: np.ndarray,
+    beta: np.ndarray,
+    norm: str = "l1",
 ) -> np.ndarray:
-    """(2a) as written: sum over cases and points of alpha e_x + beta e_u / pi.
+    """(2a) as written: sum over cases and points of alpha e_x + beta e_u / pi (``l1``), or
+    the root of the sum of alpha e_x^2 + beta (e_u / pi)^2 (``l2``).
 
     Parameters
     ----------
@@ -90,13 +103,19 @@ def objective_2a(
         e_x [unitless], e_u [rad].
     alpha, beta : ndarray, shape (n_points,)
         Weights [unitless].
+    norm : {"l1", "l2"}
 
     Returns
     -------
     ndarray, shape (...)
     """
-    terms = alpha * position_error + beta * angle_error / np.pi
-    return np.asarray(terms.sum(axis=(-2, -1)))
+    if norm == "l1":
+        terms = alpha * position_error + beta * angle_error / np.pi
+        return np.asarray(terms.sum(axis=(-2, -1)))
+    if norm == "l2":
+        terms = alpha * position_error**2 + beta * (angle_error / np.pi) ** 2
+        return np.asarray(np.sqrt(terms.sum(axis=(-2, -1))))
+    raise ValueError(f"norm = {norm!r}: expected one of {', '.join(NORMS)}")
 
 
 def smooth_objective(
@@ -107,8 +126,9 @@ def smooth_objective(
     beta: np.ndarray,
     length: float,
     smoothing: float,
+    norm: str = "l1",
 ) -> ca.MX:
-    """The smooth equivalent of (2a) as a CasADi expression.
+    """The smooth equivalent of (2a) in ``norm`` as a CasADi expression.
 
     Parameters
     ----------
@@ -120,6 +140,7 @@ def smooth_objective(
         L [m].
     smoothing : float
         eps [unitless].
+    norm : {"l1", "l2"}
     """
     count = reference.positions.shape[0]
     ref_x = ca.DM(reference.positions.reshape(-1, 3).T)
@@ -127,9 +148,13 @@ def smooth_objective(
     dx = (positions - ref_x) / length
     du = tangents - ref_u
     eps2 = smoothing**2
-    e_x = ca.sqrt(ca.sum1(dx**2) + eps2)
     chord = ca.sqrt(ca.sum1(du**2) + eps2)
     e_u = 2.0 * ca.asin(ca.fmin(chord / 2.0, 1.0))
     a = ca.DM(np.tile(alpha, count)).T
     b = ca.DM(np.tile(beta, count)).T
+    if norm == "l2":
+        return ca.sqrt(ca.sum2(a * ca.sum1(dx**2) + b * (e_u / np.pi) ** 2) + eps2)
+    if norm != "l1":
+        raise ValueError(f"norm = {norm!r}: expected one of {', '.join(NORMS)}")
+    e_x = ca.sqrt(ca.sum1(dx**2) + eps2)
     return ca.sum2(a * e_x + b * e_u / np.pi)

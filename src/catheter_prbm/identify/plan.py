@@ -38,6 +38,8 @@ class Stage:
     combined : tuple of load cases
         Combined training cases (``identify.combined``) whose loads all act at points up to
         ``point``.
+    norm : {"l1", "l2"}
+        How (2a) sums the weighted errors (:func:`objective_norm`).
     """
 
     point: str
@@ -49,6 +51,7 @@ class Stage:
     final: bool
     ranges: tuple[LoadRange, ...]
     combined: tuple[LoadCase, ...] = ()
+    norm: str = "l1"
 
     def cases(self, config: CatheterConfig) -> list[LoadCase]:
         """The stage's load cases: each component of its ranges on its own, then the combined
@@ -246,6 +249,14 @@ def angle_weight(spec: IdentifySpec, joints: int) -> float:
     return float(spec.angle_weight)
 
 
+def objective_norm(spec: IdentifySpec, joints: int) -> str:
+    """How every stage's (2a) sums its weighted errors: ``identify.norm``; ``auto`` is ``l1``
+    (the paper's sum) for up to 4 joints and ``l2`` (root of the sum of squares) for more."""
+    if spec.norm == "auto":
+        return "l2" if joints > PAPER_JOINTS else "l1"
+    return spec.norm
+
+
 def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) -> list[Stage]:
     """The subproblems of Algorithm 1: ``identify.subproblem``, or one per coil and then the
     tip, weighing every angle up to the stage point by :func:`angle_weight` and the positions
@@ -268,6 +279,7 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
         )
     ranges = training_ranges(config)
     combined = combined_cases(config)
+    norm = objective_norm(config.identify, joints)
     stages = []
     done = 0
     for spec in specs:
@@ -296,6 +308,7 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
                 final=spec.point == order[-1],
                 ranges=stage_ranges,
                 combined=tuple(case for case in combined if max(load.s for load in case) <= s),
+                norm=norm,
             )
         )
         done = count

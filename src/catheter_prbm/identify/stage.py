@@ -177,7 +177,7 @@ class StageProblem:
         failed_mask = ~result.converged.reshape(shape)
         e_x = np.where(failed_mask[..., None], 0.0, e_x)
         e_u = np.where(failed_mask[..., None], 0.0, e_u)
-        objective = objective_2a(e_x, e_u, self.stage.alpha, self.stage.beta)
+        objective = objective_2a(e_x, e_u, self.stage.alpha, self.stage.beta, self.stage.norm)
         failed = failed_mask.sum(axis=1)
         violation = self.violation(variables)
         objective = objective + FAILURE_PENALTY * failed + VIOLATION_PENALTY * violation
@@ -250,6 +250,7 @@ class StageProblem:
             self.stage.beta,
             self.chain.length,
             spec.smoothing,
+            self.stage.norm,
         )
         objective = ca.if_else(unconverged, np.nan, objective)
         constraints = (
