@@ -1,7 +1,8 @@
 """Validation error against the number of PRBM joints: the layout search, the apportioned
 layout, and the best free fit to the validation loads as the bound.
 
-Run: ``python benchmarks/joints_sweep.py [--joints 4 5 ... 10] [--figure FILE] [--json FILE]``.
+Run: ``python benchmarks/joints_sweep.py [--joints 4 5 ... 10] [--figure FILE] [--json FILE]
+[--norm auto|l1|l2]``.
 
 For each n, three parameter sets of the default catheter (seed 0):
 
@@ -85,6 +86,12 @@ def main() -> None:
     parser.add_argument("--joints", type=int, nargs="+", default=list(range(4, 11)))
     parser.add_argument("--figure", default="docs/figures/error_vs_joints.png")
     parser.add_argument("--json", default=None, help="also write the figures as JSON")
+    parser.add_argument(
+        "--norm",
+        default="auto",
+        choices=["auto", "l1", "l2"],
+        help="identify.norm of the search and apportioned runs (the free fit stays l1)",
+    )
     args = parser.parse_args()
     config = default_config()
     rod = RodModel(config)
@@ -92,8 +99,8 @@ def main() -> None:
     # one rod reference per azimuth, shared by every parameter set
     references = plane_references(config, rod, sorted(config.named_points.values()))
     settings = {
-        "search": with_identify(config, layout="search"),
-        "apportioned": with_identify(config, layout="apportioned"),
+        "search": with_identify(config, layout="search", norm=args.norm),
+        "apportioned": with_identify(config, layout="apportioned", norm=args.norm),
         "free fit": free_fit_config(config),
     }
     rows: dict[str, dict[int, dict[str, object]]] = {kind: {} for kind in KINDS}
