@@ -156,8 +156,8 @@ class LayoutChoice:
 # A screening run of the layout search, per stage: PSO for at most 30 iterations (its best
 # (2a) moves by under 1 % after that at n = 8), then IPOPT from the best PSO candidate alone for
 # at most 100 iterations. At n = 8 this costs a quarter less than 100 PSO and 60 IPOPT
-# iterations and its (2a) lies closer to the full runs' (5, 2, 1: 0.050 against 0.059, full run
-# 0.049), ordering the layouts the search visits as the full runs do
+# iterations and its (2a) lies closer to the full runs' (l1, beta 0.1, 5, 2, 1: 0.050 against
+# 0.059, full run 0.049), ordering the layouts the search visits as the full runs do
 # (docs/identification.md, "Joint layout").
 SCREEN_PSO_ITERATIONS = 30
 SCREEN_CANDIDATES = 1
