@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -70,6 +70,17 @@ def layout_document(result: Identification) -> dict[str, Any]:
     }
 
 
+def _objective_line(result: Identification) -> str:
+    """The plan's norm and weights, as identified."""
+    norm = result.settings["norm"]
+    subproblems = cast(list[dict[str, object]], result.settings["subproblems"])
+    plan = "; ".join(
+        f"{item['point']} alpha {item['alpha']} beta {item['beta']}" for item in subproblems
+    )
+    squares = " (root of the sum of squares)" if norm == "l2" else ""
+    return f"Objective: (2a) in the {norm} norm{squares}; subproblems {plan}."
+
+
 def _layout_lines(result: Identification) -> list[str]:
     choice = result.layout
     joined = ", ".join(str(c) for c in choice.layout)
@@ -125,6 +136,8 @@ def report_markdown(
         f"Joints: {p.n_joints} (topology {result.topology}); seed {result.seed}; "
         f"PSO {result.settings['pso']}; IPOPT {result.settings['ipopt']}; "
         f"total {result.seconds:.1f} s.",
+        "",
+        _objective_line(result),
         "",
         *_layout_lines(result),
         "",
