@@ -13,7 +13,9 @@ Printed, each as the package's figure, the floor's, and their ratio:
 - one call per case, ``PrbmModel.solve(loads)`` (load parsing, compiled Newton, stability,
   poses; continuation where the direct root is not accepted) vs one call of the floor from
   Python, over M of the N cases, as the mean per call of the direct and of the continued cases
-  (each case's time is the median of R calls).
+  (each case's time is the median of R calls). The package's solution builds its attributes
+  when read: these rows read the angles, as the floor returns them; one more row reads the
+  poses, stability and residual as well (work the floor does not do).
 """
 
 from __future__ import annotations
@@ -66,16 +68,29 @@ def main() -> None:
     fixed, (fx, fz, my) = _floor.problem(model, arrays)
     continued = model.statics.solve_arrays(arrays, model.parameters.to_vector()).continued
     times: dict[bool, list[tuple[float, float]]] = {False: [], True: []}
+    posed: list[float] = []  # direct cases, angles and every point's pose read
     for i, case in enumerate(cases[: args.singles]):
         model.solve(case)
-        package = median_s(lambda case=case: model.solve(case), args.repeats)
+        # the angles read, as the floor returns them (a solution builds what is read)
+        package = median_s(lambda case=case: model.solve(case).angles, args.repeats)
         floor = median_s(lambda i=i: _floor.solve_case(*fixed, fx[i], fz[i], my[i]), args.repeats)
         times[bool(continued[i])].append((package, floor))
+        if not continued[i]:
+            posed.append(median_s(lambda case=case: read_all(model.solve(case)), args.repeats))
     for kind, label in ((False, "direct"), (True, "continued")):
         if times[kind]:
             package = float(np.mean([t[0] for t in times[kind]]))
             floor = float(np.mean([t[1] for t in times[kind]]))
             row(f"one PrbmModel.solve, {len(times[kind])} {label} cases, mean", package, floor)
+    if posed:
+        floor = float(np.mean([t[1] for t in times[False]]))
+        row("  the same direct cases, poses read too", float(np.mean(posed)), floor)
+
+
+def read_all(solution) -> None:
+    """Read what a caller may: angles, positions, rotations, stability, residual."""
+    _ = (solution.angles, solution.positions, solution.rotations, solution.stability)
+    _ = solution.residual
 
 
 if __name__ == "__main__":

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
@@ -21,13 +20,13 @@ from .statics import (
     Stability,
     fill_loads,
     loads_array,
+    pose_output,
     statics_for,
 )
 
 
-@dataclass(frozen=True)
 class PrbmSolution:
-    """A stable PRBM equilibrium.
+    """A stable PRBM equilibrium (read-only).
 
     Attributes
     ----------
@@ -45,15 +44,123 @@ class PrbmSolution:
         |rho|_inf, the normalised equilibrium residual [unitless].
     diagnostics : dict
         How it was reached (``method``: newton or continuation, steps, ...).
+
+    A solution made by :meth:`PrbmModel.solve` from the compiled driver keeps the driver's
+    output array and builds each attribute from it when first read (views of it, or small
+    objects), so a caller who reads the angles alone does not pay for the poses' views, the
+    stability and the diagnostics (issue 12). Each is built whole before it is stored, so a
+    solution read from several threads at once gives every thread the same values.
     """
 
-    chain: PrbmChain
-    angles: np.ndarray
-    positions: np.ndarray
-    rotations: np.ndarray
-    stability: Stability
-    residual: float
-    diagnostics: dict[str, object] = field(default_factory=dict)
+    __slots__ = (
+        "_angles",
+        "_chain",
+        "_diagnostics",
+        "_output",
+        "_positions",
+        "_residual",
+        "_rotations",
+        "_sizes",
+        "_stability",
+    )
+
+    def __init__(
+        self,
+        chain: PrbmChain,
+        angles: np.ndarray,
+        positions: np.ndarray,
+        rotations: np.ndarray,
+        stability: Stability,
+        residual: float,
+        diagnostics: dict[str, object] | None = None,
+    ) -> None:
+        self._chain = chain
+        self._angles: np.ndarray | None = angles
+        self._positions: np.ndarray | None = positions
+        self._rotations: np.ndarray | None = rotations
+        self._stability: Stability | None = stability
+        self._residual: float | None = residual
+        self._diagnostics: dict[str, object] | None = {} if diagnostics is None else diagnostics
+        self._output: np.ndarray | None = None
+        self._sizes = (0, 0)
+
+    @classmethod
+    def _from_output(
+        cls, chain: PrbmChain, output: np.ndarray, n_dofs: int, n_points: int
+    ) -> PrbmSolution:
+        """A solution read from the driver's ``output`` (checked already: see
+        :meth:`~.statics.PrbmStatics.solve_output`) as its attributes are first read."""
+        self = cls.__new__(cls)
+        self._chain = chain
+        self._output = output
+        self._sizes = (n_dofs, n_points)
+        self._angles = self._positions = self._rotations = None
+        self._stability = self._residual = self._diagnostics = None
+        return self
+
+    @property
+    def chain(self) -> PrbmChain:
+        return self._chain
+
+    @property
+    def angles(self) -> np.ndarray:
+        angles = self._angles
+        if angles is None:
+            assert self._output is not None
+            angles = self._angles = self._output[9 : 9 + self._sizes[0]]
+        return angles
+
+    @property
+    def positions(self) -> np.ndarray:
+        positions = self._positions
+        if positions is None:
+            assert self._output is not None
+            nd, n = self._sizes
+            positions = self._positions = self._output[9 + nd : 9 + nd + 3 * n].reshape(n, 3)
+        return positions
+
+    @property
+    def rotations(self) -> np.ndarray:
+        rotations = self._rotations
+        if rotations is None:
+            assert self._output is not None
+            nd, n = self._sizes
+            block = self._output[9 + nd + 3 * n :].reshape(n, 3, 3)
+            rotations = self._rotations = block.transpose(0, 2, 1)  # column-major blocks
+        return rotations
+
+    @property
+    def stability(self) -> Stability:
+        stability = self._stability
+        if stability is None:
+            out = self._checked()
+            kind = "energy" if out[3] else "divergence"
+            stability = self._stability = Stability(bool(out[4]), float(out[2]), kind)
+        return stability
+
+    @property
+    def residual(self) -> float:
+        residual = self._residual
+        if residual is None:
+            residual = self._residual = float(self._checked()[1])
+        return residual
+
+    @property
+    def diagnostics(self) -> dict[str, object]:
+        diagnostics = self._diagnostics
+        if diagnostics is None:
+            diagnostics = self._diagnostics = pose_output(self._checked(), *self._sizes)[3]
+        return diagnostics
+
+    def _checked(self) -> np.ndarray:
+        assert self._output is not None
+        return self._output
+
+    def __repr__(self) -> str:
+        return (
+            f"PrbmSolution(angles={self.angles!r}, residual={self.residual!r}, "
+            f"stability={self.stability!r}, diagnostics={self.diagnostics!r})"
+        )
 
     def _index(self, at: str | float) -> int:
         if isinstance(at, str):
@@ -206,6 +313,12 @@ class PrbmModel:
         layout = fill_loads(self.chain, loads, points)
         if heavy and self.config.gravity.tube:
             combined[statics.n_point_loads :] = tube_weight(self.config, force_enabled=True)
+        if warm_start is None:  # the compiled driver's output, unpacked when read
+            output = statics.solve_output(combined, self._parameter_vector, layout)
+            if output is not None:
+                return PrbmSolution._from_output(
+                    self.chain, output, statics.n_dofs, statics.n_points
+                )
         angles, residual, stability, diagnostics, positions, rotations = statics.solve_pose(
             combined, self._parameter_vector, warm_start, layout
         )

@@ -862,30 +862,30 @@ class PrbmStatics:
     ) -> tuple[np.ndarray, float, Stability, dict[str, object], np.ndarray, np.ndarray]:
         """:meth:`solve_pose`'s result from the C driver's output (see
         :meth:`~._driver.Driver.solve_pose`); raises as it does."""
-        nd, n = self.n_dofs, self.n_points
-        angles = out[9 : 9 + nd]
-        positions = out[9 + nd : 9 + nd + 3 * n].reshape(n, 3)
-        rotations = out[9 + nd + 3 * n :].reshape(n, 3, 3).transpose(0, 2, 1)
-        status, residual, margin, symmetric, stable, continued, steps, fraction, path_margin = out[
-            :9
-        ].tolist()
-        diagnostics: dict[str, object]
-        if continued:
-            diagnostics = {
-                "method": "continuation",
-                "load_fraction": fraction,
-                "continuation_steps": int(steps),
-                "residual": residual,
-                "stability_margin": path_margin,
-            }
-            if status != CONVERGED:
-                raise ConvergenceError(
-                    "PRBM statics: no stable equilibrium reached by load continuation", diagnostics
-                )
-        else:
-            diagnostics = {"method": "newton", "residual": residual}
-        stability = Stability(bool(stable), margin, "energy" if symmetric else "divergence")
-        return angles, residual, stability, diagnostics, positions, rotations
+        return pose_output(out, self.n_dofs, self.n_points)
+
+    def solve_output(
+        self,
+        loads: np.ndarray,
+        parameters: np.ndarray,
+        layout: str | None = None,
+    ) -> np.ndarray | None:
+        """One case from the unloaded state in the C driver: its output array (see
+        :meth:`~._driver.Driver.solve_pose`; :func:`pose_output` unpacks it), or None where
+        :meth:`solve_pose` would take the Python path (no driver, or the driver defers).
+        ``loads`` are combined load columns (shape ``(n_loads,)``). Raises
+        :class:`ConvergenceError` as :meth:`solve_pose` does."""
+        kernel = self._kernels.get(layout) if layout is not None else None
+        if kernel is None:
+            kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
+        if kernel.driver is None:
+            return None
+        out = kernel.driver.solve_pose(self._zero, parameters, loads)
+        if out[0] == DEFER:
+            return None
+        if out[5] and out[0] != CONVERGED:  # continued, not converged: raise as pose_output
+            pose_output(out, self.n_dofs, self.n_points)
+        return out
 
     def _continue_one(
         self, kernel: _Kernel, parameters: np.ndarray, loads: np.ndarray
@@ -1088,6 +1088,38 @@ def loads_array(chain: PrbmChain, loads: Sequence[AnyLoad]) -> np.ndarray:
     array = np.zeros((len(chain.points), LOAD_WIDTH))
     fill_loads(chain, loads, array)
     return array
+
+
+def pose_output(
+    out: np.ndarray, n_dofs: int, n_points: int
+) -> tuple[np.ndarray, float, Stability, dict[str, object], np.ndarray, np.ndarray]:
+    """Angles, residual, stability, diagnostics, positions (n_points, 3) and rotations
+    (n_points, 3, 3) of one case from the C driver's output (views of ``out``); raises
+    :class:`ConvergenceError` if load continuation did not converge."""
+    nd, n = n_dofs, n_points
+    angles = out[9 : 9 + nd]
+    positions = out[9 + nd : 9 + nd + 3 * n].reshape(n, 3)
+    rotations = out[9 + nd + 3 * n :].reshape(n, 3, 3).transpose(0, 2, 1)
+    status, residual, margin, symmetric, stable, continued, steps, fraction, path_margin = out[
+        :9
+    ].tolist()
+    diagnostics: dict[str, object]
+    if continued:
+        diagnostics = {
+            "method": "continuation",
+            "load_fraction": fraction,
+            "continuation_steps": int(steps),
+            "residual": residual,
+            "stability_margin": path_margin,
+        }
+        if status != CONVERGED:
+            raise ConvergenceError(
+                "PRBM statics: no stable equilibrium reached by load continuation", diagnostics
+            )
+    else:
+        diagnostics = {"method": "newton", "residual": residual}
+    stability = Stability(bool(stable), margin, "energy" if symmetric else "divergence")
+    return angles, residual, stability, diagnostics, positions, rotations
 
 
 def fill_loads(chain: PrbmChain, loads: Sequence[AnyLoad], array: np.ndarray) -> str:
