@@ -9,7 +9,8 @@ every point's position weighed) and the validation on Table IV (rotation-vector 
 xz-plane: the chain gives the same errors in every bending plane): RMS position [mm] and RMS
 angle [mrad] per point, the tip angle under the tip loads alone, and the layout. The (2a)
 objective adds alpha |dx| / L and beta |du| / pi per case and point: at beta = 1 an angle error
-of 1 mrad weighs as much as 0.019 mm of position, at 0.1 as much as 0.19 mm.
+of 1 mrad weighs as much as 0.019 mm of position; at 0.1, 0.019 mm of position weighs as 10 mrad
+(in l2, where the weights multiply the squared errors, as 3.2 mrad).
 """
 
 from __future__ import annotations

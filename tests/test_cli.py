@@ -309,7 +309,9 @@ def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
     report = (out / "report.md").read_text()
     assert "## Validation" in report and "## Every bending plane" in report
     assert "Objective: (2a) in the l1 norm; subproblems coil1 alpha [1.0] beta [1.0]" in report
-    assert document["settings"]["norm"] == "l1" and document["settings"]["angle_weight"] == "auto"
+    settings = document["settings"]
+    assert settings["norm"] == settings["angle_weight"] == "auto"  # as configured
+    assert settings["objective_norm"] == "l1"  # as run
     check = run("validate", "--params", str(out / "params.json"), "--json")
     checked = json.loads(check.stdout)
     metrics = checked["points"]

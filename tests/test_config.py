@@ -128,13 +128,13 @@ def test_named_points(config):
             "identify",
             "angle_weight",
             "light",
-            r"identify\.angle_weight = 'light': expected 'auto' or a number >= 0",
+            r"identify\.angle_weight = 'light': expected 'auto' or a finite number >= 0",
         ),
         (
             "identify",
             "angle_weight",
             -0.5,
-            r"identify\.angle_weight = -0\.5: expected 'auto' or a number >= 0",
+            r"identify\.angle_weight = -0\.5: expected 'auto' or a finite number >= 0",
         ),
         (
             "identify",

@@ -540,8 +540,9 @@ class IdentifySpec:
         Joints preceding each reference point (fixes the layout); empty: chosen by ``layout``.
     layout : {"auto", "apportioned", "search"}
         How the joints are laid out between reference points when ``topology`` is empty:
-        ``apportioned`` in proportion to the intervals' lengths (2, 3, 4 for the default
-        catheter at n = 4, the paper's layout), ``search`` the layout of least final-stage (2a)
+        ``apportioned`` in proportion to the intervals' lengths (2, 1, 1 joints per
+        interval for the default catheter at n = 4, the paper's layout: topology 2, 3, 4),
+        ``search`` the layout of least final-stage (2a)
         found by a local search from the apportioned one (:mod:`~catheter_prbm.identify.layout`),
         ``auto`` (default) ``search`` for more than 4 joints and ``apportioned`` otherwise.
     positions : {"auto", "stage", "all"}
@@ -570,8 +571,10 @@ class IdentifySpec:
     seed : int
         Default random seed, >= 0.
     subproblems : tuple of SubproblemSpec
-        The plan, in order; empty: one per coil, then the tip, with the paper's weights
-        (alpha 1 on the stage point only, beta 1 on all points up to it).
+        The plan, in order; empty: the default plan, one per coil, then the tip, with the
+        weights of ``positions`` and ``angle_weight`` (up to 4 joints the paper's: alpha 1 on
+        the stage point only, beta 1 on all points up to it). Given, it replaces both
+        settings; ``norm`` applies to either plan.
     training, validation : tuple of LoadRangeSpec
         Load ranges, each component on its own; empty: Table II (training) and Table IV, in both
         directions (validation), which need coils named coil1 and coil2.
@@ -622,8 +625,8 @@ class IdentifySpec:
                 or not (math.isfinite(weight) and weight >= 0.0)
             ):
                 raise ConfigError(
-                    f"identify.angle_weight = {weight!r}: expected 'auto' or a number >= 0 "
-                    "[unitless]"
+                    f"identify.angle_weight = {weight!r}: expected 'auto' or a finite number "
+                    ">= 0 [unitless]"
                 )
         if self.topology and self.layout == "search":
             raise ConfigError(

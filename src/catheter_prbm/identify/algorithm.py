@@ -462,7 +462,7 @@ def identify(
         "layout": spec.layout,
         "positions": spec.positions,
         "angle_weight": spec.angle_weight,
-        "norm": stages[-1].norm,
+        "norm": spec.norm,
         "link_length_bounds": list(spec.link_length_bounds),
         "stiffness_bounds": list(spec.stiffness_bounds),
         "bound_width": spec.bound_width,
@@ -481,6 +481,8 @@ def identify(
             "tolerance": spec.ipopt.tolerance,
             "smoothing": spec.ipopt.smoothing,
         },
+        # the plan as run: the norm and weights the "auto" settings resolved to
+        "objective_norm": stages[-1].norm,
         "subproblems": [
             {"point": s.point, "alpha": s.alpha.tolist(), "beta": s.beta.tolist()} for s in stages
         ],

@@ -6,8 +6,8 @@ For load case i and reference point j,
     (2a) = sum_ij alpha_j e_x + beta_j e_u / pi,
 
 with x the point's position and u its unit tangent, or, in the ``l2`` norm
-(``identify.norm``), sqrt(sum_ij alpha_j e_x^2 + beta_j (e_u / pi)^2): the same weighted
-errors, squared before they are summed, as the RMS errors of the validation are.
+(``identify.norm``), sqrt(sum_ij alpha_j e_x^2 + beta_j (e_u / pi)^2): the errors squared,
+then weighted and summed under a root, as the validation's RMS errors sum squares.
 :func:`objective_2a` evaluates either exactly as written. It is not differentiable where an
 error vanishes (a norm), and arccos has an infinite slope there, so the gradient-based stage
 minimises a smooth equivalent instead: ``arccos(u . u^) = 2 asin(|u - u^| / 2)`` for unit

@@ -235,9 +235,10 @@ def position_weights(spec: IdentifySpec, joints: int) -> str:
 
 
 # beta of the default plan beyond the paper's joints (identify.angle_weight = "auto"): with
-# beta = 1 the angle terms (1 mrad costs as much as 0.019 mm of position) outweigh the position
-# terms once the chain reaches a few hundredths of a mm; at 0.1 they balance at 0.19 mm per
-# mrad. Measured at n = 6 to 10 (docs/identification.md, "Angle weight").
+# beta = 1 the angle terms (1 mrad costs as much as 0.019 mm of position) weigh as much as the
+# position terms once the chain reaches a few hundredths of a mm; at 0.1, 0.019 mm of position
+# weighs as 10 mrad (l1) or 3.2 mrad (l2, where beta multiplies the squared angle). Measured
+# at n = 6 to 10 (docs/identification.md, "Angle weight").
 ANGLE_WEIGHT_BEYOND = 0.1
 
 

@@ -72,7 +72,7 @@ def layout_document(result: Identification) -> dict[str, Any]:
 
 def _objective_line(result: Identification) -> str:
     """The plan's norm and weights, as identified."""
-    norm = result.settings["norm"]
+    norm = result.settings["objective_norm"]
     subproblems = cast(list[dict[str, object]], result.settings["subproblems"])
     plan = "; ".join(
         f"{item['point']} alpha {item['alpha']} beta {item['beta']}" for item in subproblems
@@ -89,7 +89,7 @@ def _layout_lines(result: Identification) -> list[str]:
         return [f"Joints per interval between reference points: {joined} ({rule[choice.mode]})."]
     lines = [
         f"Joints per interval between reference points: {joined}, chosen by the layout search "
-        f"({len(choice.trials)} layouts screened in {choice.seconds:.1f} s, "
+        f"({len(choice.trials)} layouts screened, {choice.seconds:.1f} s with the full runs, "
         "`docs/identification.md`):",
         "",
         "| step | joints per interval | screening (2a) | full run (2a) |",
