@@ -1,0 +1,251 @@
+"""Measured experiments: the CSV file that ``identify --data`` (issue 13) will read.
+
+One row per quantity, in long form (``docs/configuration.md``, "Measurement files")::
+
+    experiment,type,at,x,y,z,sigma
+    1,force,tip,0.005,0,0,
+    1,current,coil1,0.1,0,0,
+    1,position,coil1,0.0012,0.0,0.0224,1e-4
+    1,tangent,tip,0.30,0.0,0.954,0.01
+
+``type`` is an applied ``force`` [N] or ``moment`` [N m] (world frame) at a point, the
+``current`` [A] of a coil set's x, y, z coils (``at`` names the set; its torque comes from the
+config's field), or a measured ``position`` [m] or ``tangent`` [unit vector] of a point; ``at``
+is a named point or an arc length [m]; ``sigma`` is the standard deviation of a measurement (m
+for positions, rad for tangents), blank for applied loads and currents. Rows of one experiment
+share its loads and currents. Every fault is one :class:`~catheter_prbm.errors.ConfigError`
+naming the file and the row (row 1 is the header).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ._io import read_text
+from .config import CatheterConfig
+from .errors import ConfigError
+from .loads import PointLoad
+
+COLUMNS = ("experiment", "type", "at", "x", "y", "z", "sigma")
+LOAD_TYPES = ("force", "moment", "current")
+MEASURED_TYPES = ("position", "tangent")
+# A measured tangent's length may differ from 1 by this much (rounding in a CSV export, e.g.
+# three printed digits per component); it is normalised [unitless].
+TANGENT_LENGTH_TOLERANCE = 1e-2
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One measured quantity of an experiment.
+
+    Attributes
+    ----------
+    kind : {"position", "tangent"}
+    s : float
+        Arc length of the point [m].
+    value : tuple of 3 float
+        Position [m] in the base frame, or unit tangent [unitless].
+    sigma : float
+        Standard deviation [m for positions, rad for tangents], > 0.
+    row : int
+        Row of the file (1 is the header).
+    """
+
+    kind: str
+    s: float
+    value: tuple[float, float, float]
+    sigma: float
+    row: int
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """The loads, currents and measurements of one experiment.
+
+    Attributes
+    ----------
+    name : str
+        The ``experiment`` column.
+    loads : tuple of PointLoad
+        Applied world-frame forces and moments.
+    currents : dict of str to tuple of 3 float
+        Coil set name to the currents of its x, y, z coils [A] (sets not named carry none).
+    measurements : tuple of Measurement
+        At least one.
+    rows : tuple of int
+        The experiment's rows in the file.
+    """
+
+    name: str
+    loads: tuple[PointLoad, ...]
+    currents: dict[str, tuple[float, float, float]]
+    measurements: tuple[Measurement, ...]
+    rows: tuple[int, ...]
+
+
+@dataclass
+class _Group:
+    """An experiment while its rows are read."""
+
+    loads: list[PointLoad] = field(default_factory=list)
+    currents: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    measurements: list[Measurement] = field(default_factory=list)
+    rows: list[int] = field(default_factory=list)
+    seen: set[tuple[str, float]] = field(default_factory=set)
+
+
+def read_measurements(path: str | Path, config: CatheterConfig) -> list[Experiment]:
+    """The experiments of a measurement file, in the order they first appear.
+
+    Parameters
+    ----------
+    path : str or Path
+        A CSV file (UTF-8).
+    config : CatheterConfig
+        The catheter: named points, coil sets and length for the ``at`` column.
+    """
+    return parse_measurements(read_text(path, "measurement file"), config, str(path))
+
+
+def parse_measurements(text: str, config: CatheterConfig, source: str) -> list[Experiment]:
+    """:func:`read_measurements` of the text of a file; ``source`` names it in errors."""
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = next(reader)
+    except StopIteration:
+        raise ConfigError(f"{source}: empty; expected a header {','.join(COLUMNS)}") from None
+    except csv.Error as error:
+        raise ConfigError(f"{source}: row 1: {error}") from None
+    names = [name.strip() for name in header]
+    missing = [name for name in COLUMNS if name not in names]
+    unknown = [name for name in names if name not in COLUMNS]
+    if missing or unknown or len(names) != len(set(names)):
+        raise ConfigError(
+            f"{source}: row 1 (header) = {','.join(names)}: expected the columns "
+            f"{','.join(COLUMNS)}"
+            + (f" (missing {', '.join(missing)})" if missing else "")
+            + (f" (unknown {', '.join(unknown)})" if unknown else "")
+        )
+    index = {name: names.index(name) for name in COLUMNS}
+    groups: dict[str, _Group] = {}
+    row = 1
+    try:
+        for fields in reader:
+            row += 1
+            if not fields or all(not field.strip() for field in fields):
+                continue  # blank line
+            if len(fields) != len(names):
+                raise ConfigError(
+                    f"{source}: row {row}: {len(fields)} fields; expected {len(names)} "
+                    f"({','.join(names)})"
+                )
+            values = {name: fields[index[name]].strip() for name in COLUMNS}
+            _row(values, config, source, row, groups)
+    except csv.Error as error:
+        raise ConfigError(f"{source}: row {row}: {error}") from None
+    if not groups:
+        raise ConfigError(f"{source}: no rows after the header; expected at least one experiment")
+    experiments = []
+    for name, group in groups.items():
+        if not group.measurements:
+            raise ConfigError(
+                f"{source}: row {group.rows[0]}: experiment {name!r} has no position or "
+                "tangent row; expected at least one measurement"
+            )
+        experiments.append(
+            Experiment(
+                name,
+                tuple(group.loads),
+                dict(group.currents),
+                tuple(group.measurements),
+                tuple(group.rows),
+            )
+        )
+    return experiments
+
+
+def _row(
+    values: dict[str, str],
+    config: CatheterConfig,
+    source: str,
+    row: int,
+    groups: dict[str, _Group],
+) -> None:
+    where = f"{source}: row {row}"
+    name, kind, at = values["experiment"], values["type"], values["at"]
+    if not name:
+        raise ConfigError(f"{where}: experiment is empty; expected a name or number")
+    if kind not in LOAD_TYPES + MEASURED_TYPES:
+        raise ConfigError(
+            f"{where}: type = {kind!r}: expected one of {', '.join(LOAD_TYPES + MEASURED_TYPES)}"
+        )
+    x, y, z = (_number(f"{where}: {axis}", values[axis]) for axis in "xyz")
+    vector = (x, y, z)
+    group = groups.setdefault(name, _Group())
+    group.rows.append(row)
+    sigma_text = values["sigma"]
+    if kind in LOAD_TYPES:
+        if sigma_text:
+            raise ConfigError(
+                f"{where}: sigma = {sigma_text!r} on an applied {kind}: expected it blank "
+                "(sigma is for measured positions and tangents)"
+            )
+        if kind == "current":
+            coils = {coil.name for coil in config.coils}
+            if at not in coils:
+                raise ConfigError(
+                    f"{where}: current at {at!r}: expected a coil set "
+                    f"({', '.join(sorted(coils)) or 'none configured'})"
+                )
+            if at in group.currents:
+                raise ConfigError(
+                    f"{where}: a second current row for {at!r} in experiment {name!r}; "
+                    "expected one per coil set"
+                )
+            group.currents[at] = vector
+            return
+        zero = (0.0, 0.0, 0.0)
+        force, moment = (vector, zero) if kind == "force" else (zero, vector)
+        try:
+            load = PointLoad.at(config, at, force, moment)
+        except ConfigError as error:
+            raise ConfigError(f"{where}: {error}") from None
+        group.loads.append(load)
+        return
+    try:
+        s = config.arc_length(at, "measured point")
+    except ConfigError as error:
+        raise ConfigError(f"{where}: {error}") from None
+    if (kind, s) in group.seen:
+        raise ConfigError(
+            f"{where}: a second {kind} at {at!r} in experiment {name!r}; expected one"
+        )
+    group.seen.add((kind, s))
+    sigma = _number(f"{where}: sigma", sigma_text, blank="a standard deviation > 0")
+    if not sigma > 0.0:
+        raise ConfigError(f"{where}: sigma = {sigma_text!r}: expected a standard deviation > 0")
+    if kind == "tangent":
+        length = math.sqrt(sum(c * c for c in vector))
+        if abs(length - 1.0) > TANGENT_LENGTH_TOLERANCE:
+            raise ConfigError(
+                f"{where}: tangent ({', '.join(values[a] for a in 'xyz')}) has length "
+                f"{length:.4g}: expected a unit vector (within {TANGENT_LENGTH_TOLERANCE:g})"
+            )
+        vector = (x / length, y / length, z / length)
+    group.measurements.append(Measurement(kind, s, vector, sigma, row))
+
+
+def _number(what: str, text: str, blank: str = "a number") -> float:
+    if not text:
+        raise ConfigError(f"{what} is blank; expected {blank}")
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"{what} = {text!r}: expected {blank}") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{what} = {text!r}: expected a finite number")
+    return value

@@ -1,0 +1,98 @@
+"""The measurement file of issue 13 (``catheter_prbm.measurements``): the documented example,
+arc lengths and several experiments, and one clear error naming the row for each fault."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from catheter_prbm import ConfigError, default_config
+from catheter_prbm.measurements import parse_measurements, read_measurements
+
+HEADER = "experiment,type,at,x,y,z,sigma\n"
+EXAMPLE = (
+    HEADER + "1,force,tip,0.005,0,0,\n"
+    "1,current,coil1,0.1,0,0,\n"
+    "1,position,coil1,0.0012,0.0,0.0224,1e-4\n"
+    "1,tangent,tip,0.30,0.0,0.954,0.01\n"
+)
+
+
+@pytest.fixture(scope="module")
+def config():
+    return default_config()
+
+
+def test_the_documented_example(config):
+    (experiment,) = parse_measurements(EXAMPLE, config, "example.csv")
+    assert experiment.name == "1" and experiment.rows == (2, 3, 4, 5)
+    (load,) = experiment.loads
+    assert load.s == config.length and load.force == (0.005, 0.0, 0.0) and load.name == "tip"
+    assert experiment.currents == {"coil1": (0.1, 0.0, 0.0)}
+    position, tangent = experiment.measurements
+    assert position.kind == "position" and position.s == config.named_points["coil1"]
+    assert position.value == (0.0012, 0.0, 0.0224) and position.sigma == 1e-4
+    assert position.row == 4
+    # a tangent printed to three digits is normalised
+    assert tangent.kind == "tangent" and tangent.sigma == 0.01
+    assert math.isclose(math.hypot(*tangent.value), 1.0, rel_tol=1e-15)
+    assert tangent.value[0] == pytest.approx(0.30 / math.hypot(0.30, 0.954), rel=1e-15)
+
+
+def test_arc_lengths_blank_lines_and_order_of_experiments(config, tmp_path):
+    text = (
+        "sigma,z,y,x,at,type,experiment\n"  # any column order
+        "1e-4,0.03,0,0.001,0.03,position,b\n"
+        "\n"
+        ",0,2e-4,0,coil2,moment,a\n"
+        "1e-4,0.0375,0,0.002,coil2,position,a\n"
+        ",0,0,-0.004,0.05,force,b\n"
+    )
+    path = tmp_path / "data.csv"
+    path.write_text(text)
+    b, a = read_measurements(path, config)
+    assert (b.name, a.name) == ("b", "a")
+    assert b.measurements[0].s == 0.03 and b.loads[0].s == 0.05 and b.loads[0].name is None
+    assert a.loads[0].moment == (0.0, 2e-4, 0.0) and a.rows == (4, 5)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("", r"data\.csv: empty; expected a header"),
+        (HEADER, r"no rows after the header"),
+        ("experiment,type,at,x,y,z\n1,force,tip,0,0,0\n", r"row 1 \(header\).*missing sigma"),
+        (HEADER.replace("at", "where"), r"row 1 \(header\).*missing at.*unknown where"),
+        (HEADER + "1,torque,tip,0,0,0,\n", r"row 2: type = 'torque': expected one of force"),
+        (HEADER + "1,force,tip,0.005,0,0,\n", r"row 2: experiment '1' has no position or tangent"),
+        (HEADER + "1,position,tip,nan,0,0.06,1e-4\n", r"row 2: x = 'nan': expected a finite"),
+        (HEADER + "1,position,tip,0,0,,1e-4\n", r"row 2: z is blank; expected a number"),
+        (HEADER + "1,position,tip,0,0,0.06,\n", r"row 2: sigma is blank; expected a standard"),
+        (HEADER + "1,position,tip,0,0,0.06,-1\n", r"row 2: sigma = '-1': expected a standard"),
+        (HEADER + "1,force,tip,0.005,0,0,1e-3\n", r"row 2: sigma = '1e-3' on an applied force"),
+        (HEADER + "1,tangent,tip,0.5,0,0.5,0.01\n", r"row 2: tangent .* expected a unit vector"),
+        (HEADER + "1,position,coil9,0,0,0.06,1e-4\n", r"row 2: measured point 'coil9'"),
+        (HEADER + "1,position,0.07,0,0,0.06,1e-4\n", r"row 2: measured point '0.07'"),
+        (HEADER + "1,force,0,0.005,0,0,\n", r"row 2: load s = 0.0: expected an arc length > 0"),
+        (HEADER + "1,current,tip,0.1,0,0,\n", r"row 2: current at 'tip': expected a coil set"),
+        (HEADER + "1,position,tip,0,0,0.06\n", r"row 2: 6 fields; expected 7"),
+        (HEADER + ",position,tip,0,0,0.06,1e-4\n", r"row 2: experiment is empty"),
+        (
+            HEADER + "1,position,tip,0,0,0.06,1e-4\n1,position,0.06,0,0,0.06,1e-4\n",
+            r"row 3: a second position at '0\.06' in experiment '1'",
+        ),
+        (
+            HEADER + "1,current,coil1,0.1,0,0,\n1,current,coil1,0,0.1,0,\n",
+            r"row 3: a second current row for 'coil1'",
+        ),
+    ],
+)
+def test_malformed_files_name_the_row(config, text, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_measurements(text, config, "data.csv")
+
+
+def test_a_missing_file_is_a_clear_error(config, tmp_path):
+    with pytest.raises(ConfigError, match="measurement file"):
+        read_measurements(tmp_path / "absent.csv", config)
