@@ -3,12 +3,17 @@ arc lengths and several experiments, and one clear error naming the row for each
 
 from __future__ import annotations
 
+import importlib.util
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 
-from catheter_prbm import ConfigError, default_config
-from catheter_prbm.measurements import parse_measurements, read_measurements
+from catheter_prbm import ConfigError, RodModel, default_config
+from catheter_prbm.measurements import format_measurements, parse_measurements, read_measurements
+
+ROOT = Path(__file__).resolve().parents[1]
 
 HEADER = "experiment,type,at,x,y,z,sigma\n"
 EXAMPLE = (
@@ -96,3 +101,62 @@ def test_malformed_files_name_the_row(config, text, message):
 def test_a_missing_file_is_a_clear_error(config, tmp_path):
     with pytest.raises(ConfigError, match="measurement file"):
         read_measurements(tmp_path / "absent.csv", config)
+
+
+def test_format_reads_back_the_same_values(config):
+    experiments = parse_measurements(EXAMPLE, config, "example.csv")
+    text = format_measurements(experiments, config)
+    again = parse_measurements(text, config, "again.csv")
+    assert [e.loads for e in again] == [e.loads for e in experiments]
+    assert [e.currents for e in again] == [e.currents for e in experiments]
+    for first, second in zip(experiments[0].measurements, again[0].measurements, strict=True):
+        assert (first.kind, first.s, first.value, first.sigma) == (
+            second.kind,
+            second.s,
+            second.value,
+            second.sigma,
+        )
+
+
+def _example_module():
+    spec = importlib.util.spec_from_file_location(
+        "make_example_data", ROOT / "scripts" / "make_example_data.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_example_data_is_the_rod_plus_the_stated_noise(config):
+    """scripts/make_example_data.py: noise-free it writes the rod's poses; the committed
+    docs/data file is its seed-0 output (to the rod's rounding across machines, 1e-12 m), with
+    errors of the stated size and a few outliers."""
+    module = _example_module()
+    rod = RodModel(config)
+    clean = module.experiments(config, False, 0)
+    committed = read_measurements(ROOT / "docs" / "data" / "example_measurements.csv", config)
+    noisy = module.experiments(config, True, 0)
+    assert len(clean) == len(committed) == len(noisy) == 30
+    position_errors, angle_errors = [], []
+    for exact, stored, drawn in zip(clean, committed, noisy, strict=True):
+        assert stored.loads == exact.loads == drawn.loads
+        solution = rod.solve(list(exact.loads))
+        for truth, seen, fresh in zip(
+            exact.measurements, stored.measurements, drawn.measurements, strict=True
+        ):
+            expected = solution.position(truth.s) if truth.kind == "position" else None
+            if expected is not None:
+                np.testing.assert_array_equal(truth.value, expected)
+                position_errors.append(np.linalg.norm(np.subtract(seen.value, truth.value)))
+            else:
+                np.testing.assert_array_equal(truth.value, solution.tangent(truth.s))
+                cosine = np.clip(np.dot(seen.value, truth.value), -1.0, 1.0)
+                angle_errors.append(np.arccos(cosine))
+            np.testing.assert_allclose(seen.value, fresh.value, rtol=0, atol=1e-12)
+    position_errors, angle_errors = np.array(position_errors), np.array(angle_errors)
+    inliers = position_errors < 1e-3
+    # 0.1 mm per component: the norm's RMS is sqrt(3) x 0.1 mm (within sampling, 90 draws)
+    rms = np.sqrt(np.mean(position_errors[inliers] ** 2))
+    assert 0.13e-3 < rms < 0.22e-3
+    assert 1 <= np.count_nonzero(~inliers) <= 10  # 5 % of 90, drawn
+    assert 1 <= np.count_nonzero(angle_errors > 0.1) <= 10

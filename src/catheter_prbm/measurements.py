@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ._io import read_text
+from ._io import read_text, write_text_atomic
 from .config import CatheterConfig
 from .errors import ConfigError
 from .loads import PointLoad
@@ -168,6 +168,54 @@ def parse_measurements(text: str, config: CatheterConfig, source: str) -> list[E
     return experiments
 
 
+def format_measurements(experiments: list[Experiment], config: CatheterConfig) -> str:
+    """The CSV text of ``experiments`` (loads, then currents, then measurements per
+    experiment; a point by its name where it has one, else its arc length [m]); numbers in
+    ``repr`` form, so that :func:`parse_measurements` reads back the same values."""
+
+    def where(s: float, name: str | None = None) -> str:
+        return name or config.point_name(s) or number(s)
+
+    def number(value: float) -> str:
+        return repr(float(value))  # the shortest text that reads back the same float
+
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    for experiment in experiments:
+        for load in experiment.loads:
+            if load.frame != "world":
+                raise ConfigError(
+                    f"experiment {experiment.name!r}: a {load.frame}-frame load; measurement "
+                    "files hold world-frame loads"
+                )
+            for kind, vector in (("force", load.force), ("moment", load.moment)):
+                if any(vector):
+                    writer.writerow(
+                        [experiment.name, kind, where(load.s, load.name), *map(number, vector), ""]
+                    )
+        for coil, currents in experiment.currents.items():
+            writer.writerow([experiment.name, "current", coil, *map(number, currents), ""])
+        for item in experiment.measurements:
+            writer.writerow(
+                [
+                    experiment.name,
+                    item.kind,
+                    where(item.s),
+                    *map(number, item.value),
+                    number(item.sigma),
+                ]
+            )
+    return out.getvalue()
+
+
+def write_measurements(
+    path: str | Path, experiments: list[Experiment], config: CatheterConfig
+) -> None:
+    """Write :func:`format_measurements` to ``path``, whole or not at all."""
+    write_text_atomic(path, format_measurements(experiments, config), "measurement file")
+
+
 def _row(
     values: dict[str, str],
     config: CatheterConfig,
@@ -235,7 +283,8 @@ def _row(
                 f"{where}: tangent ({', '.join(values[a] for a in 'xyz')}) has length "
                 f"{length:.4g}: expected a unit vector (within {TANGENT_LENGTH_TOLERANCE:g})"
             )
-        vector = (x / length, y / length, z / length)
+        if abs(length - 1.0) > 1e-15:  # (a unit vector to rounding reads back as written)
+            vector = (x / length, y / length, z / length)
     group.measurements.append(Measurement(kind, s, vector, sigma, row))
 
 

@@ -1,0 +1,80 @@
+"""Generate the example measurement file of issue 13 from the rod reference.
+
+Run: ``python scripts/make_example_data.py [--out docs/data/example_measurements.csv]
+[--noise-free] [--seed 0]``.
+
+The experiments are the Table II training loads of the default catheter (30 cases, each
+component on its own; compressive tip loads with the 1 mN lateral seed force). For each, the
+rod's positions and tangents of coil1, coil2 and the tip are "measured" with Gaussian noise
+(positions: 0.1 mm per component; tangents: turned by an angle of 0.01 rad RMS about a random
+axis normal to them) and sigma set to those values; 5 % of the measurements, drawn at random,
+are outliers (2 mm off in a random direction, or turned by 0.2 rad). ``--noise-free`` writes
+the rod's values exactly (sigma as above). Seeded: the same seed writes the same file.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from catheter_prbm import RodModel, default_config
+from catheter_prbm.loads import table_ii
+from catheter_prbm.measurements import Experiment, Measurement, write_measurements
+
+POSITION_SIGMA = 1e-4  # [m], 0.1 mm per component
+TANGENT_SIGMA = 1e-2  # [rad]
+OUTLIER_FRACTION = 0.05
+OUTLIER_POSITION = 2e-3  # [m]
+OUTLIER_ANGLE = 0.2  # [rad]
+
+
+def _turned(tangent: np.ndarray, angle: float, rng: np.random.Generator) -> np.ndarray:
+    """``tangent`` turned by ``angle`` [rad] about a random axis normal to it."""
+    axis = np.cross(tangent, rng.normal(size=3))
+    axis /= np.linalg.norm(axis)
+    return np.cos(angle) * tangent + np.sin(angle) * np.cross(axis, tangent)
+
+
+def experiments(config, noisy: bool, seed: int) -> list[Experiment]:
+    """The example experiments (see the module docstring)."""
+    rng = np.random.default_rng(seed)
+    rod = RodModel(config)
+    points = sorted(config.named_points.items(), key=lambda item: item[1])
+    result = []
+    for index, case in enumerate(table_ii(config, 1e-3).cases(config)):
+        solution = rod.solve(case)
+        measured = []
+        for _, s in points:
+            position = np.asarray(solution.position(s), dtype=float)
+            tangent = np.asarray(solution.tangent(s), dtype=float)
+            if noisy:
+                position = position + rng.normal(scale=POSITION_SIGMA, size=3)
+                tangent = _turned(tangent, abs(rng.normal(scale=TANGENT_SIGMA)), rng)
+                if rng.random() < OUTLIER_FRACTION:
+                    direction = rng.normal(size=3)
+                    position = position + OUTLIER_POSITION * direction / np.linalg.norm(direction)
+                if rng.random() < OUTLIER_FRACTION:
+                    tangent = _turned(tangent, OUTLIER_ANGLE, rng)
+            x, y, z = (float(c) for c in position)
+            measured.append(Measurement("position", s, (x, y, z), POSITION_SIGMA, 0))
+            x, y, z = (float(c) for c in tangent)
+            measured.append(Measurement("tangent", s, (x, y, z), TANGENT_SIGMA, 0))
+        result.append(Experiment(str(index + 1), tuple(case), {}, tuple(measured), ()))
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", default="docs/data/example_measurements.csv")
+    parser.add_argument("--noise-free", action="store_true")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    config = default_config()
+    data = experiments(config, not args.noise_free, args.seed)
+    write_measurements(args.out, data, config)
+    print(f"wrote {args.out}: {len(data)} experiments, {6 * len(data)} measurements")
+
+
+if __name__ == "__main__":
+    main()
