@@ -3,6 +3,7 @@ eager path, read-only, and the same for threads that read one solution at once."
 
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -39,6 +40,26 @@ def test_driver_solution_equals_the_eager_one(model, index):
     np.testing.assert_array_equal(lazy.tangent("tip"), eager.tangent("tip"))
     if index < 2:  # the first two cases take one path each
         assert lazy.diagnostics["method"] == ("newton", "continuation")[index]
+
+
+def test_spatial_driver_solution_equals_the_eager_one():
+    """The rotation-vector chain under a tip force turned 45 deg about the tube axis and a
+    coil moment in another plane: the lazy and the eager solution agree bit for bit."""
+    spatial = PrbmModel(default_config(), spatial=True)
+    f = 0.005 / math.sqrt(2.0)
+    loads = [
+        PointLoad(s=0.06, force=(f, f, 0.0)),
+        PointLoad(s=0.0225, moment=(-1e-4, 2e-4, 0.0)),
+    ]
+    lazy = spatial.solve(loads)
+    eager = spatial.solve(loads, warm_start=np.zeros(spatial.chain.n_dofs))
+    assert lazy._output is not None and eager._output is None
+    np.testing.assert_array_equal(lazy.angles, eager.angles)
+    np.testing.assert_array_equal(lazy.positions, eager.positions)
+    np.testing.assert_array_equal(lazy.rotations, eager.rotations)
+    assert (lazy.stability, lazy.residual) == (eager.stability, eager.residual)
+    assert lazy.diagnostics == eager.diagnostics
+    assert abs(lazy.positions[-1, 1]) > 1e-4  # it bent out of the xz-plane
 
 
 def test_solution_attributes_are_read_only(model):

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..config import OBJECTIVE_NORMS
 from ..loads import LoadCase
 from ..rod import RodModel
 
@@ -84,7 +85,7 @@ def pose_errors(
 
 
 # The norms of the weighted errors over cases and points (IdentifySpec.norm resolved).
-NORMS = ("l1", "l2")
+NORMS = tuple(norm for norm in OBJECTIVE_NORMS if norm != "auto")
 
 
 def objective_2a(

@@ -20,7 +20,8 @@ from .statics import (
     Stability,
     fill_loads,
     loads_array,
-    pose_output,
+    output_diagnostics,
+    output_stability,
     statics_for,
 )
 
@@ -133,9 +134,7 @@ class PrbmSolution:
     def stability(self) -> Stability:
         stability = self._stability
         if stability is None:
-            out = self._checked()
-            kind = "energy" if out[3] else "divergence"
-            stability = self._stability = Stability(bool(out[4]), float(out[2]), kind)
+            stability = self._stability = output_stability(self._checked())
         return stability
 
     @property
@@ -149,7 +148,7 @@ class PrbmSolution:
     def diagnostics(self) -> dict[str, object]:
         diagnostics = self._diagnostics
         if diagnostics is None:
-            diagnostics = self._diagnostics = pose_output(self._checked(), *self._sizes)[3]
+            diagnostics = self._diagnostics = output_diagnostics(self._checked())
         return diagnostics
 
     def _checked(self) -> np.ndarray:

@@ -875,17 +875,22 @@ class PrbmStatics:
         :meth:`solve_pose` would take the Python path (no driver, or the driver defers).
         ``loads`` are combined load columns (shape ``(n_loads,)``). Raises
         :class:`ConvergenceError` as :meth:`solve_pose` does."""
-        kernel = self._kernels.get(layout) if layout is not None else None
-        if kernel is None:
-            kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
+        kernel = self._kernel_of(loads, layout)
         if kernel.driver is None:
             return None
         out = kernel.driver.solve_pose(self._zero, parameters, loads)
         if out[0] == DEFER:
             return None
-        if out[5] and out[0] != CONVERGED:  # continued, not converged: raise as pose_output
-            pose_output(out, self.n_dofs, self.n_points)
+        if out[0] != CONVERGED:
+            output_diagnostics(out)  # raises where solve_pose would
         return out
+
+    def _kernel_of(self, loads: np.ndarray, layout: str | None) -> _Kernel:
+        """The kernel of ``layout``, or the smallest that covers ``loads``' nonzero columns."""
+        kernel = self._kernels.get(layout) if layout is not None else None
+        if kernel is None:
+            kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
+        return kernel
 
     def _continue_one(
         self, kernel: _Kernel, parameters: np.ndarray, loads: np.ndarray
@@ -950,9 +955,7 @@ class PrbmStatics:
             loads = self.combined_loads(loads, distributed)[0]  # (else: combined already)
         parameters = np.asarray(parameters, dtype=float)
         q0 = self._zero if warm_start is None else np.asarray(warm_start, dtype=float)
-        kernel = self._kernels.get(layout) if layout is not None else None
-        if kernel is None:
-            kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
+        kernel = self._kernel_of(loads, layout)
         if kernel.driver is not None:  # the whole case in C, unless it defers
             out = kernel.driver.solve_pose(q0, parameters, loads)
             if out[0] != DEFER:
@@ -1097,29 +1100,37 @@ def pose_output(
     (n_points, 3, 3) of one case from the C driver's output (views of ``out``); raises
     :class:`ConvergenceError` if load continuation did not converge."""
     nd, n = n_dofs, n_points
+    diagnostics = output_diagnostics(out)  # first: it raises
     angles = out[9 : 9 + nd]
     positions = out[9 + nd : 9 + nd + 3 * n].reshape(n, 3)
     rotations = out[9 + nd + 3 * n :].reshape(n, 3, 3).transpose(0, 2, 1)
-    status, residual, margin, symmetric, stable, continued, steps, fraction, path_margin = out[
-        :9
-    ].tolist()
-    diagnostics: dict[str, object]
-    if continued:
-        diagnostics = {
-            "method": "continuation",
-            "load_fraction": fraction,
-            "continuation_steps": int(steps),
-            "residual": residual,
-            "stability_margin": path_margin,
-        }
-        if status != CONVERGED:
-            raise ConvergenceError(
-                "PRBM statics: no stable equilibrium reached by load continuation", diagnostics
-            )
-    else:
-        diagnostics = {"method": "newton", "residual": residual}
-    stability = Stability(bool(stable), margin, "energy" if symmetric else "divergence")
-    return angles, residual, stability, diagnostics, positions, rotations
+    return angles, float(out[1]), output_stability(out), diagnostics, positions, rotations
+
+
+def output_stability(out: np.ndarray) -> Stability:
+    """The stability test of one case from the C driver's output."""
+    margin, symmetric, stable = out[2:5].tolist()
+    return Stability(bool(stable), margin, "energy" if symmetric else "divergence")
+
+
+def output_diagnostics(out: np.ndarray) -> dict[str, object]:
+    """How one case was solved, from the C driver's output; raises
+    :class:`ConvergenceError` if load continuation did not converge."""
+    status, residual, _, _, _, continued, steps, fraction, path_margin = out[:9].tolist()
+    if not continued:
+        return {"method": "newton", "residual": residual}
+    diagnostics: dict[str, object] = {
+        "method": "continuation",
+        "load_fraction": fraction,
+        "continuation_steps": int(steps),
+        "residual": residual,
+        "stability_margin": path_margin,
+    }
+    if status != CONVERGED:
+        raise ConvergenceError(
+            "PRBM statics: no stable equilibrium reached by load continuation", diagnostics
+        )
+    return diagnostics
 
 
 def fill_loads(chain: PrbmChain, loads: Sequence[AnyLoad], array: np.ndarray) -> str:
