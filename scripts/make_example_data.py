@@ -8,8 +8,9 @@ component on its own; compressive tip loads with the 1 mN lateral seed force). F
 rod's positions and tangents of coil1, coil2 and the tip are "measured" with Gaussian noise
 (positions: 0.1 mm per component; tangents: turned by an angle of 0.01 rad RMS about a random
 axis normal to them) and sigma set to those values; 5 % of the measurements, drawn at random,
-are outliers (2 mm off in a random direction, or turned by 0.2 rad). ``--noise-free`` writes
-the rod's values exactly (sigma as above). Seeded: the same seed writes the same file.
+are outliers (bad frames, a marker lost or swapped: 10 mm off in a random direction, or turned
+by 0.5 rad). ``--noise-free`` writes the rod's values exactly (sigma as above). Seeded: the
+same seed writes the same file.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from catheter_prbm.measurements import Experiment, Measurement, write_measuremen
 POSITION_SIGMA = 1e-4  # [m], 0.1 mm per component
 TANGENT_SIGMA = 1e-2  # [rad]
 OUTLIER_FRACTION = 0.05
-OUTLIER_POSITION = 2e-3  # [m]
-OUTLIER_ANGLE = 0.2  # [rad]
+OUTLIER_POSITION = 1e-2  # [m]: a bad frame (a marker lost or swapped)
+OUTLIER_ANGLE = 0.5  # [rad]
 
 
 def _turned(tangent: np.ndarray, angle: float, rng: np.random.Generator) -> np.ndarray:

@@ -304,7 +304,7 @@ def test_c_driver_gives_the_python_loop(config, spatial, torsion, kind, monkeypa
             cases.append([PointLoad.at(config, "coil2", moment=tuple(moment))])
     arrays = np.array([model.loads_array(case).ravel() for case in cases])
     p = model.parameters.to_vector()
-    kernel = statics._kernel_for(statics.combined_loads(arrays, None, len(arrays)))
+    kernel = statics.kernel_for(statics.combined_loads(arrays, None, len(arrays)))
     assert kernel.driver is not None
     driven = statics.solve_arrays(arrays, p)
     assert driven.continued.sum() >= 5

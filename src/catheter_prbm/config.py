@@ -528,6 +528,67 @@ class CombinedSpec:
         _integer("identify.combined.seed", self.seed, 0, MAX_SEED)
 
 
+# How ``identify --data`` weighs measured residuals (``identify.data.loss``).
+DATA_LOSSES = ("huber", "l2")
+
+
+@dataclass(frozen=True)
+class DataSpec:
+    """How ``identify --data`` fits measured experiments (``[identify.data]``).
+
+    Each measurement's residual is r = |x - x^| / sigma (positions) or arccos(u . u^) / sigma
+    (tangents) [unitless], and the stage objective is sqrt(2 sum rho(r)) over the stage's
+    measurements: rho(r) = r^2 / 2 (``l2``: the root of the sum of squares, as (2a) in the
+    ``l2`` norm) or Huber's rho, quadratic up to ``huber_threshold`` and linear beyond it.
+
+    Parameters
+    ----------
+    loss : {"huber", "l2"}
+        The loss on each residual; default ``huber`` (robust to outliers).
+    huber_threshold : float
+        Where Huber's loss turns linear [residuals in sigmas], > 0; default 1.345 (95 %
+        efficiency under Gaussian noise).
+    outlier_threshold : float
+        The report flags a measurement whose residual exceeds this many sigmas, > 0; default 3.
+    moment_scale_bounds : (float, float) or ()
+        When given, one scale on each coil set's moment per ampere is identified in these
+        bounds [unitless], 0 < low < high (the moments are known to a few percent); empty
+        (default): the moments as configured.
+    modulus_scale_bounds : (float, float) or ()
+        When given (with ``--with-model`` only: the rod reference fixes the stiffness
+        distribution and the measured experiments its level), one scale on E for the measured
+        experiments is identified in these bounds [unitless]; empty (default): E as configured.
+    model_position_sigma, model_angle_sigma : float
+        With ``--with-model``, the rod reference's poses count as measurements with these
+        standard deviations [m], [rad], > 0; default 1e-4 m and 1e-2 rad.
+    """
+
+    loss: str = "huber"
+    huber_threshold: float = 1.345
+    outlier_threshold: float = 3.0
+    moment_scale_bounds: tuple[float, ...] = ()
+    modulus_scale_bounds: tuple[float, ...] = ()
+    model_position_sigma: float = 1e-4
+    model_angle_sigma: float = 1e-2
+
+    def __post_init__(self) -> None:
+        if self.loss not in DATA_LOSSES:
+            raise ConfigError(
+                f"identify.data.loss = {self.loss!r}: expected one of {', '.join(DATA_LOSSES)}"
+            )
+        _positive("identify.data.huber_threshold", self.huber_threshold, "unitless")
+        _positive("identify.data.outlier_threshold", self.outlier_threshold, "unitless")
+        for name in ("moment_scale_bounds", "modulus_scale_bounds"):
+            bounds = getattr(self, name)
+            if bounds and not (len(bounds) == 2 and 0.0 < bounds[0] < bounds[1]):
+                raise ConfigError(
+                    f"identify.data.{name} = {list(bounds)!r}: expected [low, high] with "
+                    "0 < low < high [unitless], or [] (not identified)"
+                )
+        _positive("identify.data.model_position_sigma", self.model_position_sigma, "m")
+        _positive("identify.data.model_angle_sigma", self.model_angle_sigma, "rad")
+
+
 @dataclass(frozen=True)
 class IdentifySpec:
     """How ``catheter-prbm identify`` builds the PRBM (``[identify]`` table).
@@ -580,6 +641,8 @@ class IdentifySpec:
         directions (validation), which need coils named coil1 and coil2.
     combined : CombinedSpec
         Extra training cases that combine several components (default none).
+    data : DataSpec
+        How ``identify --data`` fits measured experiments.
     pso, ipopt : PsoSpec, IpoptSpec
     """
 
@@ -598,6 +661,7 @@ class IdentifySpec:
     training: tuple[LoadRangeSpec, ...] = ()
     validation: tuple[LoadRangeSpec, ...] = ()
     combined: CombinedSpec = field(default_factory=CombinedSpec)
+    data: DataSpec = field(default_factory=DataSpec)
     pso: PsoSpec = field(default_factory=PsoSpec)
     ipopt: IpoptSpec = field(default_factory=IpoptSpec)
 
@@ -796,8 +860,18 @@ _IDENTIFY_KEYS = (
     "training",
     "validation",
     "combined",
+    "data",
     "pso",
     "ipopt",
+)
+_DATA_KEYS = (
+    "loss",
+    "huber_threshold",
+    "outlier_threshold",
+    "moment_scale_bounds",
+    "modulus_scale_bounds",
+    "model_position_sigma",
+    "model_angle_sigma",
 )
 _COMBINED_KEYS = ("cases", "components", "planes", "seed")
 _SUBPROBLEM_KEYS = ("point", "alpha", "beta")
@@ -886,6 +960,21 @@ def _identify_from_dict(data: dict[str, Any], points: dict[str, float]) -> Ident
         combined = _table("identify.combined", data["combined"])
         _no_unknown_keys("identify.combined", combined, _COMBINED_KEYS)
         kwargs["combined"] = CombinedSpec(**combined)
+    if "data" in data:
+        table = _table("identify.data", data["data"])
+        _no_unknown_keys("identify.data", table, _DATA_KEYS)
+        options: dict[str, Any] = {}
+        for key, value in table.items():
+            if key.endswith("_bounds"):
+                options[key] = (
+                    () if value == [] else _pair(f"identify.data.{key}", value, "unitless")
+                )
+            elif key == "loss":
+                options[key] = value
+            else:
+                unit = {"model_position_sigma": "m", "model_angle_sigma": "rad"}.get(key)
+                options[key] = _number(f"identify.data.{key}", value, unit or "unitless")
+        kwargs["data"] = DataSpec(**options)
     if "pso" in data:
         pso = _table("identify.pso", data["pso"])
         _no_unknown_keys("identify.pso", pso, _PSO_KEYS)

@@ -12,9 +12,11 @@ import numpy as np
 from .._signals import check_interrupt, guarded
 from ..config import CatheterConfig, IdentifySpec, IpoptSpec, PsoSpec
 from ..errors import ConfigError, ConvergenceError
-from ..loads import LoadCase, gravity_loads, tube_weight
+from ..loads import AnyLoad, LoadCase, gravity_loads, tube_weight
 from ..prbm import PrbmChain, PrbmParameters
 from ..rod import RodModel
+from .data import DataCase, DataReference, DataSet, case_loads, check_scales, data_stages
+from .data import model_cases as rod_cases
 from .layout import (
     Trial,
     layout_index,
@@ -27,7 +29,7 @@ from .layout import (
 from .objective import ReferenceData, rod_reference
 from .plan import Stage, initial_parameters, layout_mode, stages_for, topology_for
 from .pso import run_pso
-from .stage import StageProblem
+from .stage import DataFit, StageProblem
 
 Progress = Callable[[str], None]
 
@@ -52,6 +54,8 @@ class StageResult:
         One entry per refined candidate: start and end objective, IPOPT status.
     seconds : dict
         Wall time of ``pso`` and ``ipopt`` [s].
+    scales : dict of str to float
+        The data fit's scale variables of this stage (``moment:<coil>``, ``modulus``).
     """
 
     point: str
@@ -61,6 +65,7 @@ class StageResult:
     objective: float
     ipopt: list[dict[str, object]] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
+    scales: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,11 @@ class Identification:
         Total wall time [s].
     layout : LayoutChoice
         How the joint layout was chosen.
+    scales : dict of str to float
+        The scales a data fit identified (``moment:<coil>``, ``modulus``) [unitless]; empty
+        without ``data`` or scale bounds.
+    data : DataSet or None
+        The measured data fitted (and the rod cases with ``--with-model``), if any.
     """
 
     parameters: PrbmParameters
@@ -91,6 +101,8 @@ class Identification:
     settings: dict[str, object]
     seconds: float
     layout: LayoutChoice
+    scales: dict[str, float] = field(default_factory=dict)
+    data: DataSet | None = None
 
 
 def _bounds(
@@ -183,13 +195,24 @@ class _Runner:
     stage results are shared between layouts with the same joints up to the stage point."""
 
     def __init__(
-        self, config: CatheterConfig, n: int, seed: int, rod: RodModel, say: Progress
+        self,
+        config: CatheterConfig,
+        n: int,
+        seed: int,
+        rod: RodModel,
+        say: Progress,
+        data: DataSet | None = None,
+        with_model: bool = False,
     ) -> None:
         self.config = config
         self.n = n
         self.seed = seed
         self.rod = rod
         self.say = say
+        self.data = data
+        self.with_model = with_model
+        # the measured cases, then (with the model) the rod reference's (built on first use)
+        self.cases: list[DataCase] | None = None
         self.memo: dict[tuple[object, ...], tuple[StageResult, np.ndarray, StageProblem]] = {}
         self.reference: ReferenceData | None = None
         self.solved: dict[LoadCase, int] = {}
@@ -200,6 +223,10 @@ class _Runner:
         # the bending stiffness shared by both axes: the same variables).
         combined = config.identify.combined
         self.spatial = bool(combined.cases and combined.planes)
+        # Measured currents turn the coils out of any plane and twist the tube: the spatial
+        # chain with its torsion (G J, as the actuated Catheter).
+        self.torsion = bool(data and data.coils)
+        self.spatial = self.spatial or bool(data and data.spatial)
 
     def _rod_reference(self, stages: list[Stage], arc_lengths: list[float]) -> ReferenceData:
         if self.reference is None:
@@ -232,17 +259,27 @@ class _Runner:
             config,
             initial_parameters(config, topology, n),
             spatial=self.spatial,
+            torsion=self.torsion,
             topology=topology,
         )
-        self._rod_reference(stages, [point.s for point in chain.points])
+        arc_lengths = [point.s for point in chain.points]
+        plan: list[tuple[Stage, list[int] | None]]
+        if self.data is None:
+            self._rod_reference(stages, arc_lengths)
+            plan = [(stage, None) for stage in stages]
+        else:
+            data = DataSet(tuple(self._data_cases(stages, arc_lengths)), self.data.spec, "")
+            plan = [(stage, rows) for stage, rows in data_stages(config, stages, data)]
         base = chain.parameters.to_vector()
         previous: np.ndarray | None = None
         previous_joints = 0
+        scales: dict[str, float] = {}
+        last: np.ndarray | None = None
         results: list[StageResult] = []
         layout = layout_of(config, topology)
         problem: StageProblem | None = None
-        for index, stage in enumerate(stages, start=1):
-            label = f"[{index}/{len(stages)}] {stage.point}"
+        for index, (stage, rows) in enumerate(plan, start=1):
+            label = f"[{index}/{len(plan)}] {stage.point}"
             prefix = layout if not self.share else layout[: layout_index(config, stage.point)]
             key = (index, prefix, ipopt, pso)
             if key in self.memo:
@@ -250,13 +287,37 @@ class _Runner:
                 say(f"{label}: as found for the same joints before {stage.point}")
             else:
                 result, best_x, problem = self._stage(
-                    chain, stage, index, label, base, previous, previous_joints, ipopt, pso, say
+                    chain,
+                    stage,
+                    index,
+                    label,
+                    base,
+                    (previous, previous_joints, scales),
+                    ipopt,
+                    pso,
+                    say,
+                    rows,
                 )
                 self.memo[key] = (result, best_x, problem)
             results.append(result)
-            previous, previous_joints = best_x, stage.joints
-        assert previous is not None and problem is not None
-        return _Run(topology, results, previous, problem)
+            last, previous, previous_joints = best_x, best_x[: 2 * stage.joints], stage.joints
+            scales = {**scales, **result.scales}
+        assert last is not None and problem is not None
+        return _Run(topology, results, last, problem)
+
+    def _data_cases(self, stages: list[Stage], arc_lengths: list[float]) -> list[DataCase]:
+        """The measured cases, and with the model the rod reference's as cases too."""
+        if self.cases is None:
+            assert self.data is not None
+            cases = list(self.data.cases)
+            if self.with_model:
+                reference = self._rod_reference(stages, arc_lengths)
+                loads = list(self.solved)
+                cases += rod_cases(
+                    loads, reference.positions, reference.tangents, arc_lengths, self.data.spec
+                )
+            self.cases = cases
+        return self.cases
 
     def _stage(
         self,
@@ -265,29 +326,43 @@ class _Runner:
         index: int,
         label: str,
         base: np.ndarray,
-        previous: np.ndarray | None,
-        previous_joints: int,
+        before: tuple[np.ndarray | None, int, dict[str, float]],
         ipopt: IpoptSpec,
         pso: PsoSpec,
         say: Progress,
+        data_rows: list[int] | None = None,
     ) -> tuple[StageResult, np.ndarray, StageProblem]:
         config, spec = self.config, self.config.identify
-        assert self.reference is not None
-        cases = stage.cases(config)
-        rows = [self.solved[case] for case in cases]
-        reference = ReferenceData(self.reference.positions[rows], self.reference.tangents[rows])
+        previous, previous_joints, previous_scales = before
         lower, upper = _bounds(spec, stage, previous, previous_joints)
         # the rod reference carries the weights when gravity is on; so must the PRBM
         weights = tuple(gravity_loads(config))
+        fit: DataFit | None = None
+        if data_rows is None:
+            assert self.reference is not None
+            cases = stage.cases(config)
+            rows = [self.solved[case] for case in cases]
+            reference = ReferenceData(self.reference.positions[rows], self.reference.tangents[rows])
+            loads: list[list[AnyLoad]] = [[*case, *weights] for case in cases]
+        else:
+            assert self.cases is not None and self.data is not None
+            chosen = [self.cases[i] for i in data_rows]
+            loads = [[*case_loads(config, case), *weights] for case in chosen]
+            fit = self._fit(chain, chosen)
+            reference = ReferenceData(fit.reference.positions, fit.reference.tangents)
+            scale_bounds = [_scale_bounds(self.data, name) for name in fit.scale_names]
+            lower = np.concatenate([lower, [b[0] for b in scale_bounds]])
+            upper = np.concatenate([upper, [b[1] for b in scale_bounds]])
         problem = StageProblem(
             chain,
             stage,
-            [(*case, *weights) for case in cases],
+            loads,
             reference,
             lower,
             upper,
             spec.link_length_bounds,
             tube_weight(config),
+            fit,
         )
         warm: dict[str, np.ndarray] = {}
 
@@ -301,6 +376,9 @@ class _Runner:
 
         clock = time.perf_counter()
         start = _extend(previous, previous_joints, stage, base, self.n)
+        if start is not None and problem.scale_names:
+            values = [previous_scales.get(name, 1.0) for name in problem.scale_names]
+            start = np.clip(np.concatenate([start, values]), lower, upper)
         report_every = max(1, pso.iterations // 4)
 
         def on_iteration(i: int, best: float) -> None:
@@ -341,14 +419,44 @@ class _Runner:
         )
         result = StageResult(
             point=stage.point,
-            cases=len(cases),
+            cases=len(loads),
             variables={"link_lengths": best_x[:m].tolist(), "stiffness": best_x[m:].tolist()},
             pso_objective=pso_cost,
             objective=best_cost,
             ipopt=refinements,
             seconds={"pso": pso_seconds, "ipopt": ipopt_seconds},
+            scales=problem.scales(best_x),
         )
         return result, best_x, problem
+
+    def _fit(self, chain: PrbmChain, cases: list[DataCase]) -> DataFit:
+        """The data fit of a stage's cases: its reference at the chain's points and the scales
+        the cases can identify (a coil's moment where a measured case carries its current;
+        E where measured and rod cases meet)."""
+        assert self.data is not None
+        spec = self.data.spec
+        measured = np.array([case.measured for case in cases])
+        moments: list[tuple[str, float]] = []
+        if spec.moment_scale_bounds:
+            for name in self.data.coils:
+                if any(case.measured and any(case.currents.get(name, ())) for case in cases):
+                    moments.append((name, self.config.coil(name).position))
+        modulus = bool(spec.modulus_scale_bounds and measured.any() and not measured.all())
+        return DataFit(
+            DataReference.of(cases, [point.s for point in chain.points]),
+            spec.loss,
+            spec.huber_threshold,
+            measured,
+            tuple(moments),
+            modulus,
+        )
+
+
+def _scale_bounds(data: DataSet, name: str) -> tuple[float, ...]:
+    """The bounds of a scale variable [unitless]."""
+    if name == "modulus":
+        return data.spec.modulus_scale_bounds
+    return data.spec.moment_scale_bounds
 
 
 def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
@@ -411,6 +519,8 @@ def identify(
     joints: int | None = None,
     progress: Progress | None = None,
     rod: RodModel | None = None,
+    data: DataSet | None = None,
+    with_model: bool = False,
 ) -> Identification:
     """Identify a PRBM of ``config``'s catheter with Algorithm 1.
 
@@ -427,11 +537,17 @@ def identify(
         Receives one line per stage and step (and per layout of a layout search).
     rod : RodModel, optional
         Reference model (default ``RodModel(config)``).
+    data : DataSet, optional
+        Measured experiments to fit instead of the rod reference (``identify --data``;
+        :mod:`~catheter_prbm.identify.data`), weighed by ``identify.data``.
+    with_model : bool
+        With ``data``: fit the rod reference under the training loads too, its poses counted as
+        measurements of sigma ``identify.data.model_position_sigma`` and ``model_angle_sigma``.
 
     Raises
     ------
     ConfigError
-        Inconsistent plan or settings.
+        Inconsistent plan or settings (or scales the data cannot identify).
     ConvergenceError
         No stage candidate with stable equilibria under every training load.
     """
@@ -442,7 +558,11 @@ def identify(
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ConfigError(f"joints = {n!r}: expected an integer >= 1")
     say = progress or (lambda message: None)
-    runner = _Runner(config, n, seed, rod or RodModel(config), say)
+    if data is not None:
+        check_scales(data, with_model)
+    elif with_model:
+        raise ConfigError("with_model: only with data (the rod reference is fitted anyway)")
+    runner = _Runner(config, n, seed, rod or RodModel(config), say, data, with_model)
     mode = layout_mode(spec, n)
     if mode == "search":
         run, choice = _search(runner, say)
@@ -487,6 +607,17 @@ def identify(
             {"point": s.point, "alpha": s.alpha.tolist(), "beta": s.beta.tolist()} for s in stages
         ],
     }
+    scales: dict[str, float] = {}
+    for stage_result in run.stages:
+        scales.update(stage_result.scales)
+    if data is not None:
+        settings["data"] = {
+            "source": data.source,
+            "experiments": data.measured_count,
+            "with_model": with_model,
+            **dataclasses.asdict(data.spec),
+        }
+        settings["subproblems"] = [{"point": s.point} for s in run.stages]
     return Identification(
         parameters=parameters,
         topology=topology,
@@ -496,6 +627,8 @@ def identify(
         settings=settings,
         seconds=time.perf_counter() - started,
         layout=choice,
+        scales=scales,
+        data=data,
     )
 
 

@@ -14,11 +14,14 @@ from ..config import IpoptSpec
 from ..prbm import PrbmChain
 from ..prbm._compile import CASADI_LOCK
 from ..prbm.statics import (
+    DIPOLE_BODY,
     DIRECT_TRUST_ANGLE,
+    LOAD_WIDTH,
     RESIDUAL_TOLERANCE,
     loads_array,
     statics_for,
 )
+from .data import DataReference, data_objective, residuals, smooth_data_objective
 from .objective import ReferenceData, objective_2a, pose_errors, smooth_objective
 from .plan import Stage
 
@@ -44,7 +47,7 @@ class Evaluation:
     violation : ndarray, shape (M,)
         Constraint violation [unitless].
     position_error, angle_error : ndarray, shape (M, C, n_stage_points)
-        e_x [unitless], e_u [rad].
+        e_x [unitless], e_u [rad]; for a data fit the residuals [sigmas].
     """
 
     objective: np.ndarray
@@ -55,13 +58,48 @@ class Evaluation:
     angle_error: np.ndarray
 
 
+@dataclass(frozen=True)
+class DataFit:
+    """A stage fitted to measured experiments instead of (2a) on the rod reference.
+
+    Attributes
+    ----------
+    reference : DataReference
+        Measured poses and weights of the stage's cases at every chain point.
+    loss : {"huber", "l2"}
+    threshold : float
+        Huber's delta [sigmas].
+    measured : ndarray of bool, shape (C,)
+        Which cases are measured experiments (the scales apply to them only).
+    moment_scales : tuple of (str, float)
+        Coil sets whose moment scale is a variable of the stage, with their arc lengths [m].
+    modulus_scale : bool
+        Whether the scale on E is a variable of the stage.
+    """
+
+    reference: DataReference
+    loss: str
+    threshold: float
+    measured: np.ndarray
+    moment_scales: tuple[tuple[str, float], ...] = ()
+    modulus_scale: bool = False
+
+    @property
+    def scale_names(self) -> list[str]:
+        """The scale variables, in order: ``moment:<coil>`` then ``modulus``."""
+        names = [f"moment:{name}" for name, _ in self.moment_scales]
+        return names + (["modulus"] if self.modulus_scale else [])
+
+
 class StageProblem:
     """Variables, bounds and objective of one stage.
 
     The variables are ``[r_0 .. r_{m-1}, k_0 .. k_{m-1}]`` for the m joints before the stage
     point: each joint's stiffness and the length of the link before it. Joints after the stage
     point carry no load in this stage and do not move the compared points; they keep the
-    values of ``base``. In the final stage the last link is ``1 - sum`` (2d).
+    values of ``base``. In the final stage the last link is ``1 - sum`` (2d). A data fit
+    (``fit``) appends its scale variables (:attr:`DataFit.scale_names`): a coil set's moment
+    scale multiplies its dipoles in the measured cases, the modulus scale their stiffnesses.
 
     Parameters
     ----------
@@ -78,6 +116,8 @@ class StageProblem:
     distributed : ndarray, shape (3,), optional
         World force per unit length along the tube in every case [N/m] (the tube's weight, as
         the rod reference carries it); default zero.
+    fit : DataFit, optional
+        Fit measured experiments (``reference`` is then unused); default (2a) on ``reference``.
     """
 
     def __init__(
@@ -90,8 +130,10 @@ class StageProblem:
         upper: np.ndarray,
         link_length_bounds: tuple[float, float],
         distributed: np.ndarray | None = None,
+        fit: DataFit | None = None,
     ) -> None:
         self.chain = chain
+        self.fit = fit
         self.stage = stage
         self.statics = statics_for(chain)
         self.n = chain.n_joints
@@ -109,6 +151,20 @@ class StageProblem:
         self.reference = ReferenceData(
             reference.positions[:, self.indices], reference.tangents[:, self.indices]
         )
+        self.data_reference = fit.reference.select(self.indices) if fit else None
+        self.scale_names = fit.scale_names if fit else []
+        # each moment scale's dipole columns in the measured cases, (count, n_loads)
+        self.moment_parts: list[np.ndarray] = []
+        self.modulus_cases = np.zeros(self.count, bool)
+        if fit is not None:
+            for _, s in fit.moment_scales:
+                part = np.zeros_like(self.loads)
+                start = chain.point_index(s) * LOAD_WIDTH
+                columns = slice(start + DIPOLE_BODY.start, start + DIPOLE_BODY.stop)
+                part[fit.measured, columns] = self.loads[fit.measured, columns]
+                self.moment_parts.append(part)
+            if fit.modulus_scale:
+                self.modulus_cases = np.asarray(fit.measured, bool).copy()
         # Linear topology constraints A v <= b on the variables (joint positions S_j).
         rows, limits = [], []
         for point in chain.points:
@@ -128,23 +184,44 @@ class StageProblem:
 
     @property
     def dimension(self) -> int:
-        """Number of variables 2 m."""
-        return 2 * self.m
+        """Number of variables 2 m (and the data fit's scales)."""
+        return 2 * self.m + len(self.scale_names)
 
     def full_parameters(self, variables: np.ndarray) -> np.ndarray:
-        """``[r, k]`` (M, 2 n + 1) of variable sets (M, 2 m)."""
+        """``[r, k]`` (M, 2 n + 1) of variable sets (M, dimension)."""
         variables = np.atleast_2d(variables)
         full = np.tile(self.base, (len(variables), 1))
         full[:, : self.m] = variables[:, : self.m]
-        full[:, self.n + 1 : self.n + 1 + self.m] = variables[:, self.m :]
+        full[:, self.n + 1 : self.n + 1 + self.m] = variables[:, self.m : 2 * self.m]
         if self.stage.final:
             full[:, self.n] = 1.0 - full[:, : self.n].sum(axis=1)
         return full
 
+    def scales(self, variables: np.ndarray) -> dict[str, float]:
+        """The scale variables of one variable set (dimension,) by name."""
+        values = np.asarray(variables, dtype=float)[2 * self.m :]
+        return {name: float(v) for name, v in zip(self.scale_names, values, strict=True)}
+
+    def _case_arrays(self, variables: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-case parameters and loads (M C, ...) of variable sets (M, dimension), set-major:
+        the moment scales multiply their dipole columns, the modulus scale the stiffnesses of
+        the measured cases."""
+        sets = len(variables)
+        full = np.repeat(self.full_parameters(variables), self.count, axis=0)
+        loads = np.tile(self.loads, (sets, 1))
+        scales = variables[:, 2 * self.m :]
+        for i, part in enumerate(self.moment_parts):
+            delta = (scales[:, i] - 1.0)[:, None, None] * part[None]
+            loads += delta.reshape(sets * self.count, -1)
+        if self.modulus_cases.any():
+            factor = np.where(self.modulus_cases[None], scales[:, -1:], 1.0).reshape(-1)
+            full[:, self.n + 1 :] *= factor[:, None]
+        return full, loads
+
     def violation(self, variables: np.ndarray) -> np.ndarray:
-        """Total constraint violation of variable sets (M, 2 m) [unitless]."""
+        """Total constraint violation of variable sets (M, dimension) [unitless]."""
         variables = np.atleast_2d(variables)
-        excess = variables @ self.topology_matrix.T - self.topology_limit
+        excess = variables[:, : 2 * self.m] @ self.topology_matrix.T - self.topology_limit
         total = np.clip(excess, 0.0, None).sum(axis=1)
         if self.stage.final:
             last = 1.0 - variables[:, : self.n].sum(axis=1)
@@ -157,14 +234,13 @@ class StageProblem:
 
         Parameters
         ----------
-        variables : ndarray, shape (M, 2 m)
+        variables : ndarray, shape (M, dimension)
         warm_start : ndarray, shape (M, C, n_dofs), optional
             Previous equilibria of the same sets (NaN entries are replaced by zero).
         """
         variables = np.atleast_2d(variables)
         sets = len(variables)
-        full = np.repeat(self.full_parameters(variables), self.count, axis=0)
-        loads = np.tile(self.loads, (sets, 1))
+        full, loads = self._case_arrays(variables)
         start = None
         if warm_start is not None:
             start = np.nan_to_num(warm_start.reshape(sets * self.count, -1), nan=0.0)
@@ -173,11 +249,17 @@ class StageProblem:
         positions = result.positions.reshape(*shape, -1, 3)[:, :, self.indices]
         rotations = result.rotations.reshape(*shape, -1, 3, 3)[:, :, self.indices]
         tangents = rotations[..., 2]
-        e_x, e_u = pose_errors(positions, tangents, self.reference, self.chain.length)
+        if self.data_reference is not None and self.fit is not None:
+            e_x, e_u = residuals(positions, tangents, self.data_reference)
+        else:
+            e_x, e_u = pose_errors(positions, tangents, self.reference, self.chain.length)
         failed_mask = ~result.converged.reshape(shape)
         e_x = np.where(failed_mask[..., None], 0.0, e_x)
         e_u = np.where(failed_mask[..., None], 0.0, e_u)
-        objective = objective_2a(e_x, e_u, self.stage.alpha, self.stage.beta, self.stage.norm)
+        if self.fit is not None:
+            objective = data_objective(e_x, e_u, self.fit.loss, self.fit.threshold)
+        else:
+            objective = objective_2a(e_x, e_u, self.stage.alpha, self.stage.beta, self.stage.norm)
         failed = failed_mask.sum(axis=1)
         violation = self.violation(variables)
         objective = objective + FAILURE_PENALTY * failed + VIOLATION_PENALTY * violation
@@ -202,7 +284,7 @@ class StageProblem:
 
         Parameters
         ----------
-        start : ndarray, shape (2 m,)
+        start : ndarray, shape (dimension,)
             Initial variables.
         angles : ndarray, shape (C, n_dofs)
             Equilibria at ``start``: each case's Newton starts there.
@@ -210,25 +292,33 @@ class StageProblem:
 
         Returns
         -------
-        variables (2 m,), and IPOPT's statistics (``return_status``, ``success``, ``iter_count``,
-        smooth objective ``f``).
+        variables (dimension,), and IPOPT's statistics (``return_status``, ``success``,
+        ``iter_count``, smooth objective ``f``).
         """
         n, m = self.n, self.m
         final = self.stage.final
-        size = 2 * m + (1 if final else 0)
+        dimension = self.dimension
+        size = dimension + (1 if final else 0)
         x = ca.MX.sym("x", size)
         r_entries = [x[i] if i < m else ca.MX(self.base[i]) for i in range(n + 1)]
         if final:
-            r_entries[n] = x[2 * m]
+            r_entries[n] = x[dimension]
         k_entries = [x[m + j] if j < m else ca.MX(self.base[n + 1 + j]) for j in range(n)]
         r = ca.vertcat(*r_entries)
-        parameters = ca.vertcat(r, *k_entries)
+        k = ca.vertcat(*k_entries)
         theta0 = ca.MX.sym("theta0", self.statics.n_dofs, self.count)
-        kernel = self.statics.kernel(False)
+        kernel = self.statics.kernel_for(self.loads)
         # The kernel's rootfinder does not raise on failure (error_on_fail off): a failed
         # Newton solve returns its last iterate, and the objective becomes NaN unless the
         # residual is converged, which IPOPT treats as an evaluation error and backtracks.
-        p = ca.vertcat(ca.repmat(parameters, 1, self.count), ca.DM(self.loads.T))
+        stiffness = ca.repmat(k, 1, self.count)
+        loads = ca.MX(ca.DM(self.loads.T))
+        for i, part in enumerate(self.moment_parts):
+            loads = loads + (x[2 * m + i] - 1.0) * ca.DM(part.T)
+        if self.modulus_cases.any():
+            mask = ca.DM(self.modulus_cases.astype(float).reshape(1, -1))
+            stiffness = stiffness * (1.0 + (x[dimension - 1] - 1.0) * ca.repmat(mask, n, 1))
+        p = ca.vertcat(ca.repmat(r, 1, self.count), stiffness, loads)
         theta = kernel.rootfinder.map(self.count)(theta0, p)
         residual = kernel.residual.map(self.count)(theta, p)
         # The same branch rule as the batched statics: a root further than the direct-solve
@@ -242,16 +332,26 @@ class StageProblem:
         n_points = self.statics.n_points
         columns = [c * n_points + j for c in range(self.count) for j in self.indices]
         tangent_columns = [3 * col + 2 for col in columns]
-        objective = smooth_objective(
-            positions[:, columns],
-            rotations[:, tangent_columns],
-            self.reference,
-            self.stage.alpha,
-            self.stage.beta,
-            self.chain.length,
-            spec.smoothing,
-            self.stage.norm,
-        )
+        if self.fit is not None and self.data_reference is not None:
+            objective = smooth_data_objective(
+                positions[:, columns],
+                rotations[:, tangent_columns],
+                self.data_reference,
+                self.fit.loss,
+                self.fit.threshold,
+                spec.smoothing,
+            )
+        else:
+            objective = smooth_objective(
+                positions[:, columns],
+                rotations[:, tangent_columns],
+                self.reference,
+                self.stage.alpha,
+                self.stage.beta,
+                self.chain.length,
+                spec.smoothing,
+                self.stage.norm,
+            )
         objective = ca.if_else(unconverged, np.nan, objective)
         constraints = (
             [ca.mtimes(ca.DM(self.topology_matrix), x[: 2 * m])] if len(self.topology_limit) else []
@@ -293,7 +393,7 @@ class StageProblem:
                 ubg=np.concatenate(g_upper),
             )
             stats = solver.stats()
-        result = np.asarray(solution["x"]).ravel()[: 2 * m]
+        result = np.asarray(solution["x"]).ravel()[:dimension]
         info: dict[str, object] = {
             "return_status": stats.get("return_status"),
             "success": bool(stats.get("success")),

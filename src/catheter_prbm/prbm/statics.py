@@ -511,7 +511,7 @@ class PrbmStatics:
         """``residual_tangent(q, p) -> (rho, d rho / d q)`` (all load columns)."""
         return self.kernel(True).residual_tangent
 
-    def _kernel_for(self, loads: np.ndarray) -> _Kernel:
+    def kernel_for(self, loads: np.ndarray) -> _Kernel:
         """The kernel for combined loads (..., n_loads) from their nonzero point columns."""
         points = loads.reshape(-1, self.n_loads)[:, : self.n_point_loads]
         columns = points.reshape(-1, LOAD_WIDTH)
@@ -660,7 +660,7 @@ class PrbmStatics:
         start = np.zeros((count, self.n_dofs)) if warm_start is None else np.asarray(warm_start)
         if start.shape != (count, self.n_dofs):
             raise ConfigError(f"warm_start shape {start.shape}: expected ({count}, {self.n_dofs})")
-        kernel = self._kernel_for(loads)
+        kernel = self.kernel_for(loads)
         p = np.hstack([parameters, loads])
         if kernel.driver is not None:
             angles, out = kernel.driver.solve(start, p)
@@ -761,7 +761,7 @@ class PrbmStatics:
     ) -> _Root:
         """One compiled Newton solve with its stability test and frame poses, for combined
         loads (n_loads,). Scalar code: this is the single-case fast path."""
-        call = (kernel or self._kernel_for(loads)).single.call
+        call = (kernel or self.kernel_for(loads)).single.call
         call.inputs[0][:] = q0
         call.inputs[1][: self.n_parameters] = parameters
         call.inputs[1][self.n_parameters :] = loads.ravel()
@@ -889,7 +889,7 @@ class PrbmStatics:
         """The kernel of ``layout``, or the smallest that covers ``loads``' nonzero columns."""
         kernel = self._kernels.get(layout) if layout is not None else None
         if kernel is None:
-            kernel = self.kernel(layout) if layout is not None else self._kernel_for(loads)
+            kernel = self.kernel(layout) if layout is not None else self.kernel_for(loads)
         return kernel
 
     def _continue_one(
