@@ -17,11 +17,9 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
-from catheter_prbm import RodModel, default_config
+from catheter_prbm import default_config
 from catheter_prbm.loads import table_ii
-from catheter_prbm.measurements import Experiment, Measurement, write_measurements
+from catheter_prbm.measurements import Experiment, simulate_experiments, write_measurements
 
 POSITION_SIGMA = 1e-4  # [m], 0.1 mm per component
 TANGENT_SIGMA = 1e-2  # [rad]
@@ -30,39 +28,16 @@ OUTLIER_POSITION = 1e-2  # [m]: a bad frame (a marker lost or swapped)
 OUTLIER_ANGLE = 0.5  # [rad]
 
 
-def _turned(tangent: np.ndarray, angle: float, rng: np.random.Generator) -> np.ndarray:
-    """``tangent`` turned by ``angle`` [rad] about a random axis normal to it."""
-    axis = np.cross(tangent, rng.normal(size=3))
-    axis /= np.linalg.norm(axis)
-    return np.cos(angle) * tangent + np.sin(angle) * np.cross(axis, tangent)
-
-
 def experiments(config, noisy: bool, seed: int) -> list[Experiment]:
     """The example experiments (see the module docstring)."""
-    rng = np.random.default_rng(seed)
-    rod = RodModel(config)
-    points = sorted(config.named_points.items(), key=lambda item: item[1])
-    result = []
-    for index, case in enumerate(table_ii(config, 1e-3).cases(config)):
-        solution = rod.solve(case)
-        measured = []
-        for _, s in points:
-            position = np.asarray(solution.position(s), dtype=float)
-            tangent = np.asarray(solution.tangent(s), dtype=float)
-            if noisy:
-                position = position + rng.normal(scale=POSITION_SIGMA, size=3)
-                tangent = _turned(tangent, abs(rng.normal(scale=TANGENT_SIGMA)), rng)
-                if rng.random() < OUTLIER_FRACTION:
-                    direction = rng.normal(size=3)
-                    position = position + OUTLIER_POSITION * direction / np.linalg.norm(direction)
-                if rng.random() < OUTLIER_FRACTION:
-                    tangent = _turned(tangent, OUTLIER_ANGLE, rng)
-            x, y, z = (float(c) for c in position)
-            measured.append(Measurement("position", s, (x, y, z), POSITION_SIGMA, 0))
-            x, y, z = (float(c) for c in tangent)
-            measured.append(Measurement("tangent", s, (x, y, z), TANGENT_SIGMA, 0))
-        result.append(Experiment(str(index + 1), tuple(case), {}, tuple(measured), ()))
-    return result
+    return simulate_experiments(
+        config,
+        table_ii(config, 1e-3).cases(config),
+        noise=(POSITION_SIGMA, TANGENT_SIGMA) if noisy else (0.0, 0.0),
+        sigma=(POSITION_SIGMA, TANGENT_SIGMA),
+        outliers=(OUTLIER_FRACTION if noisy else 0.0, OUTLIER_POSITION, OUTLIER_ANGLE),
+        seed=seed,
+    )
 
 
 def main() -> None:

@@ -35,7 +35,7 @@ import numpy as np
 from ._signals import check_interrupt
 from .config import CatheterConfig, default_config
 from .errors import ConfigError, ConvergenceError
-from .loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads
+from .loads import AnyLoad, DipoleLoad, PointLoad, coil_dipoles, gravity_loads
 from .prbm import PrbmModel, PrbmParameters
 from .prbm._compile import CASADI_LOCK
 from .prbm.casadi_view import ChainKinematics
@@ -410,20 +410,7 @@ class Catheter:
 
     def dipoles(self, currents: Currents | None) -> list[DipoleLoad]:
         """The coil sets' dipoles for ``currents`` [A]: m = sum N A I e_axis (coil frame)."""
-        vector = self.current_vector(currents)
-        loads = []
-        for c, coil in enumerate(self.config.coils):
-            moment = np.asarray(coil.moment_per_ampere) * vector[3 * c : 3 * c + 3]
-            if np.any(moment):
-                loads.append(
-                    DipoleLoad(
-                        coil.position,
-                        (float(moment[0]), float(moment[1]), float(moment[2])),
-                        (float(self.field[0]), float(self.field[1]), float(self.field[2])),
-                        coil.name,
-                    )
-                )
-        return loads
+        return coil_dipoles(self.config, self._as_dict(self.current_vector(currents)))
 
     def _as_dict(self, vector: np.ndarray) -> dict[str, np.ndarray]:
         return {name: vector[3 * c : 3 * c + 3].copy() for c, name in enumerate(self.coils)}

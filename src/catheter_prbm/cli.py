@@ -22,8 +22,8 @@ import numpy as np
 
 from . import __version__, _warmup
 from ._signals import interrupt_guard
-from .config import LAYOUTS, MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
-from .errors import CatheterPrbmError, ConvergenceError
+from .config import DATA_LOSSES, LAYOUTS, MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
+from .errors import CatheterPrbmError, ConfigError, ConvergenceError
 from .loads import PointLoad, gravity_loads, tube_weight
 from .prbm.joints import JOINT_TYPES
 
@@ -221,6 +221,21 @@ def get_argument_parser() -> argparse.ArgumentParser:
         choices=LAYOUTS,
         help="joints between reference points: apportioned to the intervals' lengths, or the "
         "layout search (default: identify.layout; auto searches for more than 4 joints)",
+    )
+    ident.add_argument(
+        "--data",
+        metavar="FILE",
+        help="measured experiments (CSV, docs/configuration.md) to fit instead of the rod",
+    )
+    ident.add_argument(
+        "--loss",
+        choices=DATA_LOSSES,
+        help="with --data: the loss on each residual (default: identify.data.loss, huber)",
+    )
+    ident.add_argument(
+        "--with-model",
+        action="store_true",
+        help="with --data: fit the rod reference under the training loads too",
     )
     ident.set_defaults(handler=_identify)
 
@@ -563,17 +578,38 @@ def _identify(args: argparse.Namespace) -> int:
         config = dataclasses.replace(
             config, identify=dataclasses.replace(config.identify, layout=args.layout)
         )
+    if args.data is None and (args.loss is not None or args.with_model):
+        option = "--loss" if args.loss is not None else "--with-model"
+        raise ConfigError(f"{option}: only with --data FILE (measured experiments)")
+    if args.loss is not None:
+        spec = dataclasses.replace(config.identify.data, loss=args.loss)
+        config = dataclasses.replace(
+            config, identify=dataclasses.replace(config.identify, data=spec)
+        )
     from ._io import check_output_directory
     from .identify import identify
     from .identify.report import OUTPUTS, write_outputs
     from .identify.validate import validate_with_baseline
     from .rod import RodModel
 
+    data = None
+    if args.data is not None:
+        from .identify.data import DataSet
+
+        data = DataSet.read(args.data, config)
     check_output_directory(args.out, OUTPUTS)  # before the work, not after it
     _warmup.start(args.config, ["rod", "validation", "segments"])  # compile on the other core
     rod = RodModel(config)
     with _warmup.compile_notice(_stderr):
-        result = identify(config, seed=seed, joints=joints, progress=_stderr, rod=rod)
+        result = identify(
+            config,
+            seed=seed,
+            joints=joints,
+            progress=_stderr,
+            rod=rod,
+            data=data,
+            with_model=args.with_model,
+        )
     _stderr("validation: rod reference and PRBM under the validation loads")
     validation, baseline = validate_with_baseline(config, result.parameters, result.topology, rod)
     written = write_outputs(args.out, config, result, validation, baseline, rod)
@@ -590,6 +626,13 @@ def _identify(args: argparse.Namespace) -> int:
     )
     print("link lengths r: " + ", ".join(f"{v:.4f}" for v in result.parameters.link_lengths))
     print("stiffness k:    " + ", ".join(f"{v:.3f}" for v in result.parameters.stiffness))
+    if data is not None:
+        fitted = ", ".join(f"{name} {value:.4f}" for name, value in result.scales.items())
+        print(
+            f"fitted {data.measured_count} measured experiments ({data.spec.loss} loss"
+            + (", with the rod reference" if args.with_model else "")
+            + f"); scales: {fitted or 'none fitted'}"
+        )
     print("validation (3D, Table IV loads, both directions):")
     print(_metrics_table(validation.metrics()))
     print("wrote " + ", ".join(str(path) for path in written))

@@ -549,7 +549,9 @@ class DataSpec:
         Where Huber's loss turns linear [residuals in sigmas], > 0; default 1.345 (95 %
         efficiency under Gaussian noise).
     outlier_threshold : float
-        The report flags a measurement whose residual exceeds this many sigmas, > 0; default 3.
+        The report flags a measurement whose residual exceeds this many sigmas, > 0; default 5
+        (a position's |x - x^| / sigma of pure noise, sigma per component, is chi-distributed
+        with 3 degrees of freedom: RMS sqrt(3), beyond 5 with probability 1.6e-5).
     moment_scale_bounds : (float, float) or ()
         When given, one scale on each coil set's moment per ampere is identified in these
         bounds [unitless], 0 < low < high (the moments are known to a few percent); empty
@@ -565,7 +567,7 @@ class DataSpec:
 
     loss: str = "huber"
     huber_threshold: float = 1.345
-    outlier_threshold: float = 3.0
+    outlier_threshold: float = 5.0
     moment_scale_bounds: tuple[float, ...] = ()
     modulus_scale_bounds: tuple[float, ...] = ()
     model_position_sigma: float = 1e-4

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -181,6 +181,35 @@ def tube_weight(config: CatheterConfig, force_enabled: bool = False) -> np.ndarr
         return np.zeros(3)
     per_length = config.tube.density * config.tube.area
     return per_length * np.asarray(config.gravity.acceleration, dtype=float)
+
+
+def coil_dipoles(
+    config: CatheterConfig,
+    currents: Mapping[str, Sequence[float] | np.ndarray],
+    scales: Mapping[str, float] | None = None,
+) -> list[DipoleLoad]:
+    """The dipoles of coil sets' currents in the config's field: m = scale N A I per coil axis
+    (coil frame); sets without current carry none.
+
+    Parameters
+    ----------
+    config : CatheterConfig
+    currents : mapping of str to 3 floats
+        Coil set name to the currents of its x, y, z coils [A].
+    scales : mapping of str to float, optional
+        A scale on each set's moment per ampere [unitless] (default 1).
+    """
+    field = config.magnetic_field.vector
+    loads = []
+    for name, current in currents.items():
+        coil = config.coil(name)
+        scale = 1.0 if scales is None else scales.get(name, 1.0)
+        x, y, z = (
+            scale * m * float(i) for m, i in zip(coil.moment_per_ampere, current, strict=True)
+        )
+        if x or y or z:
+            loads.append(DipoleLoad(coil.position, (x, y, z), field, coil.name))
+    return loads
 
 
 def gravity_loads(config: CatheterConfig, force_enabled: bool = False) -> LoadCase:

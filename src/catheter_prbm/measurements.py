@@ -24,11 +24,17 @@ import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from ._io import read_text, write_text_atomic
 from .config import CatheterConfig
 from .errors import ConfigError
 from .loads import PointLoad
+
+if TYPE_CHECKING:
+    from .rod import RodModel
 
 COLUMNS = ("experiment", "type", "at", "x", "y", "z", "sigma")
 LOAD_TYPES = ("force", "moment", "current")
@@ -214,6 +220,91 @@ def write_measurements(
 ) -> None:
     """Write :func:`format_measurements` to ``path``, whole or not at all."""
     write_text_atomic(path, format_measurements(experiments, config), "measurement file")
+
+
+def simulate_experiments(
+    config: CatheterConfig,
+    cases: list[tuple[PointLoad, ...]],
+    currents: list[dict[str, tuple[float, float, float]]] | None = None,
+    noise: tuple[float, float] = (0.0, 0.0),
+    sigma: tuple[float, float] = (1e-4, 1e-2),
+    outliers: tuple[float, float, float] = (0.0, 1e-2, 0.5),
+    moment_scale: float = 1.0,
+    seed: int = 0,
+    rod: RodModel | None = None,
+) -> list[Experiment]:
+    """Experiments "measured" on the rod: the positions and tangents of every named point
+    under each load case, then under each set of coil currents, with Gaussian noise and
+    outliers.
+
+    Parameters
+    ----------
+    config : CatheterConfig
+    cases : list of load cases
+        Applied world loads, one experiment each (experiments ``1`` .. ``C``).
+    currents : list of dict, optional
+        Coil set currents [A], one experiment each after the load cases.
+    noise : (float, float)
+        Standard deviation of the noise: per position component [m], and of the angle a
+        tangent is turned by about a random axis normal to it [rad].
+    sigma : (float, float)
+        The sigma written with each position [m] and tangent [rad].
+    outliers : (float, float, float)
+        Fraction of the measurements that are outliers, drawn independently [unitless], and
+        how far off: a position by this distance in a random direction [m], a tangent turned
+        by this angle [rad].
+    moment_scale : float
+        The rod's coil moments are the config's times this [unitless] (as if the config's
+        were off by it).
+    seed : int
+        The same seed gives the same experiments.
+    rod : RodModel, optional
+        Default ``RodModel(config)``.
+    """
+    from .loads import coil_dipoles
+    from .rod import RodModel
+
+    rng = np.random.default_rng(seed)
+    rod = rod or RodModel(config)
+    points = sorted(config.named_points.values())
+    fraction, off_position, off_angle = outliers
+    scales = {coil.name: moment_scale for coil in config.coils}
+    runs: list[tuple[tuple[PointLoad, ...], dict[str, tuple[float, float, float]]]] = [
+        (tuple(case), {}) for case in cases
+    ] + [((), dict(item)) for item in currents or []]
+    result = []
+    for index, (loads, coil_currents) in enumerate(runs):
+        solution = rod.solve([*loads, *coil_dipoles(config, coil_currents, scales)])
+        measured = []
+        for s in points:
+            position = np.asarray(solution.position(s), dtype=float)
+            tangent = np.asarray(solution.tangent(s), dtype=float)
+            if noise[0] > 0.0:
+                position = position + rng.normal(scale=noise[0], size=3)
+            if noise[1] > 0.0:
+                tangent = _turned(tangent, abs(rng.normal(scale=noise[1])), rng)
+            if fraction > 0.0:
+                if rng.random() < fraction:
+                    direction = rng.normal(size=3)
+                    position = position + off_position * direction / np.linalg.norm(direction)
+                if rng.random() < fraction:
+                    tangent = _turned(tangent, off_angle, rng)
+            measured.append(Measurement("position", s, _triple(position), sigma[0], 0))
+            measured.append(Measurement("tangent", s, _triple(tangent), sigma[1], 0))
+        result.append(Experiment(str(index + 1), loads, coil_currents, tuple(measured), ()))
+    return result
+
+
+def _turned(tangent: np.ndarray, angle: float, rng: np.random.Generator) -> np.ndarray:
+    """``tangent`` turned by ``angle`` [rad] about a random axis normal to it."""
+    axis = np.cross(tangent, rng.normal(size=3))
+    axis /= np.linalg.norm(axis)
+    return np.asarray(np.cos(angle) * tangent + np.sin(angle) * np.cross(axis, tangent))
+
+
+def _triple(vector: np.ndarray) -> tuple[float, float, float]:
+    x, y, z = (float(v) for v in vector)
+    return (x, y, z)
 
 
 def _row(

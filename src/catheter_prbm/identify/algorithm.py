@@ -381,9 +381,11 @@ class _Runner:
             start = np.clip(np.concatenate([start, values]), lower, upper)
         report_every = max(1, pso.iterations // 4)
 
+        crit = "(2a)" if fit is None else "J"
+
         def on_iteration(i: int, best: float) -> None:
             if i % report_every == 0 or i == pso.iterations:
-                say(f"{label}: PSO iteration {i}/{pso.iterations}, best (2a) {best:.6g}")
+                say(f"{label}: PSO iteration {i}/{pso.iterations}, best {crit} {best:.6g}")
 
         outcome = run_pso(cost, lower, upper, pso, self.seed + index, start, on_iteration)
         pso_seconds = time.perf_counter() - clock
@@ -414,7 +416,7 @@ class _Runner:
             )
         m = stage.joints
         say(
-            f"{label}: PSO (2a) {pso_cost:.6g} in {pso_seconds:.1f} s; IPOPT (2a) "
+            f"{label}: PSO {crit} {pso_cost:.6g} in {pso_seconds:.1f} s; IPOPT {crit} "
             f"{best_cost:.6g} in {ipopt_seconds:.1f} s"
         )
         result = StageResult(

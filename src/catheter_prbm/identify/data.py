@@ -19,6 +19,7 @@ experiment serves is merged into the next one (its joints are identified there).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -26,8 +27,9 @@ import numpy as np
 
 from ..config import CatheterConfig, DataSpec
 from ..errors import ConfigError
-from ..loads import AnyLoad, DipoleLoad, PointLoad
+from ..loads import AnyLoad, PointLoad, coil_dipoles
 from ..measurements import Experiment, read_measurements
+from ..prbm import PrbmParameters
 from .plan import Stage
 
 
@@ -66,9 +68,9 @@ class DataCase:
         where = [load.s for load in self.loads if any(load.force) or any(load.moment)]
         return max(where, default=0.0)
 
-    def measured_before(self, s: float) -> bool:
-        """Whether any measurement lies at or before ``s`` [m]."""
-        return any(t <= s for t in [*self.positions, *self.tangents])
+    def measured_in(self, low: float, high: float) -> bool:
+        """Whether any measurement lies in (``low``, ``high``] [m]."""
+        return any(low < t <= high for t in [*self.positions, *self.tangents])
 
 
 @dataclass(frozen=True)
@@ -211,27 +213,9 @@ def _triple(vector: np.ndarray) -> tuple[float, float, float]:
 def case_loads(
     config: CatheterConfig, case: DataCase, moment_scales: dict[str, float] | None = None
 ) -> list[AnyLoad]:
-    """The applied loads and the coil dipoles of ``case``: m = scale N A I per coil axis (coil
-    frame), in the config's field.
-
-    Parameters
-    ----------
-    config : CatheterConfig
-    case : DataCase
-    moment_scales : dict of str to float, optional
-        Scale on each coil set's moment [unitless] (default 1).
-    """
-    result: list[AnyLoad] = list(case.loads)
-    field = config.magnetic_field.vector
-    for name, current in case.currents.items():
-        coil = config.coil(name)
-        scale = (moment_scales or {}).get(name, 1.0)
-        moment = [scale * m * i for m, i in zip(coil.moment_per_ampere, current, strict=True)]
-        if any(moment):
-            result.append(
-                DipoleLoad(coil.position, (moment[0], moment[1], moment[2]), field, coil.name)
-            )
-    return result
+    """The applied loads and the coil dipoles of ``case``
+    (:func:`~catheter_prbm.loads.coil_dipoles`; ``moment_scales`` [unitless] default 1)."""
+    return [*case.loads, *coil_dipoles(config, case.currents, moment_scales)]
 
 
 def case_reach(config: CatheterConfig, case: DataCase) -> float:
@@ -247,8 +231,9 @@ def data_stages(
     config: CatheterConfig, stages: list[Stage], data: DataSet
 ) -> list[tuple[Stage, list[int]]]:
     """The stages the data allow, each with the indices of its cases: the experiments whose
-    loads act at or before the stage point and that measure a point up to it. A stage
-    without cases is merged into the next one.
+    loads act at or before the stage point and that measure a point up to it. A stage is
+    served if one of them measures a point beyond the last served stage's point (which its
+    new joints move); a stage not served is merged into the next one.
 
     Raises
     ------
@@ -257,23 +242,24 @@ def data_stages(
     """
     points = config.named_points
     result: list[tuple[Stage, list[int]]] = []
-    done = 0
+    done, reached = 0, 0.0
     for stage in stages:
-        s = points[stage.point]
+        s = points[stage.point] + 1e-12
         rows = [
             i
             for i, case in enumerate(data.cases)
-            if case_reach(config, case) <= s + 1e-12 and case.measured_before(s + 1e-12)
+            if case_reach(config, case) <= s and case.measured_in(-1.0, s)
         ]
-        if not rows:
+        if not any(data.cases[i].measured_in(reached, s) for i in rows):
             if stage.final:
                 raise ConfigError(
-                    f"{data.source}: no experiment measures the catheter up to "
-                    f"{stage.point}; expected at least one"
+                    f"{data.source}: no experiment measures the catheter between "
+                    f"{1e3 * reached:g} mm and {stage.point} under loads up to it; expected at "
+                    "least one"
                 )
             continue
         result.append((dataclasses.replace(stage, new_joints=stage.joints - done), rows))
-        done = stage.joints
+        done, reached = stage.joints, s
     return result
 
 
@@ -434,3 +420,143 @@ def check_scales(data: DataSet, with_model: bool) -> None:
             f"identify.data.moment_scale_bounds: {data.source} has no current rows; the coil "
             "moments cannot be identified without them"
         )
+
+
+@dataclass(frozen=True)
+class Residual:
+    """One measurement against the identified PRBM.
+
+    Attributes
+    ----------
+    experiment : str
+    row : int
+        The file's row (0 for a rod case).
+    kind : {"position", "tangent"}
+    point : str
+        The named point.
+    measured, predicted : tuple of 3 float
+        Position [m] or unit tangent.
+    residual : float
+        |x - x^| [m] or the angle between the tangents [rad] (NaN if the PRBM failed).
+    sigma : float
+        [m] or [rad].
+    """
+
+    experiment: str
+    row: int
+    kind: str
+    point: str
+    measured: tuple[float, float, float]
+    predicted: tuple[float, float, float]
+    residual: float
+    sigma: float
+
+    @property
+    def sigmas(self) -> float:
+        """The residual in sigmas [unitless]."""
+        return self.residual / self.sigma
+
+
+@dataclass(frozen=True)
+class DataResiduals:
+    """Every measured experiment's residuals under the identified PRBM (and scales).
+
+    Attributes
+    ----------
+    items : list of Residual
+        Experiment by experiment, in the file's order.
+    threshold : float
+        Outliers lie beyond this many sigmas (``identify.data.outlier_threshold``).
+    failed : list of str
+        Experiments without a stable PRBM equilibrium.
+    """
+
+    items: list[Residual]
+    threshold: float
+    failed: list[str]
+
+    def outliers(self) -> list[Residual]:
+        """The measurements beyond :attr:`threshold` sigmas."""
+        return [item for item in self.items if item.sigmas > self.threshold]
+
+    def summary(self) -> dict[tuple[str, str], dict[str, float]]:
+        """Per (point, kind): ``count``, ``outliers``, ``rms`` of every residual and
+        ``rms_inliers`` of those within the threshold [m] or [rad], ``rms_sigmas``."""
+        result: dict[tuple[str, str], dict[str, float]] = {}
+        for key in dict.fromkeys((item.point, item.kind) for item in self.items):
+            chosen = [i for i in self.items if (i.point, i.kind) == key and np.isfinite(i.residual)]
+            values = np.array([i.residual for i in chosen])
+            inliers = np.array([i.residual for i in chosen if i.sigmas <= self.threshold])
+            result[key] = {
+                "count": len(chosen),
+                "outliers": int(sum(1 for i in chosen if i.sigmas > self.threshold)),
+                "rms": float(np.sqrt(np.mean(values**2))) if len(values) else math.nan,
+                "rms_inliers": float(np.sqrt(np.mean(inliers**2))) if len(inliers) else math.nan,
+                "rms_sigmas": float(np.sqrt(np.mean([i.sigmas**2 for i in chosen])))
+                if chosen
+                else math.nan,
+            }
+        return result
+
+
+def data_residuals(
+    config: CatheterConfig,
+    parameters: PrbmParameters,
+    topology: dict[str, int],
+    data: DataSet,
+    scales: dict[str, float],
+) -> DataResiduals:
+    """The residuals of every measured experiment of ``data`` under the PRBM of
+    ``parameters`` with the identified ``scales`` (the spatial chain, with torsion when the
+    data carry currents, as identified).
+
+    Parameters
+    ----------
+    config : CatheterConfig
+    parameters : PrbmParameters
+    topology : dict of str to int
+    data : DataSet
+    scales : dict of str to float
+        ``moment:<coil>`` and ``modulus`` [unitless]; missing ones are 1.
+    """
+    from ..prbm import PrbmModel
+
+    modulus = scales.get("modulus", 1.0)
+    if modulus != 1.0:
+        stiffness = tuple(modulus * k for k in parameters.stiffness)
+        parameters = PrbmParameters(parameters.link_lengths, stiffness)
+    model = PrbmModel(config, parameters, spatial=True, torsion=bool(data.coils), topology=topology)
+    moments = {
+        name.split(":", 1)[1]: value for name, value in scales.items() if name.startswith("moment:")
+    }
+    measured = [case for case in data.cases if case.measured]
+    batch = model.solve_batch(
+        [case_loads(config, case, moments) for case in measured], on_failure="mask"
+    )
+    items = []
+    failed_cases = set(batch.failed.tolist())
+    failed = [case.name for c, case in enumerate(measured) if c in failed_cases]
+    for c, case in enumerate(measured):
+        for kind, table in (("position", case.positions), ("tangent", case.tangents)):
+            for s, (value, sigma) in table.items():
+                j = model.chain.point_index(s)
+                if kind == "position":
+                    predicted = batch.positions[c, j]
+                    residual = float(np.linalg.norm(predicted - np.asarray(value)))
+                else:
+                    predicted = batch.rotations[c, j, :, 2]
+                    cosine = float(np.clip(np.dot(predicted, value), -1.0, 1.0))
+                    residual = math.acos(cosine)
+                items.append(
+                    Residual(
+                        case.name,
+                        case.rows.get((kind, s), 0),
+                        kind,
+                        str(config.point_name(s)),
+                        value,
+                        _triple(predicted),
+                        residual,
+                        sigma,
+                    )
+                )
+    return DataResiduals(items, data.spec.outlier_threshold, failed)

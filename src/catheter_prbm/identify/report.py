@@ -16,6 +16,7 @@ from ..loads import PointLoad
 from ..prbm import PrbmChain, PrbmModel, PrbmParameters, params_to_dict, urdf_from_chain
 from ..rod import RodModel
 from .algorithm import Identification
+from .data import DataResiduals, Residual, data_residuals
 from .validate import (
     PAPER_TABLE_V,
     PlaneSweep,
@@ -41,13 +42,15 @@ def params_document(
     extra = {
         "source": "catheter-prbm identify",
         "seed": result.seed,
-        "objective_2a": {
+        # (2a) on the rod reference, or J of the measured data (identify --data)
+        "objective_2a" if result.data is None else "objective_data": {
             stage.point: {"pso": stage.pso_objective, "final": stage.objective}
             for stage in result.stages
         },
         "validation": validation.metrics(),
         "baseline_table_iii_validation": None if baseline is None else baseline.metrics(),
         "settings": result.settings,
+        "scales": dict(result.scales),
         "layout": layout_document(result),
         "seconds": result.seconds,
     }
@@ -71,7 +74,20 @@ def layout_document(result: Identification) -> dict[str, Any]:
 
 
 def _objective_line(result: Identification) -> str:
-    """The plan's norm and weights, as identified."""
+    """The plan's norm and weights (or the data fit's loss), as identified."""
+    if result.data is not None:
+        spec = result.data.spec
+        loss = (
+            f"Huber's (quadratic up to {spec.huber_threshold:g} sigmas)"
+            if spec.loss == "huber"
+            else "the squared residual (l2)"
+        )
+        stages = ", ".join(stage.point for stage in result.stages)
+        model = " and the rod reference under the training loads" if _with_model(result) else ""
+        return (
+            f"Objective: the measured experiments of `{result.data.source}`{model}, J = "
+            f"sqrt(2 sum rho(r)) over residuals r in sigmas with rho {loss}; stages {stages}."
+        )
     norm = result.settings["objective_norm"]
     subproblems = cast(list[dict[str, object]], result.settings["subproblems"])
     plan = "; ".join(
@@ -79,6 +95,137 @@ def _objective_line(result: Identification) -> str:
     )
     squares = " (root of the sum of squares)" if norm == "l2" else ""
     return f"Objective: (2a) in the {norm} norm{squares}; subproblems {plan}."
+
+
+def _with_model(result: Identification) -> bool:
+    data = cast(dict[str, object], result.settings.get("data", {}))
+    return bool(data.get("with_model"))
+
+
+def data_markdown(result: Identification, residuals: DataResiduals) -> str:
+    """The report's section on the measured data: the scales identified, residuals per point,
+    the outliers, and every experiment's residuals."""
+    assert result.data is not None
+    spec = result.data.spec
+    fitted = ", ".join(f"{name} = {value:.4f}" for name, value in result.scales.items())
+    fitted = fitted or "none (moments and E as configured)"
+    lines = [
+        "## Measured data",
+        "",
+        f"{result.data.measured_count} measured experiments from `{result.data.source}`"
+        + (" with the rod reference under the training loads" if _with_model(result) else "")
+        + f"; loss {spec.loss}. Scales identified: {fitted}."
+        + f" Experiments without a stable PRBM equilibrium: {residuals.failed or 'none'}.",
+        "",
+        f"Residuals of the identified PRBM (outliers: beyond {residuals.threshold:g} sigmas):",
+        "",
+        "| point | measured | count | RMS | RMS of inliers | RMS [sigmas] | outliers |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (point, kind), row in residuals.summary().items():
+        scale, unit = (1e3, "mm") if kind == "position" else (1e3, "mrad")
+        lines.append(
+            f"| {point} | {kind} | {row['count']:g} | {scale * row['rms']:.4f} {unit} | "
+            f"{scale * row['rms_inliers']:.4f} {unit} | {row['rms_sigmas']:.3g} | "
+            f"{row['outliers']:g} |"
+        )
+    outliers = residuals.outliers()
+    lines += ["", f"Outliers flagged: {len(outliers)}.", ""]
+    if outliers:
+        lines += [
+            "| experiment | row | point | measured | residual | sigmas |",
+            "|---|---|---|---|---|---|",
+        ]
+        for item in outliers:
+            unit = "mm" if item.kind == "position" else "mrad"
+            lines.append(
+                f"| {item.experiment} | {item.row} | {item.point} | {item.kind} | "
+                f"{1e3 * item.residual:.3f} {unit} | {item.sigmas:.1f} |"
+            )
+        lines.append("")
+    points = list(dict.fromkeys(item.point for item in residuals.items))
+    lines += [
+        "Residual per experiment and point (position [mm] / tangent [mrad]; * an outlier):",
+        "",
+        "| experiment | " + " | ".join(points) + " |",
+        "|---|" + "---|" * len(points),
+    ]
+    by_experiment: dict[str, dict[tuple[str, str], Residual]] = {}
+    for item in residuals.items:
+        by_experiment.setdefault(item.experiment, {})[(item.point, item.kind)] = item
+    for name, found in by_experiment.items():
+        cells = []
+        for point in points:
+            parts = []
+            for kind in ("position", "tangent"):
+                entry = found.get((point, kind))
+                if entry is None:
+                    parts.append("-")
+                else:
+                    flag = "*" if entry.sigmas > residuals.threshold else ""
+                    parts.append(f"{1e3 * entry.residual:.3f}{flag}")
+            cells.append(" / ".join(parts))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "![measured vs predicted positions](parity.png)", ""]
+    return "\n".join(lines)
+
+
+def residuals_csv(residuals: DataResiduals) -> str:
+    """Every measurement's residual as CSV (SI units: m, rad)."""
+    out = [
+        "experiment,row,type,at,measured_x,measured_y,measured_z,predicted_x,predicted_y,"
+        "predicted_z,residual,sigma,sigmas,outlier"
+    ]
+    for item in residuals.items:
+        values = [*item.measured, *item.predicted, item.residual, item.sigma, item.sigmas]
+        out.append(
+            f"{item.experiment},{item.row},{item.kind},{item.point},"
+            + ",".join(repr(float(v)) for v in values)
+            + f",{str(item.sigmas > residuals.threshold).lower()}"
+        )
+    return "\n".join(out) + "\n"
+
+
+def draw_parity_figure(path: Path, residuals: DataResiduals) -> None:
+    """Measured against predicted position components, one panel per point; outliers
+    marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    positions = [item for item in residuals.items if item.kind == "position"]
+    points = list(dict.fromkeys(item.point for item in positions)) or ["-"]
+    figure, axes = plt.subplots(1, len(points), figsize=(4.2 * len(points), 4.2), squeeze=False)
+    for panel, point in zip(axes[0], points, strict=True):
+        chosen = [item for item in positions if item.point == point]
+        for c, axis in enumerate("xyz"):
+            inlier = [i for i in chosen if i.sigmas <= residuals.threshold]
+            outlier = [i for i in chosen if i.sigmas > residuals.threshold]
+            panel.plot(
+                [1e3 * i.measured[c] for i in inlier],
+                [1e3 * i.predicted[c] for i in inlier],
+                ".",
+                color=f"C{c}",
+                label=axis,
+            )
+            panel.plot(
+                [1e3 * i.measured[c] for i in outlier],
+                [1e3 * i.predicted[c] for i in outlier],
+                "x",
+                color=f"C{c}",
+                label=f"{axis}, outlier" if outlier else None,
+            )
+        low, high = panel.get_xlim()
+        panel.plot([low, high], [low, high], "k-", linewidth=0.6)
+        panel.set_title(point)
+        panel.set_xlabel("measured [mm]")
+        panel.set_ylabel("PRBM [mm]")
+        panel.legend(fontsize=7)
+    figure.suptitle("Measured vs identified PRBM positions")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
 
 
 def _layout_lines(result: Identification) -> list[str]:
@@ -124,6 +271,7 @@ def report_markdown(
     """The Markdown report."""
     p = result.parameters
     L = config.length
+    crit = "(2a)" if result.data is None else "J"
     lines = [
         "# PRBM identification report",
         "",
@@ -159,7 +307,7 @@ def report_markdown(
         "",
         "## Subproblems (Algorithm 1)",
         "",
-        "| stage | load cases | (2a) after PSO | (2a) final | IPOPT | PSO [s] | IPOPT [s] |",
+        f"| stage | load cases | {crit} after PSO | {crit} final | IPOPT | PSO [s] | IPOPT [s] |",
         "|---|---|---|---|---|---|---|",
     ]
     for stage in result.stages:
@@ -173,7 +321,7 @@ def report_markdown(
         "",
         "IPOPT runs from the best distinct PSO candidates; it usually stops at its iteration",
         "limit once the objective no longer moves in its leading digits, and every result is",
-        "re-evaluated with the exact (2a), the value in the table (`docs/identification.md`).",
+        f"re-evaluated with the exact {crit}, the value in the table (`docs/identification.md`).",
     ]
     ours = validation.metrics()
     theirs = {} if baseline is None else baseline.metrics()
@@ -310,8 +458,18 @@ def draw_figures(
     plt.close(figure)
 
 
-# The files ``catheter-prbm identify`` writes into its output directory.
-OUTPUTS = ("azimuth.png", "errors.png", "params.json", "prbm.urdf", "report.md", "shapes.png")
+# The files ``catheter-prbm identify`` writes into its output directory (parity.png and
+# residuals.csv with ``--data`` only).
+OUTPUTS = (
+    "azimuth.png",
+    "errors.png",
+    "params.json",
+    "parity.png",
+    "prbm.urdf",
+    "report.md",
+    "residuals.csv",
+    "shapes.png",
+)
 
 
 def write_outputs(
@@ -343,6 +501,13 @@ def write_outputs(
             for kind in planes.validations
         }
         text = report_markdown(config, result, validation, baseline)
+        if result.data is not None:
+            residuals = data_residuals(
+                config, result.parameters, result.topology, result.data, result.scales
+            )
+            text += "\n" + data_markdown(result, residuals)
+            (staging / "residuals.csv").write_text(residuals_csv(residuals))
+            draw_parity_figure(staging / "parity.png", residuals)
         (staging / "report.md").write_text(text + planes_markdown(planes, currents))
         draw_figures(staging, config, result.parameters, result.topology, validation, rod)
         draw_azimuth_figure(staging / "azimuth.png", planes)
