@@ -295,7 +295,7 @@ def test_identify_data_writes_residuals_and_the_parity_plot(tmp_path):
         assert (out / name).stat().st_size > 0
     document = json.loads((out / "params.json").read_text())
     assert set(document["objective_data"]) == {"coil1", "coil2", "tip"}
-    assert document["settings"]["data"]["experiments"] == 30
+    assert document["settings"]["data"]["experiments"] == 30 and document["scales"] == {}
     report = (out / "report.md").read_text()
     assert "## Measured data" in report and "Outliers flagged:" in report
     rows = (out / "residuals.csv").read_text().splitlines()

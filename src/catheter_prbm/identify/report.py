@@ -50,10 +50,11 @@ def params_document(
         "validation": validation.metrics(),
         "baseline_table_iii_validation": None if baseline is None else baseline.metrics(),
         "settings": result.settings,
-        "scales": dict(result.scales),
         "layout": layout_document(result),
         "seconds": result.seconds,
     }
+    if result.data is not None:
+        extra["scales"] = dict(result.scales)  # the data fit's (empty: none fitted)
     return params_to_dict(result.chain, extra)
 
 
