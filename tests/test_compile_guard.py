@@ -87,3 +87,42 @@ def test_a_killed_run_leaves_no_compiler_behind(tmp_path, how):
         if run.poll() is None:
             run.kill()
             run.wait()
+
+
+_LOGGED_BUILD = (
+    "import sys\n"
+    "from catheter_prbm.prbm import _compile\n"
+    "original = _compile._run_compiler\n"
+    "def logged(command):\n"
+    "    source = [part for part in command if part.endswith('.c')][0]\n"
+    "    with open(sys.argv[1], 'a') as log:\n"
+    "        log.write(source.rsplit('/', 1)[-1] + '\\n')\n"
+    "    original(command)\n"
+    "_compile._run_compiler = logged\n"
+    "from catheter_prbm import PointLoad, default_config\n"
+    "from catheter_prbm.prbm import PrbmModel\n"
+    "config = default_config()\n"
+    "model = PrbmModel(config)\n"
+    "print(model.solve([PointLoad.at(config, 'tip', force=(1e-3, 0.0, 0.0))]).angles.tolist())\n"
+)
+
+
+def test_processes_sharing_the_cache_compile_each_library_once(tmp_path):
+    """Two processes started together on an empty cache (a sweep's workers): each library is
+    compiled by one of them, the other waits for it and loads it; both solve alike."""
+    environment = {**os.environ, "CATHETER_PRBM_CACHE": str(tmp_path / "cache")}
+    log = tmp_path / "compiled.txt"
+    processes = [
+        subprocess.Popen(
+            [sys.executable, "-c", _LOGGED_BUILD, str(log)],
+            env=environment,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
+    outputs = [process.communicate(timeout=300)[0] for process in processes]
+    assert all(process.returncode == 0 for process in processes)
+    assert outputs[0] == outputs[1]
+    compiled = log.read_text().split()
+    assert compiled and len(compiled) == len(set(compiled)), compiled

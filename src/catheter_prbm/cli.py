@@ -16,6 +16,7 @@ import re
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
@@ -238,6 +239,23 @@ def get_argument_parser() -> argparse.ArgumentParser:
         help="with --data: fit the rod reference under the training loads too",
     )
     ident.set_defaults(handler=_identify)
+
+    sweep = commands.add_parser(
+        "sweep",
+        help="a design sweep of identifications on Dask (docs/sweeps.md)",
+        description="Identify and validate every design of a sweep file (a base configuration "
+        "and axes of config fields), each one Dask task; results stream into DIR/results.csv, "
+        "each design's outputs into DIR/designs/<id>/. Rerunning skips the designs done.",
+    )
+    sweep.add_argument("file", metavar="FILE", help="sweep file (TOML)")
+    sweep.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    sweep.add_argument(
+        "--scheduler", metavar="ADDRESS", help="a running Dask scheduler (default: local cluster)"
+    )
+    sweep.add_argument(
+        "--workers", metavar="N", help="local cluster worker processes (default: CPU count)"
+    )
+    sweep.set_defaults(handler=_sweep)
 
     check = commands.add_parser(
         "validate",
@@ -636,6 +654,29 @@ def _identify(args: argparse.Namespace) -> int:
     print("validation (3D, Table IV loads, both directions):")
     print(_metrics_table(validation.metrics()))
     print("wrote " + ", ".join(str(path) for path in written))
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from ._io import check_output_directory
+    from .sweep import OUTPUTS, read_sweep, run_sweep
+
+    workers = _count("--workers", args.workers, 1, 1024)
+    sweep = read_sweep(args.file)  # every design validated before anything runs
+    check_output_directory(args.out, OUTPUTS)
+    _stderr(
+        f"sweep {args.file}: {len(sweep.designs)} designs over {', '.join(sweep.axes)} "
+        f"({sweep.mode}); " + (f"scheduler {args.scheduler}" if args.scheduler else "local cluster")
+    )
+    result = run_sweep(sweep, args.out, args.scheduler, workers)
+    done = sum(1 for row in result.rows.values() if row.get("status") == "done")
+    print(
+        f"sweep: {done} of {len(sweep.designs)} designs done ({result.skipped} from an earlier "
+        f"run, {result.ran} run now in {result.seconds:.1f} s), {len(result.failed)} failed"
+    )
+    for identifier in result.failed:
+        print(f"  failed {identifier}: {result.rows[identifier].get('error', '')}")
+    print(f"wrote {Path(args.out) / 'results.csv'}, {Path(args.out) / 'summary.png'}")
     return 0
 
 

@@ -20,6 +20,7 @@ threads at once: every such call holds :data:`CASADI_LOCK`.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -32,7 +33,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -134,7 +135,7 @@ def _evict(directory: Path) -> None:
         return
     entries.sort()
     for _, path in entries[: max(0, len(entries) - MAX_CACHE_ENTRIES)]:
-        for stale in (path, path.with_suffix(".sha256")):
+        for stale in (path, path.with_suffix(".sha256"), path.with_name(f".{path.name}.lock")):
             stale.unlink(missing_ok=True)
 
 
@@ -162,17 +163,10 @@ def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]
         return library
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        if library.is_dir() and not library.is_symlink():
-            shutil.rmtree(library)
-        partial = source.parent / library.name
-        _run_compiler([compiler, *flags, str(source), "-o", str(partial), "-lm"])
-        staged = directory / f".{library.name}.{os.getpid()}.{threading.get_ident()}"
-        shutil.copyfile(partial, staged)
-        sidecar = staged.with_name(staged.name + ".sha256")
-        sidecar.write_text(_digest(staged) + "\n")
-        os.replace(staged, library)
-        os.replace(sidecar, library.with_suffix(".sha256"))
-        _evict(directory)
+        with _compile_lock(directory / f".{library.name}.lock"):
+            if _valid_entry(library):  # another process compiled it while this one waited
+                return library
+            _build(library, source, compiler, flags, directory)
     except (OSError, subprocess.CalledProcessError) as error:
         detail = getattr(error, "stderr", "") or str(error)
         _warn_once(
@@ -181,6 +175,42 @@ def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]
         )
         return None
     return library
+
+
+@contextlib.contextmanager
+def _compile_lock(path: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``path`` (POSIX ``flock``; a no-op elsewhere) so that
+    processes sharing the cache (a sweep's workers, the warm-up and its command) compile each
+    library once: the others wait, then load it. The kernel drops the lock when its holder
+    dies, however it dies."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _build(
+    library: Path, source: Path, compiler: str, flags: Sequence[str], directory: Path
+) -> None:
+    """Compile ``source`` and move the library into the cache whole, with its sidecar."""
+    if library.is_dir() and not library.is_symlink():
+        shutil.rmtree(library)
+    partial = source.parent / library.name
+    _run_compiler([compiler, *flags, str(source), "-o", str(partial), "-lm"])
+    staged = directory / f".{library.name}.{os.getpid()}.{threading.get_ident()}"
+    shutil.copyfile(partial, staged)
+    sidecar = staged.with_name(staged.name + ".sha256")
+    sidecar.write_text(_digest(staged) + "\n")
+    os.replace(staged, library)
+    os.replace(sidecar, library.with_suffix(".sha256"))
+    _evict(directory)
 
 
 # Runs the compiler in a session of its own and kills that whole session (the driver, cc1, as,

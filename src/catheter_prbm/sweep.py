@@ -1,0 +1,512 @@
+"""Design sweeps on Dask (``catheter-prbm sweep``, issue 14): many identifications, each one
+task, on a local cluster or a real one.
+
+A sweep file (TOML) names a base configuration and the axes of the design grid::
+
+    base = "default"                   # the embedded catheter, or a TOML path (relative to
+                                       # the sweep file)
+    [sweep]
+    mode = "product"                   # or "zip" (the axes side by side, equal lengths)
+    "tube.outer_radius" = [0.5e-3, 0.6e-3]
+    "coils.coil2.position" = [0.035, 0.0375, 0.04]
+    joints = [4, 6, 8]                 # identify.joints
+    seeds = [0, 1]                     # identify.seed
+
+An axis is a dotted path into the configuration's TOML tables (any field ``load_config``
+reads) with a list of values; ``joints`` and ``seeds`` are short for ``identify.joints`` and
+``identify.seed``. Every design's configuration is built and validated before anything runs.
+
+Each design is one task (:func:`run_design`: identify, validate against the rod, write the
+usual outputs into ``DIR/designs/<id>/``); results stream into ``DIR/results.csv``, one row per
+design, rewritten whole after each one. A design's id is a hash of its axis values and the base
+configuration, so rerunning the same command skips the designs already done; a design that
+fails is recorded with its error and retried on the next run.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import io
+import itertools
+import json
+import logging
+import math
+import os
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from ._io import parse_toml, read_text, write_text_atomic
+from .config import CatheterConfig, config_from_dict
+from .errors import CatheterPrbmError, ConfigError
+
+MODES = ("product", "zip")
+# Short axis names.
+ALIASES = {"joints": "identify.joints", "seeds": "identify.seed"}
+# Most designs a sweep may hold (a typo in a product must not submit millions of tasks).
+MAX_DESIGNS = 10_000
+# What DIR may hold (``check_output_directory``): the sweep's own files.
+OUTPUTS = ("results.csv", "summary.png", "designs")
+
+
+@dataclass(frozen=True)
+class Design:
+    """One point of the design grid.
+
+    Attributes
+    ----------
+    id : str
+        ``d`` and 10 hex digits of a hash of the axis values and the base configuration.
+    index : int
+        Position in the grid (0-based).
+    values : dict of str to object
+        Axis name (as written in the sweep file) to value.
+    data : dict
+        The design's configuration as TOML tables (validated).
+    """
+
+    id: str
+    index: int
+    values: dict[str, Any]
+    data: dict[str, Any]
+
+    @property
+    def config(self) -> CatheterConfig:
+        """The design's configuration."""
+        return config_from_dict(copy.deepcopy(self.data))
+
+    @property
+    def seed(self) -> int:
+        return int(self.config.identify.seed)
+
+    @property
+    def joints(self) -> int:
+        return int(self.config.identify.joints)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A parsed sweep file.
+
+    Attributes
+    ----------
+    axes : tuple of str
+        Axis names, in the file's order.
+    mode : {"product", "zip"}
+    designs : tuple of Design
+    source : str
+        The sweep file.
+    """
+
+    axes: tuple[str, ...]
+    mode: str
+    designs: tuple[Design, ...]
+    source: str
+
+
+def read_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file (every design's configuration included).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file and the axis, value or design at fault.
+    """
+    path = Path(path)
+    return parse_sweep(read_text(path, "sweep file"), str(path), path.parent)
+
+
+def parse_sweep(text: str, source: str, directory: str | Path = ".") -> Sweep:
+    """:func:`read_sweep` of the text of a sweep file; a relative ``base`` is read from
+    ``directory``."""
+    data = parse_toml(text, f"sweep file {source!r}")
+    unknown = sorted(set(data) - {"base", "sweep"})
+    if unknown:
+        raise ConfigError(f"{source}: unknown key {unknown[0]!r}; expected base and [sweep]")
+    base_text = _base_text(data.get("base", "default"), source, Path(directory))
+    base = parse_toml(base_text, f"{source}: base")
+    table = data.get("sweep")
+    if not isinstance(table, dict) or not table:
+        raise ConfigError(f"{source}: [sweep] is missing or empty; expected axes with values")
+    table = dict(table)
+    mode = table.pop("mode", "product")
+    if mode not in MODES:
+        raise ConfigError(f"{source}: sweep.mode = {mode!r}: expected one of {', '.join(MODES)}")
+    axes: dict[str, list[Any]] = {}
+    for name, values in _flatten(table):
+        if not isinstance(values, list) or not values:
+            raise ConfigError(
+                f"{source}: sweep axis {name!r} = {values!r}: expected a non-empty list of values"
+            )
+        axes[name] = values
+    if not axes:
+        raise ConfigError(f"{source}: [sweep] has no axes; expected at least one")
+    for name, values in axes.items():  # each axis alone: a bad name or value names the axis
+        for value in values:
+            _design_data(base, {name: value}, f"{source}: sweep axis {name!r} = {value!r}")
+    if mode == "zip":
+        lengths = {name: len(values) for name, values in axes.items()}
+        if len(set(lengths.values())) > 1:
+            raise ConfigError(
+                f"{source}: sweep.mode = 'zip' with axes of lengths {lengths}: expected equal "
+                "lengths"
+            )
+        grid = [dict(zip(axes, row, strict=True)) for row in zip(*axes.values(), strict=True)]
+    else:
+        count = math.prod(len(values) for values in axes.values())
+        if count > MAX_DESIGNS:
+            raise ConfigError(
+                f"{source}: {count} designs: expected at most {MAX_DESIGNS} (fewer values)"
+            )
+        grid = [dict(zip(axes, row, strict=True)) for row in itertools.product(*axes.values())]
+    base_key = hashlib.sha256(base_text.encode()).hexdigest()
+    designs = []
+    seen: dict[str, int] = {}
+    for index, values in enumerate(grid):
+        label = ", ".join(f"{name} = {value!r}" for name, value in values.items())
+        design_data = _design_data(base, values, f"{source}: design {index + 1} ({label})")
+        key = json.dumps([base_key, sorted(values.items())], sort_keys=True, default=str)
+        identifier = "d" + hashlib.sha256(key.encode()).hexdigest()[:10]
+        if identifier in seen:
+            raise ConfigError(
+                f"{source}: design {index + 1} ({label}) repeats design {seen[identifier] + 1}; "
+                "expected distinct values"
+            )
+        seen[identifier] = index
+        designs.append(Design(identifier, index, values, design_data))
+    return Sweep(tuple(axes), mode, tuple(designs), source)
+
+
+def _base_text(base: object, source: str, directory: Path) -> str:
+    if base == "default":
+        return resources.files("catheter_prbm").joinpath("data/default.toml").read_text("utf-8")
+    if not isinstance(base, str) or not base:
+        raise ConfigError(
+            f"{source}: base = {base!r}: expected 'default' or the path of a catheter TOML"
+        )
+    path = Path(base)
+    return read_text(path if path.is_absolute() else directory / path, f"{source}: base")
+
+
+def _flatten(table: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """Axis names and values of ``[sweep]``: quoted dotted keys, or nested tables."""
+    items: list[tuple[str, Any]] = []
+    for key, value in table.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            items += _flatten(value, f"{name}.")
+        else:
+            items.append((name, value))
+    return items
+
+
+def _design_data(base: dict[str, Any], values: dict[str, Any], label: str) -> dict[str, Any]:
+    """The base tables with the axis values set, validated by :func:`config_from_dict`."""
+    data = copy.deepcopy(base)
+    for name, value in values.items():
+        path = ALIASES.get(name, name).split(".")
+        node = data
+        for part in path[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{label}: {part!r} is a value, not a table")
+            node = child
+        node[path[-1]] = value
+    try:
+        config_from_dict(copy.deepcopy(data))
+    except ConfigError as error:
+        raise ConfigError(f"{label}: {error}") from None
+    return data
+
+
+# ----------------------------------------------------------------------------------------------
+# one design
+# ----------------------------------------------------------------------------------------------
+
+
+def run_design(design: Design, out: str) -> dict[str, Any]:
+    """Identify and validate one design and write its outputs into ``out/designs/<id>/``
+    (the files of ``identify --out``); returns its row of results.csv. A failure of the
+    design (no stable fit, a plan the identification refuses) is returned as a row with
+    ``status`` ``failed`` and the error, never raised."""
+    os.environ["CATHETER_PRBM_WARMUP"] = "0"  # the workers compile for themselves
+    from .identify import identify
+    from .identify.report import write_outputs
+    from .identify.validate import validate_with_baseline
+    from .rod import RodModel
+
+    clock = time.perf_counter()
+    row: dict[str, Any] = {"id": design.id, **_axis_columns(design)}
+    row["worker"] = _worker_name()
+    try:
+        config = design.config
+        row.update(seed=config.identify.seed, joints=config.identify.joints)
+        rod = RodModel(config)  # one rod for the design: its references are solved once each
+        result = identify(config, rod=rod)
+        validation, baseline = validate_with_baseline(
+            config, result.parameters, result.topology, rod
+        )
+        write_outputs(Path(out) / "designs" / design.id, config, result, validation, baseline, rod)
+    except CatheterPrbmError as error:
+        row.update(status="failed", error=str(error).splitlines()[0])
+    else:
+        row.update(
+            status="done",
+            link_lengths=" ".join(repr(v) for v in result.parameters.link_lengths),
+            stiffness=" ".join(repr(v) for v in result.parameters.stiffness),
+            objective=result.stages[-1].objective,
+            error="",
+        )
+        for point, metrics in validation.metrics().items():
+            row[f"{point}_position_rms"] = metrics["position_rms"]
+            row[f"{point}_position_max"] = metrics["position_max"]
+    row["seconds"] = time.perf_counter() - clock
+    return row
+
+
+def _axis_columns(design: Design) -> dict[str, Any]:
+    return {f"axis:{name}": _cell(value) for name, value in design.values.items()}
+
+
+def _cell(value: Any) -> Any:
+    return json.dumps(value) if isinstance(value, (list, dict)) else value
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return f"{socket.gethostname()}:{os.getpid()}"
+
+
+# ----------------------------------------------------------------------------------------------
+# results
+# ----------------------------------------------------------------------------------------------
+
+
+def read_results(path: str | Path) -> list[dict[str, str]]:
+    """The rows of an earlier results.csv (none if it does not exist)."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    return list(csv.DictReader(io.StringIO(read_text(path, "results file"))))
+
+
+def results_csv(sweep: Sweep, rows: dict[str, dict[str, Any]]) -> str:
+    """results.csv for the rows known so far, in design order; SI units (positions [m],
+    seconds [s]); ``link_lengths`` and ``stiffness`` as space-separated numbers."""
+    axes = [f"axis:{name}" for name in sweep.axes]
+    metrics = sorted(
+        {key for row in rows.values() for key in row if key.endswith(("_rms", "_max"))},
+        key=lambda key: [k for row in rows.values() for k in row].index(key),
+    )
+    columns = [
+        "id",
+        "status",
+        *axes,
+        "seed",
+        "joints",
+        "link_lengths",
+        "stiffness",
+        "objective",
+        *metrics,
+        "seconds",
+        "worker",
+        "error",
+    ]
+    out = io.StringIO()
+    writer = csv.DictWriter(out, columns, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for design in sweep.designs:
+        if design.id in rows:
+            writer.writerow(rows[design.id])
+    return out.getvalue()
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep run did.
+
+    Attributes
+    ----------
+    rows : dict of str to dict
+        Every design's row by id (the ones done before included).
+    skipped : int
+        Designs already done in an earlier run.
+    ran : int
+        Designs run now.
+    failed : list of str
+        Ids of the designs that failed (now).
+    seconds : float
+        Wall time [s].
+    """
+
+    rows: dict[str, dict[str, Any]]
+    skipped: int
+    ran: int
+    failed: list[str]
+    seconds: float
+
+
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    on_result: Callable[[dict[str, Any]], None] | None = None,
+) -> SweepResult:
+    """Run every design of ``sweep`` not done yet on Dask and write ``out``.
+
+    Parameters
+    ----------
+    sweep : Sweep
+    out : str or Path
+        Output directory: results.csv, summary.png, designs/<id>/.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``); default a local cluster.
+    workers : int, optional
+        Worker processes of the local cluster (default: the CPU count, at most the designs to
+        run); one thread each.
+    progress : bool
+        A progress bar over designs on stderr.
+    on_result : callable, optional
+        Called with each row as it arrives.
+    """
+    from distributed import Client, LocalCluster, as_completed
+    from tqdm import tqdm
+
+    clock = time.perf_counter()
+    out = Path(out)
+    (out / "designs").mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.csv"
+    earlier = {row["id"]: row for row in read_results(results_path)}
+    known = {design.id for design in sweep.designs}
+    rows: dict[str, dict[str, Any]] = {}
+    todo = []
+    for design in sweep.designs:
+        row = earlier.get(design.id)
+        if row and row.get("status") == "done" and (out / "designs" / design.id).is_dir():
+            rows[design.id] = row
+        else:
+            todo.append(design)
+    rows.update({key: row for key, row in earlier.items() if key not in known})  # kept as is
+    skipped = len(sweep.designs) - len(todo)
+    failed: list[str] = []
+    if todo:
+        count = workers or min(len(todo), os.cpu_count() or 1)
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(
+                n_workers=count,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+        client = Client(scheduler or cluster, set_as_default=False)
+        bar = tqdm(total=len(sweep.designs), initial=skipped, unit="design", disable=not progress)
+        try:
+            futures = [
+                client.submit(run_design, design, str(out), pure=False, key=f"design-{design.id}")
+                for design in todo
+            ]
+            for future in as_completed(futures, loop=client.loop):
+                row = future.result()
+                rows[row["id"]] = row
+                if row["status"] != "done":
+                    failed.append(row["id"])
+                write_text_atomic(results_path, results_csv(sweep, rows), "results file")
+                bar.update(1)
+                bar.set_postfix(failed=len(failed))
+                if on_result is not None:
+                    on_result(row)
+        finally:
+            bar.close()
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    write_text_atomic(results_path, results_csv(sweep, rows), "results file")
+    draw_summary(out / "summary.png", sweep, rows)
+    return SweepResult(rows, skipped, len(todo), failed, time.perf_counter() - clock)
+
+
+# ----------------------------------------------------------------------------------------------
+# summary figure
+# ----------------------------------------------------------------------------------------------
+
+
+def design_error(row: dict[str, Any]) -> float:
+    """A design's validation error: the largest RMS position error over its points [m]
+    (NaN if it failed)."""
+    values = [float(v) for k, v in row.items() if k.endswith("_position_rms") and v != ""]
+    return max(values) if values and row.get("status") == "done" else math.nan
+
+
+def pareto_front(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The (joints, error) pairs no other pair beats in both (fewer or equal joints and a
+    smaller or equal error, one of them strictly), sorted by joints."""
+    front: list[tuple[float, float]] = []
+    for joints, error in sorted(set(points)):
+        if not front or error < front[-1][1]:
+            front.append((joints, error))
+    return front
+
+
+def draw_summary(path: Path, sweep: Sweep, rows: dict[str, dict[str, Any]]) -> None:
+    """``summary.png``: the validation error against each axis, and the Pareto front of
+    error against joints. Written whole or not at all."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    done = [(d, rows[d.id]) for d in sweep.designs if d.id in rows]
+    panels = len(sweep.axes) + 1
+    figure, axes = plt.subplots(1, panels, figsize=(4.0 * panels, 3.8), squeeze=False)
+    for panel, name in zip(axes[0], sweep.axes, strict=False):
+        labels = list(dict.fromkeys(str(v) for v in (d.values[name] for d, _ in done)))
+        numeric = all(isinstance(d.values[name], (int, float)) for d, _ in done)
+        xs = [
+            float(d.values[name]) if numeric else labels.index(str(d.values[name])) for d, _ in done
+        ]
+        ys = [1e3 * design_error(row) for _, row in done]
+        panel.plot(xs, ys, "o", alpha=0.7)
+        failed = [x for x, y in zip(xs, ys, strict=True) if math.isnan(y)]
+        if failed:
+            panel.plot(failed, [0.0] * len(failed), "rx", label="failed")
+            panel.legend(fontsize=7)
+        if not numeric:
+            panel.set_xticks(range(len(labels)), labels, rotation=30, fontsize=7)
+        panel.set_xlabel(name)
+        panel.set_ylabel("worst RMS position error [mm]")
+    last = axes[0][-1]
+    points = [
+        (float(row["joints"]), 1e3 * design_error(row))
+        for _, row in done
+        if not math.isnan(design_error(row))
+    ]
+    if points:
+        last.plot(*zip(*points, strict=True), "o", alpha=0.5, label="designs")
+        front = pareto_front(points)
+        last.plot(*zip(*front, strict=True), "k-", drawstyle="steps-post", label="Pareto front")
+        last.legend(fontsize=7)
+    last.set_xlabel("joints")
+    last.set_ylabel("worst RMS position error [mm]")
+    last.set_title("error against joints")
+    figure.suptitle(f"{sweep.source}: Table IV validation against the rod")
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110)
+    plt.close(figure)
+    from ._io import write_bytes_atomic
+
+    write_bytes_atomic(path, buffer.getvalue(), "summary figure")
