@@ -99,3 +99,15 @@ def test_load_beyond_the_tip_is_rejected(config, rod):
 
     with pytest.raises(ConfigError, match=r"load s = 0\.07: expected an arc length in \(0, 0\.06"):
         rod.solve([PointLoad(s=0.07, force=(1e-3, 0.0, 0.0))])
+
+
+def test_overflowing_jacobi_fields_raise_a_convergence_error(config):
+    """A tube 350 times softer under Table II's 0.3 N mm coil moment curls up beyond what the
+    shooting grid resolves; the stability test's fields overflow, which must end in a
+    ConvergenceError with diagnostics, not in numpy's LinAlgError."""
+    import dataclasses
+
+    soft = dataclasses.replace(config, tube=dataclasses.replace(config.tube, youngs_modulus=1e6))
+    with pytest.raises(ConvergenceError, match="Jacobi fields overflowed") as caught:
+        RodModel(soft).solve([PointLoad.at(soft, "coil1", moment=(0.0, 3e-4, 0.0))])
+    assert 0.0 < caught.value.diagnostics["load_fraction"] <= 1.0

@@ -219,10 +219,21 @@ def _design_data(base: dict[str, Any], values: dict[str, Any], label: str) -> di
             node = child
         node[path[-1]] = value
     try:
-        config_from_dict(copy.deepcopy(data))
+        config = config_from_dict(copy.deepcopy(data))
+        _check_identifiable(config)
     except ConfigError as error:
         raise ConfigError(f"{label}: {error}") from None
     return data
+
+
+def _check_identifiable(config: CatheterConfig) -> None:
+    """What ``identify`` and its validation would refuse only when they run: training and
+    validation loads for the catheter's points, the layout and the subproblem plan."""
+    from .identify.plan import stages_for, topology_for, validation_ranges
+
+    n = config.identify.joints
+    stages_for(config, n, topology_for(config, n))
+    validation_ranges(config)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -418,17 +418,24 @@ class RodModel:
             grid = layout if refine == 1 else _refined(layout, refine)
             ys = np.empty((len(grid.nodes), 3, 3))
             zs = np.empty((len(grid.nodes), 3, 3))
-            _kernels.jacobi_fields(
-                y_tip,
-                grid.nodes,
-                grid.load_index,
-                *grid.loads(factor),
-                self._binv,
-                self._cinv,
-                self.model == "cosserat",
-                ys,
-                zs,
-            )
+            try:
+                _kernels.jacobi_fields(
+                    y_tip,
+                    grid.nodes,
+                    grid.load_index,
+                    *grid.loads(factor),
+                    self._binv,
+                    self._cinv,
+                    self.model == "cosserat",
+                    ys,
+                    zs,
+                )
+            except np.linalg.LinAlgError:  # the fields overflowed: no test to read
+                raise ConvergenceError(
+                    "rod stability test: the Jacobi fields overflowed (the loads bend the tube "
+                    "further than the shooting grid resolves; more rod.steps or smaller loads)",
+                    {"load_fraction": factor, "refinement": refine},
+                ) from None
             if not conservative:
                 det = float(np.linalg.det(ys[0]))
                 return Stability(
