@@ -136,6 +136,38 @@ def test_a_measurement_between_named_points_is_refused(config):
         DataSet.from_experiments([experiment], config, "x.csv")
 
 
+def test_a_load_between_named_points_is_refused(config):
+    load = PointLoad(0.03, (1e-3, 0.0, 0.0), (0.0, 0.0, 0.0))
+    (experiment,) = simulate_experiments(config, [(load,)])
+    experiment = dataclasses.replace(experiment, rows=(5, 6))
+    with pytest.raises(ConfigError, match=r"x.csv: experiment '1' \(row 5\): a load at s = 0.03"):
+        DataSet.from_experiments([experiment], config, "x.csv")
+
+
+def test_a_stage_error_names_the_file(config):
+    """Nothing measured beyond coil1: the error from inside the identification names the
+    file."""
+    case = (PointLoad.at(config, "coil1", force=(3e-3, 0.0, 0.0)),)
+    (experiment,) = simulate_experiments(config, [case])
+    experiment = dataclasses.replace(experiment, measurements=experiment.measurements[:2])
+    data = DataSet.from_experiments([experiment], config, "coil1-only.csv")
+    with pytest.raises(ConfigError, match=r"^coil1-only.csv: no experiment measures"):
+        identify(config, data=data)
+
+
+def test_experiment_names_with_commas_and_bars_stay_in_their_cells(config, rod):
+    from catheter_prbm.identify.data import DataResiduals, Residual
+    from catheter_prbm.identify.report import residuals_csv
+
+    item = Residual('run 1, a|b "x"', 3, "position", "tip", (0, 0, 1), (0, 0, 1), 0.0, 1e-4)
+    text = residuals_csv(DataResiduals([item], 5.0, []))
+    import csv as csv_module
+    import io
+
+    header, row = list(csv_module.reader(io.StringIO(text)))
+    assert len(row) == len(header) and row[0] == 'run 1, a|b "x"'
+
+
 def test_scales_the_data_cannot_identify_are_refused(config):
     case = (PointLoad.at(config, "tip", force=(1e-3, 0.0, 0.0)),)
     experiments = simulate_experiments(config, [case])

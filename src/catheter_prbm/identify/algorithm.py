@@ -268,7 +268,8 @@ class _Runner:
             self._rod_reference(stages, arc_lengths)
             plan = [(stage, None) for stage in stages]
         else:
-            data = DataSet(tuple(self._data_cases(stages, arc_lengths)), self.data.spec, "")
+            cases = tuple(self._data_cases(stages, arc_lengths))
+            data = DataSet(cases, self.data.spec, self.data.source)
             plan = [(stage, rows) for stage, rows in data_stages(config, stages, data)]
         base = chain.parameters.to_vector()
         previous: np.ndarray | None = None
@@ -489,7 +490,8 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
     def report(trial: Trial) -> None:
         joined = ", ".join(str(c) for c in trial.layout)
         value = f"{trial.objective:.6g}" if np.isfinite(trial.objective) else "no stable fit"
-        say(f"layout search step {trial.step}: joints per interval {joined}, (2a) {value}")
+        crit = "(2a)" if runner.data is None else "J"
+        say(f"layout search step {trial.step}: joints per interval {joined}, {crit} {value}")
 
     best, trials = search_layout(start, minimum_counts(config, n), score, closed, report)
     full: dict[tuple[int, ...], float] = {}
@@ -620,6 +622,9 @@ def identify(
             **dataclasses.asdict(data.spec),
         }
         settings["subproblems"] = [{"point": s.point} for s in run.stages]
+        # the (2a) plan's weights and norm do not enter a data fit
+        for key in ("positions", "angle_weight", "norm", "objective_norm"):
+            settings.pop(key, None)
     return Identification(
         parameters=parameters,
         topology=topology,

@@ -64,7 +64,8 @@ class DataCase:
 
     @property
     def reach(self) -> float:
-        """The arc length of the furthest load or current [m] (0 without any)."""
+        """The arc length of the furthest applied load [m] (0 without any; currents:
+        :func:`case_reach`)."""
         where = [load.s for load in self.loads if any(load.force) or any(load.moment)]
         return max(where, default=0.0)
 
@@ -146,6 +147,14 @@ def data_cases(
     names = ", ".join(f"{name} ({s:g} m)" for name, s in points.items())
     cases = []
     for experiment in experiments:
+        for load in experiment.loads:
+            if config.point_name(load.s) is None:
+                row = experiment.rows[0] if experiment.rows else 0
+                raise ConfigError(
+                    f"{source}: experiment {experiment.name!r} (row {row}): a load at s = "
+                    f"{load.s:g} m: identify --data applies loads at the named points only; "
+                    f"expected one of {names}"
+                )
         positions: dict[float, tuple[tuple[float, float, float], float]] = {}
         tangents: dict[float, tuple[tuple[float, float, float], float]] = {}
         rows: dict[tuple[str, float], int] = {}

@@ -4,6 +4,8 @@ is complete (never a half-written output)."""
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 from pathlib import Path
 from typing import Any, cast
@@ -62,14 +64,14 @@ def layout_document(result: Identification) -> dict[str, Any]:
     """How the layout was chosen, for params.json: the rule, the joints per interval, every
     screened layout with its (2a), and the full runs."""
     choice = result.layout
+    key = "objective_2a" if result.data is None else "objective_data"
     return {
         "mode": choice.mode,
         "joints_per_interval": list(choice.layout),
         "screened": [
-            {"layout": list(t.layout), "objective_2a": t.objective, "step": t.step}
-            for t in choice.trials
+            {"layout": list(t.layout), key: t.objective, "step": t.step} for t in choice.trials
         ],
-        "full": [{"layout": list(k), "objective_2a": v} for k, v in choice.full.items()],
+        "full": [{"layout": list(k), key: v} for k, v in choice.full.items()],
         "seconds": choice.seconds,
     }
 
@@ -140,7 +142,7 @@ def data_markdown(result: Identification, residuals: DataResiduals) -> str:
         for item in outliers:
             unit = "mm" if item.kind == "position" else "mrad"
             lines.append(
-                f"| {item.experiment} | {item.row} | {item.point} | {item.kind} | "
+                f"| {_cell(item.experiment)} | {item.row} | {item.point} | {item.kind} | "
                 f"{1e3 * item.residual:.3f} {unit} | {item.sigmas:.1f} |"
             )
         lines.append("")
@@ -166,25 +168,34 @@ def data_markdown(result: Identification, residuals: DataResiduals) -> str:
                     flag = "*" if entry.sigmas > residuals.threshold else ""
                     parts.append(f"{1e3 * entry.residual:.3f}{flag}")
             cells.append(" / ".join(parts))
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append(f"| {_cell(name)} | " + " | ".join(cells) + " |")
     lines += ["", "![measured vs predicted positions](parity.png)", ""]
     return "\n".join(lines)
 
 
 def residuals_csv(residuals: DataResiduals) -> str:
     """Every measurement's residual as CSV (SI units: m, rad)."""
-    out = [
-        "experiment,row,type,at,measured_x,measured_y,measured_z,predicted_x,predicted_y,"
-        "predicted_z,residual,sigma,sigmas,outlier"
-    ]
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(
+        [
+            "experiment", "row", "type", "at", "measured_x", "measured_y", "measured_z",
+            "predicted_x", "predicted_y", "predicted_z", "residual", "sigma", "sigmas", "outlier",
+        ]
+    )  # fmt: skip
     for item in residuals.items:
         values = [*item.measured, *item.predicted, item.residual, item.sigma, item.sigmas]
-        out.append(
-            f"{item.experiment},{item.row},{item.kind},{item.point},"
-            + ",".join(repr(float(v)) for v in values)
-            + f",{str(item.sigmas > residuals.threshold).lower()}"
+        writer.writerow(
+            [item.experiment, item.row, item.kind, item.point]
+            + [repr(float(v)) for v in values]
+            + [str(item.sigmas > residuals.threshold).lower()]
         )
-    return "\n".join(out) + "\n"
+    return out.getvalue()
+
+
+def _cell(text: str) -> str:
+    """``text`` for a Markdown table cell (``|`` escaped, no line breaks)."""
+    return text.replace("|", "\\|").replace("\n", " ")
 
 
 def draw_parity_figure(path: Path, residuals: DataResiduals) -> None:
@@ -231,6 +242,7 @@ def draw_parity_figure(path: Path, residuals: DataResiduals) -> None:
 
 def _layout_lines(result: Identification) -> list[str]:
     choice = result.layout
+    crit = "(2a)" if result.data is None else "J"
     joined = ", ".join(str(c) for c in choice.layout)
     if choice.mode != "search":
         rule = {"given": "identify.topology", "apportioned": "apportioned to the intervals"}
@@ -240,7 +252,7 @@ def _layout_lines(result: Identification) -> list[str]:
         f"({len(choice.trials)} layouts screened, {choice.seconds:.1f} s with the full runs, "
         "`docs/identification.md`):",
         "",
-        "| step | joints per interval | screening (2a) | full run (2a) |",
+        f"| step | joints per interval | screening {crit} | full run {crit} |",
         "|---|---|---|---|",
     ]
     for trial in choice.trials:
