@@ -51,6 +51,15 @@ MODES = ("product", "zip")
 ALIASES = {"joints": "identify.joints", "seeds": "identify.seed"}
 # Most designs a sweep may hold (a typo in a product must not submit millions of tasks).
 MAX_DESIGNS = 10_000
+# Dask settings of the local cluster's workers. A design is seconds of CPU-bound Python; the
+# worker's statistical profiler (a thread sampling every task's stack every 10 ms) and its
+# event loop's fast ticks contend with it for the GIL and, with a worker per core, for the
+# cores (measured: designs 1.4x slower with 2 workers than with 1 on 2 cores, with them on).
+QUIET_WORKERS = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 # What DIR may hold (``check_output_directory``): the sweep's own files.
 OUTPUTS = ("results.csv", "summary.png", "designs")
 
@@ -392,6 +401,7 @@ def run_sweep(
     on_result : callable, optional
         Called with each row as it arrives.
     """
+    import dask
     from distributed import Client, LocalCluster, as_completed
     from tqdm import tqdm
 
@@ -416,13 +426,14 @@ def run_sweep(
         count = workers or min(len(todo), os.cpu_count() or 1)
         cluster = None
         if scheduler is None:
-            cluster = LocalCluster(
-                n_workers=count,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
+            with dask.config.set(QUIET_WORKERS):
+                cluster = LocalCluster(
+                    n_workers=count,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
         client = Client(scheduler or cluster, set_as_default=False)
         bar = tqdm(total=len(sweep.designs), initial=skipped, unit="design", disable=not progress)
         try:
