@@ -524,7 +524,7 @@ def draw_summary(path: Path, sweep: Sweep, rows: dict[str, dict[str, Any]]) -> N
     last.set_xlabel("joints")
     last.set_ylabel("worst RMS position error [mm]")
     last.set_title("error against joints")
-    figure.suptitle(f"{sweep.source}: Table IV validation against the rod")
+    figure.suptitle(f"{Path(sweep.source).name}: Table IV validation against the rod")
     figure.tight_layout()
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=110)
