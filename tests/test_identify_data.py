@@ -375,3 +375,21 @@ def test_a_data_file_round_trips_into_the_same_fit(config, tmp_path, table_ii_ca
     for a, b in zip(direct.cases, read.cases, strict=True):
         assert a.positions == b.positions and a.tangents == b.tangents
         assert a.loads == b.loads
+
+
+def test_figures_are_drawn_when_the_prbm_fails_some_loads(config, rod, tmp_path):
+    """A poor fit (three experiments, one per stage) has no stable equilibrium under some
+    validation loads; the outputs are still written, the failures listed."""
+    from catheter_prbm.identify.report import draw_figures
+    from catheter_prbm.prbm import PrbmParameters
+
+    parameters = PrbmParameters(
+        (0.005697735042588015, 0.3693015753888006, 0.23636596615630748, 0.06120115465907732,
+         0.3274335687532266),
+        (10.41949010462319, 0.844999983938036, 24.94037458383496, 27.211814514129674),
+    )  # fmt: skip
+    topology = {"coil1": 2, "coil2": 3, "tip": 4}
+    validation = validate(config, parameters, topology, rod)
+    assert validation.failed
+    draw_figures(tmp_path, config, parameters, topology, validation, rod)
+    assert (tmp_path / "shapes.png").stat().st_size > 0

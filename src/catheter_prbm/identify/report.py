@@ -14,6 +14,7 @@ import numpy as np
 
 from .._io import write_directory
 from ..config import CatheterConfig
+from ..errors import ConvergenceError
 from ..loads import PointLoad
 from ..prbm import PrbmChain, PrbmModel, PrbmParameters, params_to_dict, urdf_from_chain
 from ..rod import RodModel
@@ -440,7 +441,11 @@ def draw_figures(
         color = f"C{index}"
         rod_shape = rod.solve(loads).positions(s)
         axes.plot(*(1e3 * rod_shape.T), color=color, label=f"rod, {label}")
-        solution = model.solve(loads)
+        try:
+            solution = model.solve(loads)
+        except ConvergenceError:  # the figure shows it; the report lists failed cases
+            axes.plot([], [], "x", color=color, label=f"PRBM, {label}: no stable equilibrium")
+            continue
         joints = model.pinocchio.joint_positions(solution.angles)
         chain = np.vstack([[0.0, 0.0, 0.0], joints, solution.position("tip")])
         axes.plot(*(1e3 * chain.T), "o--", color=color, markersize=3, label=f"PRBM, {label}")
