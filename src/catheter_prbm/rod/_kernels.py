@@ -304,9 +304,12 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat
     traj : ndarray, shape (N+1, 18) or (0, 18)
         Out, if not empty: the state at each node, after the jump of a load there.
     """
-    nd = 6
+    # nd is read from an array's shape, not written as a constant: a constant would reach the
+    # helpers as a literal type and compile each of them once per value (6, 3, 0 and the
+    # variable nd of multiple shooting: four times), which cost seconds of a first run.
+    T = np.zeros((18, 6))
+    nd = T.shape[1]
     y = np.zeros(18)
-    T = np.zeros((18, nd))
     y[3] = 1.0
     y[7] = 1.0
     y[11] = 1.0
@@ -438,9 +441,9 @@ def jacobi_fields(  # type: ignore[no-untyped-def]
     ys, zs : ndarray, shape (N+1, 3, 3)
         Out: y and z at each node (node index as in ``nodes``), column j for field j.
     """
-    nd = 3
+    T = np.zeros((18, 3))
+    nd = T.shape[1]  # not a literal (see shoot)
     y = y_tip.copy()
-    T = np.zeros((18, nd))
     for j in range(3):
         # dR = e_j^ R
         for c in range(3):
@@ -571,7 +574,7 @@ def advance(y0, h, fd, binv, cinv, cosserat):  # type: ignore[no-untyped-def]
     T = np.zeros((18, 0))
     work = np.empty((5, 18))
     workT = np.empty((5, 18, 0))
-    _rk4(y, T, 0, h, fd, binv, cinv, cosserat, work, workT)
+    _rk4(y, T, T.shape[1], h, fd, binv, cinv, cosserat, work, workT)  # not a literal 0
     return y
 
 
