@@ -95,6 +95,8 @@ def test_product_and_zip_grids_with_stable_ids(tmp_path, base):
         ("joints = [4, 4]\n", "design 2 (joints = 4) repeats design 1"),
         ("joints = [0]\n", "sweep axis 'joints' = 0"),
         ("", "[sweep] is missing or empty"),
+        ('joints = [4]\n"identify.joints" = [6]\n', "axes 'joints' and 'identify.joints'"),
+        ('mode = "zip"\nseeds = ' + str(list(range(10001))) + "\n", "10001 designs"),
     ],
 )
 def test_bad_sweep_files_name_the_fault(tmp_path, base, body, message):
@@ -112,6 +114,24 @@ def test_a_bad_sweep_file_exits_2_with_one_line(tmp_path, base):
     assert "Traceback" not in result.stderr and not (tmp_path / "out").exists()
     missing = run("sweep", str(tmp_path / "none.toml"), "--out", str(tmp_path / "out"))
     assert missing.returncode == 2 and "cannot be read" in missing.stderr
+
+
+def test_a_bad_base_is_named_as_the_base(tmp_path):
+    (tmp_path / "bad.toml").write_text("[tubez]\nlength = 0.06\n")
+    with pytest.raises(ConfigError, match=r"sweep\.toml: base: "):
+        read_sweep(write_sweep(tmp_path, "seeds = [0]\n", base="bad.toml"))
+
+
+def test_an_unreachable_scheduler_exits_2_with_one_line(tmp_path, base):
+    path = write_sweep(tmp_path, "seeds = [0]\n")
+    out = tmp_path / "out"
+    result = run("sweep", str(path), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9")
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert "--scheduler 'tcp://127.0.0.1:9': cannot connect" in lines[-1]
+    assert "Traceback" not in result.stderr and not out.exists()
+    both = run("sweep", str(path), "--out", str(out), "--scheduler", "x:1", "--workers", "2")
+    assert both.returncode == 2 and "--workers: for the local cluster only" in both.stderr
 
 
 def test_pareto_front():
@@ -173,6 +193,11 @@ def test_an_interrupted_sweep_resumes_and_a_failing_design_is_recorded(tmp_path,
     done_before = {row["id"]: row for row in first if row["status"] == "done"}
     assert done_before
 
+    # a design directory without its params.json (emptied by hand) is not done
+    emptied = next(iter(done_before))
+    for item in (out / "designs" / emptied).iterdir():
+        item.unlink()
+    del done_before[emptied]
     result = run("sweep", str(path), "--out", str(out), "--workers", "1")
     assert result.returncode == 0, result.stderr
     rows = {row["id"]: row for row in csv.DictReader(results.open())}

@@ -669,7 +669,8 @@ def _sweep(args: argparse.Namespace) -> int:
         f"({sweep.mode}); " + (f"scheduler {args.scheduler}" if args.scheduler else "local cluster")
     )
     result = run_sweep(sweep, args.out, args.scheduler, workers)
-    done = sum(1 for row in result.rows.values() if row.get("status") == "done")
+    ours = [result.rows[d.id] for d in sweep.designs if d.id in result.rows]
+    done = sum(1 for row in ours if row.get("status") == "done")
     print(
         f"sweep: {done} of {len(sweep.designs)} designs done ({result.skipped} from an earlier "
         f"run, {result.ran} run now in {result.seconds:.1f} s), {len(result.failed)} failed"

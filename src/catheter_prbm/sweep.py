@@ -140,6 +140,10 @@ def parse_sweep(text: str, source: str, directory: str | Path = ".") -> Sweep:
         raise ConfigError(f"{source}: unknown key {unknown[0]!r}; expected base and [sweep]")
     base_text = _base_text(data.get("base", "default"), source, Path(directory))
     base = parse_toml(base_text, f"{source}: base")
+    try:
+        config_from_dict(copy.deepcopy(base))
+    except ConfigError as error:
+        raise ConfigError(f"{source}: base: {error}") from None
     table = data.get("sweep")
     if not isinstance(table, dict) or not table:
         raise ConfigError(f"{source}: [sweep] is missing or empty; expected axes with values")
@@ -148,31 +152,38 @@ def parse_sweep(text: str, source: str, directory: str | Path = ".") -> Sweep:
     if mode not in MODES:
         raise ConfigError(f"{source}: sweep.mode = {mode!r}: expected one of {', '.join(MODES)}")
     axes: dict[str, list[Any]] = {}
+    fields: dict[str, str] = {}  # the config field each axis sets, to its axis
     for name, values in _flatten(table):
         if not isinstance(values, list) or not values:
             raise ConfigError(
                 f"{source}: sweep axis {name!r} = {values!r}: expected a non-empty list of values"
             )
+        field = ALIASES.get(name, name)
+        if field in fields:
+            raise ConfigError(
+                f"{source}: sweep axes {fields[field]!r} and {name!r} both set {field}; "
+                "expected one axis per field"
+            )
+        fields[field] = name
         axes[name] = values
     if not axes:
         raise ConfigError(f"{source}: [sweep] has no axes; expected at least one")
+    lengths = {name: len(values) for name, values in axes.items()}
+    if mode == "zip" and len(set(lengths.values())) > 1:
+        raise ConfigError(
+            f"{source}: sweep.mode = 'zip' with axes of lengths {lengths}: expected equal lengths"
+        )
+    count = next(iter(lengths.values())) if mode == "zip" else math.prod(lengths.values())
+    if count > MAX_DESIGNS:
+        raise ConfigError(
+            f"{source}: {count} designs: expected at most {MAX_DESIGNS} (fewer values)"
+        )
     for name, values in axes.items():  # each axis alone: a bad name or value names the axis
         for value in values:
             _design_data(base, {name: value}, f"{source}: sweep axis {name!r} = {value!r}")
     if mode == "zip":
-        lengths = {name: len(values) for name, values in axes.items()}
-        if len(set(lengths.values())) > 1:
-            raise ConfigError(
-                f"{source}: sweep.mode = 'zip' with axes of lengths {lengths}: expected equal "
-                "lengths"
-            )
         grid = [dict(zip(axes, row, strict=True)) for row in zip(*axes.values(), strict=True)]
     else:
-        count = math.prod(len(values) for values in axes.values())
-        if count > MAX_DESIGNS:
-            raise ConfigError(
-                f"{source}: {count} designs: expected at most {MAX_DESIGNS} (fewer values)"
-            )
         grid = [dict(zip(axes, row, strict=True)) for row in itertools.product(*axes.values())]
     base_key = hashlib.sha256(base_text.encode()).hexdigest()
     designs = []
@@ -273,8 +284,8 @@ def run_design(design: Design, out: str) -> dict[str, Any]:
             config, result.parameters, result.topology, rod
         )
         write_outputs(Path(out) / "designs" / design.id, config, result, validation, baseline, rod)
-    except CatheterPrbmError as error:
-        row.update(status="failed", error=str(error).splitlines()[0])
+    except (CatheterPrbmError, Exception) as error:  # recorded, never fatal to the sweep
+        row.update(status="failed", error=_one_line(error))
     else:
         row.update(
             status="done",
@@ -288,6 +299,17 @@ def run_design(design: Design, out: str) -> dict[str, Any]:
             row[f"{point}_position_max"] = metrics["position_max"]
     row["seconds"] = time.perf_counter() - clock
     return row
+
+
+def _one_line(error: BaseException) -> str:
+    """The first line of an error, with its type unless it is one of the package's."""
+    text = (str(error).splitlines() or [""])[0]
+    return text if isinstance(error, CatheterPrbmError) else f"{type(error).__name__}: {text}"
+
+
+def _failed_row(design: Design, error: BaseException) -> dict[str, Any]:
+    """The row of a design whose task itself failed (a worker lost, a task error)."""
+    return {"id": design.id, **_axis_columns(design), "status": "failed", "error": _one_line(error)}
 
 
 def _axis_columns(design: Design) -> dict[str, Any]:
@@ -348,6 +370,10 @@ def results_csv(sweep: Sweep, rows: dict[str, dict[str, Any]]) -> str:
     for design in sweep.designs:
         if design.id in rows:
             writer.writerow(rows[design.id])
+    known = {design.id for design in sweep.designs}
+    for identifier, row in rows.items():  # rows of other sweeps in DIR: kept, after these
+        if identifier not in known:
+            writer.writerow(row)
     return out.getvalue()
 
 
@@ -406,19 +432,22 @@ def run_sweep(
     from tqdm import tqdm
 
     clock = time.perf_counter()
-    out = Path(out)
-    (out / "designs").mkdir(parents=True, exist_ok=True)
+    if scheduler is not None and workers is not None:
+        raise ConfigError("--workers: for the local cluster only (a scheduler has its own workers)")
+    # absolute: the workers write the designs' outputs, each from its own directory
+    out = Path(out).absolute()
     results_path = out / "results.csv"
     earlier = {row["id"]: row for row in read_results(results_path)}
-    known = {design.id for design in sweep.designs}
     rows: dict[str, dict[str, Any]] = {}
     todo = []
     for design in sweep.designs:
         row = earlier.get(design.id)
-        if row and row.get("status") == "done" and (out / "designs" / design.id).is_dir():
+        done = (out / "designs" / design.id / "params.json").is_file()  # written whole
+        if row and row.get("status") == "done" and done:
             rows[design.id] = row
         else:
             todo.append(design)
+    known = {design.id for design in sweep.designs}
     rows.update({key: row for key, row in earlier.items() if key not in known})  # kept as is
     skipped = len(sweep.designs) - len(todo)
     failed: list[str] = []
@@ -434,15 +463,23 @@ def run_sweep(
                     dashboard_address=None,
                     silence_logs=logging.ERROR,
                 )
-        client = Client(scheduler or cluster, set_as_default=False)
+            client = Client(cluster, set_as_default=False)
+        else:
+            client = _connect(scheduler)
+        (out / "designs").mkdir(parents=True, exist_ok=True)
         bar = tqdm(total=len(sweep.designs), initial=skipped, unit="design", disable=not progress)
         try:
-            futures = [
-                client.submit(run_design, design, str(out), pure=False, key=f"design-{design.id}")
+            submitted = {
+                client.submit(
+                    run_design, design, str(out), pure=False, key=f"design-{design.id}"
+                ): design
                 for design in todo
-            ]
-            for future in as_completed(futures, loop=client.loop):
-                row = future.result()
+            }
+            for future in as_completed(list(submitted), loop=client.loop):
+                try:
+                    row = future.result()
+                except Exception as error:  # the task itself failed (e.g. its worker died)
+                    row = _failed_row(submitted[future], error)
                 rows[row["id"]] = row
                 if row["status"] != "done":
                     failed.append(row["id"])
@@ -456,9 +493,26 @@ def run_sweep(
             client.close()
             if cluster is not None:
                 cluster.close()
+    out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(results_path, results_csv(sweep, rows), "results file")
     draw_summary(out / "summary.png", sweep, rows)
     return SweepResult(rows, skipped, len(todo), failed, time.perf_counter() - clock)
+
+
+# Seconds to reach a scheduler before giving up.
+CONNECT_TIMEOUT = 20.0
+
+
+def _connect(address: str) -> Any:
+    """A client of the scheduler at ``address``; a ConfigError naming it if it cannot be
+    reached."""
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
+    except (OSError, ValueError, TypeError) as error:  # TimeoutError is an OSError
+        detail = (str(error).splitlines() or [type(error).__name__])[0]
+        raise ConfigError(f"--scheduler {address!r}: cannot connect ({detail})") from None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -519,7 +573,7 @@ def draw_summary(path: Path, sweep: Sweep, rows: dict[str, dict[str, Any]]) -> N
     if points:
         last.plot(*zip(*points, strict=True), "o", alpha=0.5, label="designs")
         front = pareto_front(points)
-        last.plot(*zip(*front, strict=True), "k-", drawstyle="steps-post", label="Pareto front")
+        last.plot(*zip(*front, strict=True), "k-o", drawstyle="steps-post", label="Pareto front")
         last.legend(fontsize=7)
     last.set_xlabel("joints")
     last.set_ylabel("worst RMS position error [mm]")
