@@ -233,6 +233,30 @@ def test_noise_free_data_give_the_parameters_of_identify(config, rod, table_ii_c
     assert fitted.settings["data"]["loss"] == "l2" and fitted.scales == {}
 
 
+def test_data_in_another_bending_plane_give_the_same_fit(config, rod, table_ii_cases):
+    """The same experiments with every load turned 45 deg about the tube axis: the fit runs on
+    the spatial chain (rotation-vector joints) and must find the planar fit's parameters, as
+    an axisymmetric model does (measured: k within 8e-5, stage objectives within 3e-8 relative;
+    the PSO paths part in the last bits, so the tolerance is that of the flat valley, 3e-3)."""
+    from catheter_prbm.identify.plan import turned
+
+    fit_config = config  # the default 3 IPOPT candidates: with 1, the planar run's last stage
+    # ended in another local minimum (J 20.76 against 20.54)
+    flat = simulate_experiments(fit_config, table_ii_cases, sigma=NOISE, rod=rod)
+    tilted_cases = [tuple(turned(case, 45.0)) for case in table_ii_cases]
+    tilted = simulate_experiments(fit_config, tilted_cases, sigma=NOISE, rod=rod)
+    planar = DataSet.from_experiments(flat, fit_config, "flat")
+    spatial = DataSet.from_experiments(tilted, fit_config, "tilted")
+    assert not planar.spatial and spatial.spatial
+    a = identify(fit_config, rod=rod, data=planar)
+    b = identify(fit_config, rod=rod, data=spatial)
+    for ours, theirs in zip(b.stages, a.stages, strict=True):
+        assert ours.objective == pytest.approx(theirs.objective, rel=1e-5)
+        assert len(ours.variables["stiffness"]) == len(ours.variables["link_lengths"])
+    np.testing.assert_allclose(b.parameters.stiffness, a.parameters.stiffness, rtol=3e-3)
+    np.testing.assert_allclose(b.parameters.link_lengths, a.parameters.link_lengths, atol=3e-4)
+
+
 def test_huber_resists_outliers_and_l2_does_not(config, rod, table_ii_cases, validation_of):
     """Noisy data with 5 % bad frames: Huber's fit validates within 1.3x of the noise-free
     fit at every point; the l2 fit is worse (mean over the points)."""
@@ -273,6 +297,8 @@ def test_coil_moments_off_by_ten_percent_are_identified(config, rod, table_ii_ca
         fit_config, rod=rod, data=DataSet.from_experiments(experiments, fit_config, "m")
     )
     assert set(result.scales) == {"moment:coil1", "moment:coil2"}
+    final = result.stages[-1]  # the stage's stiffnesses, without the scales after them
+    assert final.variables["stiffness"] == pytest.approx(list(result.parameters.stiffness))
     for value in result.scales.values():
         assert value == pytest.approx(0.9, rel=0.02)
 

@@ -134,6 +134,19 @@ def test_an_unreachable_scheduler_exits_2_with_one_line(tmp_path, base):
     assert both.returncode == 2 and "--workers: for the local cluster only" in both.stderr
 
 
+def test_rows_of_another_sweep_keep_their_columns(tmp_path, base):
+    from catheter_prbm.sweep import results_csv
+
+    sweep = read_sweep(write_sweep(tmp_path, "seeds = [0]\n"))
+    rows = {
+        sweep.designs[0].id: {"id": sweep.designs[0].id, "status": "done", "axis:seeds": 0},
+        "dother": {"id": "dother", "status": "done", "axis:joints": 6},
+    }
+    header, *lines = list(csv.reader(results_csv(sweep, rows).splitlines()))
+    assert header[:4] == ["id", "status", "axis:seeds", "axis:joints"]
+    assert lines[1][:4] == ["dother", "done", "", "6"]
+
+
 def test_pareto_front():
     points = [(4, 0.3), (6, 0.1), (6, 0.2), (8, 0.15), (8, 0.05), (10, 0.05)]
     assert pareto_front(points) == [(4, 0.3), (6, 0.1), (8, 0.05)]

@@ -107,6 +107,12 @@ class PointLoad:
         name = at if isinstance(at, str) and at in config.named_points else config.point_name(s)
         return cls(s=s, force=tuple(force), moment=tuple(moment), frame=frame, name=name)  # type: ignore[arg-type]
 
+    @property
+    def planar(self) -> bool:
+        """Whether the load bends the tube in the xz-plane only (f_y, m_x and m_z zero), as a
+        planar PRBM can carry it."""
+        return self.force[1] == 0.0 and self.moment[0] == 0.0 and self.moment[2] == 0.0
+
     def scaled(self, factor: float) -> PointLoad:
         """This load with force and moment multiplied by ``factor`` [unitless]."""
         return PointLoad(

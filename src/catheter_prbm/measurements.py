@@ -289,8 +289,8 @@ def simulate_experiments(
                     position = position + off_position * direction / np.linalg.norm(direction)
                 if rng.random() < fraction:
                     tangent = _turned(tangent, off_angle, rng)
-            measured.append(Measurement("position", s, _triple(position), sigma[0], 0))
-            measured.append(Measurement("tangent", s, _triple(tangent), sigma[1], 0))
+            measured.append(Measurement("position", s, as_triple(position), sigma[0], 0))
+            measured.append(Measurement("tangent", s, as_triple(tangent), sigma[1], 0))
         result.append(Experiment(str(index + 1), loads, coil_currents, tuple(measured), ()))
     return result
 
@@ -302,7 +302,8 @@ def _turned(tangent: np.ndarray, angle: float, rng: np.random.Generator) -> np.n
     return np.asarray(np.cos(angle) * tangent + np.sin(angle) * np.cross(axis, tangent))
 
 
-def _triple(vector: np.ndarray) -> tuple[float, float, float]:
+def as_triple(vector: np.ndarray) -> tuple[float, float, float]:
+    """``vector`` (3,) as a tuple of 3 floats."""
     x, y, z = (float(v) for v in vector)
     return (x, y, z)
 

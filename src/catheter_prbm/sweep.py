@@ -90,14 +90,6 @@ class Design:
         """The design's configuration."""
         return config_from_dict(copy.deepcopy(self.data))
 
-    @property
-    def seed(self) -> int:
-        return int(self.config.identify.seed)
-
-    @property
-    def joints(self) -> int:
-        return int(self.config.identify.joints)
-
 
 @dataclass(frozen=True)
 class Sweep:
@@ -278,13 +270,13 @@ def run_design(design: Design, out: str) -> dict[str, Any]:
     try:
         config = design.config
         row.update(seed=config.identify.seed, joints=config.identify.joints)
-        rod = RodModel(config)  # one rod for the design: its references are solved once each
+        rod = RodModel(config)  # one rod model for the identification, validation, report
         result = identify(config, rod=rod)
         validation, baseline = validate_with_baseline(
             config, result.parameters, result.topology, rod
         )
         write_outputs(Path(out) / "designs" / design.id, config, result, validation, baseline, rod)
-    except (CatheterPrbmError, Exception) as error:  # recorded, never fatal to the sweep
+    except Exception as error:  # any design error is recorded, never fatal to the sweep
         row.update(status="failed", error=_one_line(error))
     else:
         row.update(
@@ -345,11 +337,14 @@ def read_results(path: str | Path) -> list[dict[str, str]]:
 def results_csv(sweep: Sweep, rows: dict[str, dict[str, Any]]) -> str:
     """results.csv for the rows known so far, in design order; SI units (positions [m],
     seconds [s]); ``link_lengths`` and ``stiffness`` as space-separated numbers."""
-    axes = [f"axis:{name}" for name in sweep.axes]
-    metrics = sorted(
-        {key for row in rows.values() for key in row if key.endswith(("_rms", "_max"))},
-        key=lambda key: [k for row in rows.values() for k in row].index(key),
+    keys = [key for row in rows.values() for key in row]  # first appearance
+    # this sweep's axes, then those of other sweeps' rows kept in DIR
+    axes = list(
+        dict.fromkeys(
+            [f"axis:{name}" for name in sweep.axes] + [k for k in keys if k.startswith("axis:")]
+        )
     )
+    metrics = list(dict.fromkeys(key for key in keys if key.endswith(("_rms", "_max"))))
     columns = [
         "id",
         "status",

@@ -423,7 +423,10 @@ class _Runner:
         result = StageResult(
             point=stage.point,
             cases=len(loads),
-            variables={"link_lengths": best_x[:m].tolist(), "stiffness": best_x[m:].tolist()},
+            variables={
+                "link_lengths": best_x[:m].tolist(),
+                "stiffness": best_x[m : 2 * m].tolist(),  # the data fit's scales follow
+            },
             pso_objective=pso_cost,
             objective=best_cost,
             ipopt=refinements,

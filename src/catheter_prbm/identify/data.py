@@ -28,7 +28,7 @@ import numpy as np
 from ..config import CatheterConfig, DataSpec
 from ..errors import ConfigError
 from ..loads import AnyLoad, PointLoad, coil_dipoles
-from ..measurements import Experiment, read_measurements
+from ..measurements import Experiment, as_triple, read_measurements
 from ..prbm import PrbmParameters
 from .plan import Stage
 
@@ -61,13 +61,6 @@ class DataCase:
     positions: dict[float, tuple[tuple[float, float, float], float]]
     tangents: dict[float, tuple[tuple[float, float, float], float]]
     rows: dict[tuple[str, float], int] = dataclasses.field(default_factory=dict)
-
-    @property
-    def reach(self) -> float:
-        """The arc length of the furthest applied load [m] (0 without any; currents:
-        :func:`case_reach`)."""
-        where = [load.s for load in self.loads if any(load.force) or any(load.moment)]
-        return max(where, default=0.0)
 
     def measured_in(self, low: float, high: float) -> bool:
         """Whether any measurement lies in (``low``, ``high``] [m]."""
@@ -118,13 +111,9 @@ class DataSet:
     def spatial(self) -> bool:
         """Whether the fit needs the spatial chain: currents (coil torques turn the coils out
         of any plane) or loads out of the xz-plane."""
-        for case in self.cases:
-            if any(any(v) for v in case.currents.values()):
-                return True
-            for load in case.loads:
-                if load.force[1] != 0.0 or load.moment[0] != 0.0 or load.moment[2] != 0.0:
-                    return True
-        return False
+        if self.coils:
+            return True
+        return not all(load.planar for case in self.cases for load in case.loads)
 
     @property
     def measured_count(self) -> int:
@@ -204,19 +193,15 @@ def model_cases(
     cases = []
     for c, case in enumerate(loads):
         x = {
-            s: (_triple(positions[c, j]), spec.model_position_sigma)
+            s: (as_triple(positions[c, j]), spec.model_position_sigma)
             for j, s in enumerate(arc_lengths)
         }
         u = {
-            s: (_triple(tangents[c, j]), spec.model_angle_sigma) for j, s in enumerate(arc_lengths)
+            s: (as_triple(tangents[c, j]), spec.model_angle_sigma)
+            for j, s in enumerate(arc_lengths)
         }
         cases.append(DataCase(f"model {c + 1}", tuple(case), {}, False, x, u))
     return cases
-
-
-def _triple(vector: np.ndarray) -> tuple[float, float, float]:
-    x, y, z = (float(v) for v in vector)
-    return (x, y, z)
 
 
 def case_loads(
@@ -228,12 +213,10 @@ def case_loads(
 
 
 def case_reach(config: CatheterConfig, case: DataCase) -> float:
-    """The furthest arc length any load or current of ``case`` acts at [m]."""
-    reach = case.reach
-    for name, current in case.currents.items():
-        if any(current):
-            reach = max(reach, config.coil(name).position)
-    return reach
+    """The furthest arc length any load or current of ``case`` acts at [m] (0 without any)."""
+    where = [load.s for load in case.loads if any(load.force) or any(load.moment)]
+    where += [config.coil(name).position for name, current in case.currents.items() if any(current)]
+    return max(where, default=0.0)
 
 
 def data_stages(
@@ -484,9 +467,13 @@ class DataResiduals:
     threshold: float
     failed: list[str]
 
+    def flagged(self, item: Residual) -> bool:
+        """Whether ``item`` lies beyond :attr:`threshold` sigmas (an outlier)."""
+        return item.sigmas > self.threshold
+
     def outliers(self) -> list[Residual]:
         """The measurements beyond :attr:`threshold` sigmas."""
-        return [item for item in self.items if item.sigmas > self.threshold]
+        return [item for item in self.items if self.flagged(item)]
 
     def summary(self) -> dict[tuple[str, str], dict[str, float]]:
         """Per (point, kind): ``count``, ``outliers``, ``rms`` of every residual and
@@ -495,10 +482,10 @@ class DataResiduals:
         for key in dict.fromkeys((item.point, item.kind) for item in self.items):
             chosen = [i for i in self.items if (i.point, i.kind) == key and np.isfinite(i.residual)]
             values = np.array([i.residual for i in chosen])
-            inliers = np.array([i.residual for i in chosen if i.sigmas <= self.threshold])
+            inliers = np.array([i.residual for i in chosen if not self.flagged(i)])
             result[key] = {
                 "count": len(chosen),
-                "outliers": int(sum(1 for i in chosen if i.sigmas > self.threshold)),
+                "outliers": sum(1 for i in chosen if self.flagged(i)),
                 "rms": float(np.sqrt(np.mean(values**2))) if len(values) else math.nan,
                 "rms_inliers": float(np.sqrt(np.mean(inliers**2))) if len(inliers) else math.nan,
                 "rms_sigmas": float(np.sqrt(np.mean([i.sigmas**2 for i in chosen])))
@@ -563,7 +550,7 @@ def data_residuals(
                         kind,
                         str(config.point_name(s)),
                         value,
-                        _triple(predicted),
+                        as_triple(predicted),
                         residual,
                         sigma,
                     )

@@ -166,7 +166,7 @@ def data_markdown(result: Identification, residuals: DataResiduals) -> str:
                 if entry is None:
                     parts.append("-")
                 else:
-                    flag = "*" if entry.sigmas > residuals.threshold else ""
+                    flag = "*" if residuals.flagged(entry) else ""
                     parts.append(f"{1e3 * entry.residual:.3f}{flag}")
             cells.append(" / ".join(parts))
         lines.append(f"| {_cell(name)} | " + " | ".join(cells) + " |")
@@ -189,7 +189,7 @@ def residuals_csv(residuals: DataResiduals) -> str:
         writer.writerow(
             [item.experiment, item.row, item.kind, item.point]
             + [repr(float(v)) for v in values]
-            + [str(item.sigmas > residuals.threshold).lower()]
+            + [str(residuals.flagged(item)).lower()]
         )
     return out.getvalue()
 
@@ -213,8 +213,8 @@ def draw_parity_figure(path: Path, residuals: DataResiduals) -> None:
     for panel, point in zip(axes[0], points, strict=True):
         chosen = [item for item in positions if item.point == point]
         for c, axis in enumerate("xyz"):
-            inlier = [i for i in chosen if i.sigmas <= residuals.threshold]
-            outlier = [i for i in chosen if i.sigmas > residuals.threshold]
+            inlier = [i for i in chosen if not residuals.flagged(i)]
+            outlier = [i for i in chosen if residuals.flagged(i)]
             panel.plot(
                 [1e3 * i.measured[c] for i in inlier],
                 [1e3 * i.predicted[c] for i in inlier],

@@ -151,7 +151,8 @@ class StageProblem:
         self.reference = ReferenceData(
             reference.positions[:, self.indices], reference.tangents[:, self.indices]
         )
-        self.data_reference = fit.reference.select(self.indices) if fit else None
+        # the measured poses and weights at the stage's points (a data fit only)
+        self.measured = fit.reference.select(self.indices) if fit else None
         self.scale_names = fit.scale_names if fit else []
         # each moment scale's dipole columns in the measured cases, (count, n_loads)
         self.moment_parts: list[np.ndarray] = []
@@ -249,15 +250,16 @@ class StageProblem:
         positions = result.positions.reshape(*shape, -1, 3)[:, :, self.indices]
         rotations = result.rotations.reshape(*shape, -1, 3, 3)[:, :, self.indices]
         tangents = rotations[..., 2]
-        if self.data_reference is not None and self.fit is not None:
-            e_x, e_u = residuals(positions, tangents, self.data_reference)
+        fit, measured = self.fit, self.measured
+        if fit is not None and measured is not None:
+            e_x, e_u = residuals(positions, tangents, measured)
         else:
             e_x, e_u = pose_errors(positions, tangents, self.reference, self.chain.length)
         failed_mask = ~result.converged.reshape(shape)
         e_x = np.where(failed_mask[..., None], 0.0, e_x)
         e_u = np.where(failed_mask[..., None], 0.0, e_u)
-        if self.fit is not None:
-            objective = data_objective(e_x, e_u, self.fit.loss, self.fit.threshold)
+        if fit is not None:
+            objective = data_objective(e_x, e_u, fit.loss, fit.threshold)
         else:
             objective = objective_2a(e_x, e_u, self.stage.alpha, self.stage.beta, self.stage.norm)
         failed = failed_mask.sum(axis=1)
@@ -332,11 +334,11 @@ class StageProblem:
         n_points = self.statics.n_points
         columns = [c * n_points + j for c in range(self.count) for j in self.indices]
         tangent_columns = [3 * col + 2 for col in columns]
-        if self.fit is not None and self.data_reference is not None:
+        if self.fit is not None and self.measured is not None:
             objective = smooth_data_objective(
                 positions[:, columns],
                 rotations[:, tangent_columns],
-                self.data_reference,
+                self.measured,
                 self.fit.loss,
                 self.fit.threshold,
                 spec.smoothing,

@@ -1154,7 +1154,7 @@ def fill_loads(chain: PrbmChain, loads: Sequence[AnyLoad], array: np.ndarray) ->
             continue
         force, moment = load.force, load.moment  # tuples of floats (PointLoad checks them)
         body = load.frame == "body"
-        if not chain.spatial and (force[1] != 0.0 or moment[0] != 0.0 or moment[2] != 0.0):
+        if not chain.spatial and not load.planar:
             raise ConfigError(
                 f"load at s = {load.s:g} m has out-of-plane components (f_y, m_x or m_z): a "
                 "planar PRBM bends in the xz-plane only; use a spatial chain"
