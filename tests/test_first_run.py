@@ -1,6 +1,8 @@
 """First runs (issue 12): kernels are built once, into their caches, and reused by later
-processes; the background warm-up compiles the rod's later kernels for the command's process;
-a compile in progress is announced. Each check runs fresh processes on temporary caches."""
+processes (the PRBM statics' C, the rod's C, and the rod's numba kernels where there is no
+compiler); the background warm-up compiles the rod's later numba kernels for the command's
+process; a compile in progress is announced. Each check runs fresh processes on temporary
+caches."""
 
 from __future__ import annotations
 
@@ -60,10 +62,46 @@ def test_prbm_kernels_are_compiled_once_and_reused(tmp_path):
     assert len(list((tmp_path / "prbm").glob("*.so"))) == first["compiled"]
 
 
+ROD_C_PROBE = """
+import json
+import catheter_prbm.prbm._compile as C
+calls = []
+original = C._run_compiler
+C._run_compiler = lambda command: (calls.append(command[-2].split("/")[-1]), original(command))[1]
+import sys
+from catheter_prbm import PointLoad, RodModel, default_config
+from catheter_prbm.rod import _native
+config = default_config()
+solution = RodModel(config).solve([PointLoad.at(config, "tip", force=(1e-3, 0.0, -1e-3))])
+print(json.dumps({"compiled": calls, "numba": "numba" in sys.modules,
+                  "backend": _native.backend().__name__, "tip": solution.states[-1].tolist()}))
+"""
+
+
+def test_rod_c_kernels_are_compiled_once_and_reused_without_numba(tmp_path):
+    """The rod's C library is built into the cache once; a second process loads it; neither
+    imports numba; both give the same bits."""
+    cache = str(tmp_path / "prbm")
+    first = _run(ROD_C_PROBE, CATHETER_PRBM_CACHE=cache)
+    second = _run(ROD_C_PROBE, CATHETER_PRBM_CACHE=cache)
+    assert first["backend"] == "catheter_prbm.rod._native"
+    assert [name.startswith("rod_kernels") for name in first["compiled"]] == [True]
+    assert second["compiled"] == []
+    assert not first["numba"] and not second["numba"]
+    assert first["tip"] == second["tip"]
+
+
+def test_warmup_skips_the_rod_when_it_runs_on_c(monkeypatch):
+    monkeypatch.setenv("CATHETER_PRBM_WARMUP", "1")
+    monkeypatch.delenv("CATHETER_PRBM_ROD_KERNELS", raising=False)
+    assert _warmup.start(None, ["rod", "segments"]) is None  # nothing left to warm up
+
+
 def test_warmup_compiles_the_rods_later_kernels_for_the_next_process(tmp_path):
-    """`python -m catheter_prbm._warmup rod` on an empty numba cache: a later process loads the
-    stability kernels from the cache and compiles only its own Newton; a third loads all."""
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    """Rod on numba (no compiler, or asked for): `python -m catheter_prbm._warmup rod` on an
+    empty numba cache: a later process loads the stability kernels from the cache and compiles
+    only its own Newton; a third loads all."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "CATHETER_PRBM_ROD_KERNELS": "numba"}
     subprocess.run(
         [sys.executable, "-m", "catheter_prbm._warmup", "--parent", str(os.getpid()), "rod"],
         env={**os.environ, **env},
@@ -116,6 +154,7 @@ def test_a_compile_is_seen_from_another_thread():
 
 def test_warmup_starts_quietly_and_can_be_turned_off(monkeypatch):
     monkeypatch.setenv("CATHETER_PRBM_WARMUP", "1")
+    monkeypatch.setenv("CATHETER_PRBM_ROD_KERNELS", "numba")
     process = _warmup.start(None, ["rod"])
     assert process is not None
     assert process.wait(timeout=600) == 0  # warm caches here: loads and exits

@@ -1,14 +1,15 @@
 """Compile kernels in a background process while the command starts its work (issue 12).
 
-A first run compiles the rod's numba kernels (~25 s on the 2-core machine, one core) and the
-PRBM statics' C (seconds per chain). The command's own process compiles what it needs first
-(the rod's single-shooting Newton); this process, on the other core, compiles what comes next
-into the same caches: the rod's stability test (Jacobi fields, Cayley phase), its state
-between nodes and its multiple shooting, and for ``identify`` the spatial statics the
-validation uses. Each process then finds the other's work in the cache (numba's cache files,
-the PRBM library cache, both written whole); if it is not there yet, it compiles it itself, so
-the warm-up only ever saves time. On a warm cache the process only loads and exits (~2 s of
-the other core).
+A first run compiles the PRBM statics' C (seconds per chain) and the rod's kernels: their C
+in ~2 s, or, without a C compiler, their numba version (~25 s on the 2-core machine, one
+core). The command's own process compiles what it needs first; this process, on the other
+core, compiles what comes next into the same caches: for ``identify`` and ``validate`` the
+spatial statics the validation uses, and, when the rod runs on numba, its stability test
+(Jacobi fields, Cayley phase), its state between nodes and its multiple shooting. Each process
+then finds the other's work in the cache (numba's cache files, the compiled library cache,
+both written whole; a lock per library makes the second process wait for the first's compile
+instead of repeating it), so the warm-up only ever saves time. On a warm cache the process only
+loads and exits (~2 s of the other core).
 
 Run as ``python -m catheter_prbm._warmup --parent PID [--config FILE] rod|segments|validation
 ...``; it dies with its parent (Linux ``PR_SET_PDEATHSIG``) and prints nothing.
@@ -36,6 +37,12 @@ def start(config: str | None, parts: list[str]) -> subprocess.Popen[bytes] | Non
     order) in the background; None if it cannot be started (the command then compiles
     everything itself, as before). ``CATHETER_PRBM_WARMUP=0`` turns it off."""
     if os.environ.get("CATHETER_PRBM_WARMUP", "1") == "0":
+        return None
+    from .rod._native import uses_numba
+
+    if not uses_numba():  # the rod's C compiles in ~2 s where it is first needed
+        parts = [part for part in parts if part not in ("rod", "segments")]
+    if not parts:
         return None
     command = [sys.executable, "-m", "catheter_prbm._warmup", "--parent", str(os.getpid())]
     if config is not None:

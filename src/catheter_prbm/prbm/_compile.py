@@ -317,13 +317,17 @@ def compile_buffers(
         cache key like the rest of the code. ``ThreadBuffers.library`` gives access to it.
     """
     compiled, path = _compile(name, functions, extra_source)
-    library = None
-    if path is not None:
-        with _LOADED_LOCK:
-            library = _LOADED.get(str(path))
-            if library is None:
-                library = _LOADED[str(path)] = ctypes.CDLL(str(path))
+    library = None if path is None else load_library(path)
     return {key: ThreadBuffers(function, library) for key, function in compiled.items()}
+
+
+def load_library(path: Path) -> ctypes.CDLL:
+    """The compiled library at ``path``, loaded through ctypes once per process."""
+    with _LOADED_LOCK:
+        library = _LOADED.get(str(path))
+        if library is None:
+            library = _LOADED[str(path)] = ctypes.CDLL(str(path))
+        return library
 
 
 # The NLP functions an IPOPT solver of CasADi loads from a compiled library.

@@ -440,6 +440,11 @@ def jacobi_fields(  # type: ignore[no-untyped-def]
         State at the tip (before the tip load is applied, i.e. n(L-), m(L-)).
     ys, zs : ndarray, shape (N+1, 3, 3)
         Out: y and z at each node (node index as in ``nodes``), column j for field j.
+
+    Returns
+    -------
+    status : int
+        0, or 1 if the fields overflowed (no test to read).
     """
     T = np.zeros((18, 3))
     nd = T.shape[1]  # not a literal (see shoot)
@@ -486,7 +491,9 @@ def jacobi_fields(  # type: ignore[no-untyped-def]
         if k - 1 > 0 and idx >= 0:
             _jump(y, T, nd, idx, -1.0, Fw, Mw, Fb, Mb, Db, Bf, F, M, dF, dM)
         _record(y, T, ys, zs, k - 1)
-        _orthonormalise(T, ys, zs, k - 1, zscale)
+        if not _orthonormalise(T, ys, zs, k - 1, zscale):
+            return 1
+    return 0
 
 
 @njit(cache=True, nogil=True)
@@ -520,7 +527,22 @@ def _orthonormalise(T, ys, zs, k, zscale):  # type: ignore[no-untyped-def]
         r[d, d] = norm
         for i in range(6):
             a[i, d] /= norm
-    inverse = np.linalg.inv(r)
+    # r^-1 by back substitution (r upper triangular); numba's np.linalg.inv cost ~1.8 s of a
+    # first compile. Overflowed fields (r not finite, or a zero diagonal): False.
+    for i in range(3):
+        for d in range(3):
+            if not np.isfinite(r[i, d]):
+                return False
+    if r[0, 0] == 0.0 or r[1, 1] == 0.0 or r[2, 2] == 0.0:
+        return False
+    inverse = np.zeros((3, 3))
+    for d in range(3):  # column d of r^-1: r x = e_d
+        inverse[d, d] = 1.0 / r[d, d]
+        for i in range(d - 1, -1, -1):
+            total = 0.0
+            for c in range(i + 1, d + 1):
+                total += r[i, c] * inverse[c, d]
+            inverse[i, d] = -total / r[i, i]
     rows = T.shape[0]
     scratch = np.empty(3)
     for i in range(rows):
@@ -535,6 +557,7 @@ def _orthonormalise(T, ys, zs, k, zscale):  # type: ignore[no-untyped-def]
         for d in range(3):
             ys[k, i, d] = a[i, d]
             zs[k, i, d] = a[3 + i, d] / zscale
+    return True
 
 
 @njit(cache=True, nogil=True)

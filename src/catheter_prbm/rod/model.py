@@ -1,7 +1,8 @@
 """Static rod reference: Kirchhoff or Cosserat rod of the tube, clamped at the base, free tip.
 
 Solved by shooting on the base wrench with fixed-step RK4 and jump conditions at the load points
-(kernels in :mod:`catheter_prbm.rod._kernels`), Newton's method with the exact Jacobian of the
+(kernels in C, :mod:`catheter_prbm.rod._native`, or numba, :mod:`catheter_prbm.rod._kernels`,
+without a compiler), Newton's method with the exact Jacobian of the
 discrete flow, continuation in load from the unloaded state, and a conjugate-point stability
 check so that only stable equilibria are returned. See ``docs/rod.md`` for the equations.
 """
@@ -20,7 +21,7 @@ import numpy as np
 from ..config import CatheterConfig
 from ..errors import ConfigError, ConvergenceError
 from ..loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads, merge_loads, tube_weight
-from . import _kernels
+from . import _native
 
 _NEWTON_STATUS = {
     0: "converged",
@@ -191,7 +192,7 @@ class RodSolution:
         k = min(max(k, 0), len(self.nodes) - 1)
         if s == self.nodes[k]:
             return self.states[k].copy()
-        return _kernels.advance(
+        return _native.backend().advance(
             self.states[k],
             s - self.nodes[k],
             self.distributed,
@@ -378,11 +379,11 @@ class RodModel:
         )
         settings = (self._scale, spec.tolerance, spec.max_iterations, states)
         if len(unknowns.bounds) > 2:
-            status, iterations, residual = _kernels.newton_segments(
+            status, iterations, residual = _native.backend().newton_segments(
                 unknowns.bounds, unknowns.rotations, unknowns.wrenches, *problem, *settings
             )
         else:
-            status, iterations, residual = _kernels.newton(
+            status, iterations, residual = _native.backend().newton(
                 unknowns.wrenches[0], *problem, *settings
             )
         return int(status), int(iterations), float(residual), states
@@ -418,24 +419,23 @@ class RodModel:
             grid = layout if refine == 1 else _refined(layout, refine)
             ys = np.empty((len(grid.nodes), 3, 3))
             zs = np.empty((len(grid.nodes), 3, 3))
-            try:
-                _kernels.jacobi_fields(
-                    y_tip,
-                    grid.nodes,
-                    grid.load_index,
-                    *grid.loads(factor),
-                    self._binv,
-                    self._cinv,
-                    self.model == "cosserat",
-                    ys,
-                    zs,
-                )
-            except np.linalg.LinAlgError:  # the fields overflowed: no test to read
+            overflowed = _native.backend().jacobi_fields(
+                y_tip,
+                grid.nodes,
+                grid.load_index,
+                *grid.loads(factor),
+                self._binv,
+                self._cinv,
+                self.model == "cosserat",
+                ys,
+                zs,
+            )
+            if overflowed:  # no test to read
                 raise ConvergenceError(
                     "rod stability test: the Jacobi fields overflowed (the loads bend the tube "
                     "further than the shooting grid resolves; more rod.steps or smaller loads)",
                     {"load_fraction": factor, "refinement": refine},
-                ) from None
+                )
             if not conservative:
                 det = float(np.linalg.det(ys[0]))
                 return Stability(
@@ -787,7 +787,7 @@ def cayley_crossings(
         continuous (unwrapped) arg det Omega, always in the same sense (Legendre condition
         E I > 0), so their number is |unwrapped - wrapped| / (2 pi) at the base.
     """
-    phase, max_step = _kernels.cayley_phase(ys, zs, 1.0)
+    phase, max_step = _native.backend().cayley_phase(ys, zs, 1.0)
 
     def wrapped_at(k: int) -> tuple[float, float]:
         omega = np.linalg.solve((ys[k] - 1j * zs[k]).T, (ys[k] + 1j * zs[k]).T).T

@@ -1,0 +1,344 @@
+"""The rod's kernels compiled from C (``_native.c``), with the numba kernels' signatures.
+
+A first run used to spend ~15 s on one core compiling the rod's numba kernels before its first
+solve (issue 12). The same kernels in C compile in ~1-2 s, once per machine, into the cache the
+PRBM statics use (:func:`catheter_prbm.prbm._compile.cache_directory`, keyed by the code, the
+compiler, its flags and the CPU; written whole, one compiler per library across processes).
+They follow the numba kernels' operation order and the same strict IEEE flags, so shooting,
+Newton and the state between nodes give the same bits (tested); the stability kernels agree to
+rounding.
+
+:func:`backend` returns this module, or :mod:`catheter_prbm.rod._kernels` (numba) when there
+is no C compiler, ``CATHETER_PRBM_COMPILE=0`` is set or ``CATHETER_PRBM_ROD_KERNELS=numba``
+asks for it. Calls release the GIL (ctypes) and keep no state: threads may call concurrently.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import tempfile
+import threading
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from ..prbm import _compile
+
+_SOURCE = Path(__file__).with_name("_native.c")
+_P = ctypes.c_void_p
+_I = ctypes.c_int64
+_D = ctypes.c_double
+_PROBLEM = [_P, _I, _P, _P, _P, _P, _P, _P, _P, _P, _P, _P, _I]  # nodes .. cosserat
+_SIGNATURES: dict[str, tuple[list[Any], Any]] = {
+    "rod_shoot": ([_P, *_PROBLEM, _P, _P, _P, _I], _I),
+    "rod_newton": ([_P, *_PROBLEM, _P, _D, _I, _P, _I, _P], _I),
+    "rod_jacobi_fields": ([_P, *_PROBLEM, _P, _P], _I),
+    "rod_advance": ([_P, _D, _P, _P, _P, _I, _P], _I),
+    "rod_cayley_phase": ([_P, _P, _I, _D, _P], _D),
+    "rod_shoot_segments": ([_P, _I, _P, _P, *_PROBLEM, _P, _P, _P, _I], _I),
+    "rod_newton_segments": ([_P, _I, _P, _P, *_PROBLEM, _P, _D, _I, _P, _P], _I),
+}
+
+_lock = threading.Lock()
+_state: dict[str, Any] = {}
+
+
+def _load() -> ctypes.CDLL | None:
+    """The compiled library (built into the cache on first use), or None without a compiler
+    or when it fails to build (after one warning)."""
+    compiler = _compile._compiler()
+    if compiler is None:
+        return None
+    with tempfile.TemporaryDirectory() as scratch:
+        source = Path(scratch) / _SOURCE.name  # the compiler writes next to its source
+        source.write_text(_SOURCE.read_text())
+        path = _compile._cached_library("rod_kernels", source, compiler, _compile._flags())
+        if path is None and _compile._flags() != _compile._PORTABLE_FLAGS:
+            path = _compile._cached_library(
+                "rod_kernels", source, compiler, _compile._PORTABLE_FLAGS
+            )
+    if path is None:
+        return None
+    library = _compile.load_library(path)
+    for name, (argtypes, restype) in _SIGNATURES.items():
+        function = getattr(library, name)
+        function.argtypes = argtypes
+        function.restype = restype
+    return library
+
+
+def library() -> ctypes.CDLL | None:
+    """The compiled kernels' library (loaded once per process), None if unavailable."""
+    with _lock:
+        if "library" not in _state:
+            _state["library"] = _load()
+        return _state["library"]
+
+
+def uses_numba() -> bool:
+    """Whether the rod will solve with the numba kernels, as far as is known without building
+    the C library: they are asked for, or there is no C compiler."""
+    return (
+        os.environ.get("CATHETER_PRBM_ROD_KERNELS", "c") == "numba" or _compile._compiler() is None
+    )
+
+
+def backend() -> ModuleType:
+    """The kernels the rod solves with: this module when its C library is available, else the
+    numba kernels (``CATHETER_PRBM_ROD_KERNELS=numba`` chooses them)."""
+    if uses_numba() or library() is None:
+        from . import _kernels
+
+        return _kernels
+    import sys
+
+    return sys.modules[__name__]
+
+
+def _address(array: np.ndarray) -> int:
+    return array.__array_interface__["data"][0]
+
+
+def _input(array: Any, dtype: type = np.float64) -> np.ndarray:
+    return np.ascontiguousarray(array, dtype=dtype)
+
+
+def _output(array: np.ndarray, name: str) -> np.ndarray:
+    if array.dtype != np.float64 or not array.flags.c_contiguous or not array.flags.writeable:
+        raise ValueError(f"{name}: a writeable C-contiguous float64 array expected")
+    return array
+
+
+def _problem(
+    nodes: Any,
+    load_index: Any,
+    Fw: Any,
+    Mw: Any,
+    Fb: Any,
+    Mb: Any,
+    Db: Any,
+    Bf: Any,
+    fd: Any,
+    binv: Any,
+    cinv: Any,
+    cosserat: Any,
+) -> tuple[list[np.ndarray], list[Any]]:
+    """The problem's arrays (kept alive by the caller) and their C arguments."""
+    nodes = _input(nodes)
+    index = _input(load_index, np.int64)
+    if index.shape != nodes.shape:
+        raise ValueError("load_index: one entry per node expected")
+    loads = [_input(a).reshape(-1, 3) for a in (Fw, Mw, Fb, Mb, Db)]
+    rest = [_input(a).reshape(3) for a in (Bf, fd, binv, cinv)]
+    arrays = [nodes, index, *loads, *rest]
+    pointers = [_address(nodes), len(nodes), *(_address(a) for a in arrays[1:])]
+    return arrays, [*pointers, int(bool(cosserat))]
+
+
+def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat, res, jac, traj):  # type: ignore[no-untyped-def]
+    """As :func:`catheter_prbm.rod._kernels.shoot`."""
+    lib = library()
+    assert lib is not None
+    arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
+    w = _input(w)
+    out = [_output(res, "res"), _output(jac, "jac"), _output(traj, "traj")]
+    store = int(traj.shape[0] > 0)
+    if store and traj.shape != (len(arrays[0]), 18):
+        raise ValueError("traj: shape (N+1, 18) or (0, 18) expected")
+    lib.rod_shoot(_address(w), *problem, *(_address(a) for a in out), store)
+
+
+def newton(  # type: ignore[no-untyped-def]
+    w,
+    nodes,
+    load_index,
+    Fw,
+    Mw,
+    Fb,
+    Mb,
+    Db,
+    Bf,
+    fd,
+    binv,
+    cinv,
+    cosserat,
+    scale,
+    tol,
+    max_iter,
+    traj,
+):
+    """As :func:`catheter_prbm.rod._kernels.newton` (``w`` updated in place)."""
+    lib = library()
+    assert lib is not None
+    arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
+    _output(w, "w")
+    _output(traj, "traj")
+    store = int(traj.shape[0] > 0)
+    if store and traj.shape != (len(arrays[0]), 18):
+        raise ValueError("traj: shape (N+1, 18) or (0, 18) expected")
+    scale = _input(scale)
+    out = np.empty(2)
+    status = lib.rod_newton(
+        _address(w),
+        *problem,
+        _address(scale),
+        float(tol),
+        int(max_iter),
+        _address(traj),
+        store,
+        _address(out),
+    )
+    return int(status), int(out[0]), float(out[1])
+
+
+def jacobi_fields(  # type: ignore[no-untyped-def]
+    y_tip, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat, ys, zs
+):
+    """As :func:`catheter_prbm.rod._kernels.jacobi_fields`: 0, or 1 if the fields overflowed."""
+    lib = library()
+    assert lib is not None
+    arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
+    y_tip = _input(y_tip)
+    for array, name in ((ys, "ys"), (zs, "zs")):
+        if _output(array, name).shape != (len(arrays[0]), 3, 3):
+            raise ValueError(f"{name}: shape (N+1, 3, 3) expected")
+    return int(lib.rod_jacobi_fields(_address(y_tip), *problem, _address(ys), _address(zs)))
+
+
+def advance(y0, h, fd, binv, cinv, cosserat):  # type: ignore[no-untyped-def]
+    """As :func:`catheter_prbm.rod._kernels.advance`."""
+    lib = library()
+    assert lib is not None
+    arrays = [_input(y0).reshape(18), *(_input(a).reshape(3) for a in (fd, binv, cinv))]
+    y = np.empty(18)
+    lib.rod_advance(
+        *(_address(a) for a in arrays[:1]),
+        float(h),
+        *(_address(a) for a in arrays[1:]),
+        int(bool(cosserat)),
+        _address(y),
+    )
+    return y
+
+
+def cayley_phase(ys, zs, zscale):  # type: ignore[no-untyped-def]
+    """As :func:`catheter_prbm.rod._kernels.cayley_phase`."""
+    lib = library()
+    assert lib is not None
+    ys = _input(ys)
+    zs = _input(zs)
+    if ys.shape != zs.shape or ys.shape[1:] != (3, 3):
+        raise ValueError("ys, zs: the same shape (N+1, 3, 3) expected")
+    phase = np.empty(len(ys))
+    max_step = lib.rod_cayley_phase(
+        _address(ys), _address(zs), len(ys), float(zscale), _address(phase)
+    )
+    return phase, float(max_step)
+
+
+def _segments(bounds: Any, rotations: np.ndarray, wrenches: np.ndarray) -> tuple[np.ndarray, int]:
+    bounds = _input(bounds, np.int64)
+    count = len(bounds) - 1
+    if count < 1 or rotations.shape != (count, 9) or wrenches.shape != (count, 6):
+        raise ValueError("bounds, rotations, wrenches: shapes (S+1,), (S, 9), (S, 6) expected")
+    return bounds, count
+
+
+def shoot_segments(  # type: ignore[no-untyped-def]
+    bounds,
+    rotations,
+    wrenches,
+    nodes,
+    load_index,
+    Fw,
+    Mw,
+    Fb,
+    Mb,
+    Db,
+    Bf,
+    fd,
+    binv,
+    cinv,
+    cosserat,
+    res,
+    jac,
+    traj,
+):
+    """As :func:`catheter_prbm.rod._kernels.shoot_segments`."""
+    lib = library()
+    assert lib is not None
+    rotations = _input(rotations)
+    wrenches = _input(wrenches)
+    bounds, count = _segments(bounds, rotations, wrenches)
+    arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
+    n = 6 + 9 * (count - 1)
+    if _output(res, "res").shape != (n,) or _output(jac, "jac").shape != (n, n):
+        raise ValueError(f"res, jac: shapes ({n},), ({n}, {n}) expected")
+    _output(traj, "traj")
+    store = int(traj.shape[0] > 0)
+    if store and traj.shape != (len(arrays[0]), 18):
+        raise ValueError("traj: shape (N+1, 18) or (0, 18) expected")
+    lib.rod_shoot_segments(
+        _address(bounds),
+        count,
+        _address(rotations),
+        _address(wrenches),
+        *problem,
+        _address(res),
+        _address(jac),
+        _address(traj),
+        store,
+    )
+
+
+def newton_segments(  # type: ignore[no-untyped-def]
+    bounds,
+    rotations,
+    wrenches,
+    nodes,
+    load_index,
+    Fw,
+    Mw,
+    Fb,
+    Mb,
+    Db,
+    Bf,
+    fd,
+    binv,
+    cinv,
+    cosserat,
+    scale,
+    tol,
+    max_iter,
+    traj,
+):
+    """As :func:`catheter_prbm.rod._kernels.newton_segments` (``rotations`` and ``wrenches``
+    updated in place)."""
+    lib = library()
+    assert lib is not None
+    _output(rotations, "rotations")
+    _output(wrenches, "wrenches")
+    bounds, count = _segments(bounds, rotations, wrenches)
+    arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
+    if _output(traj, "traj").shape != (len(arrays[0]), 18):
+        raise ValueError("traj: shape (N+1, 18) expected")
+    scale = _input(scale)
+    out = np.empty(2)
+    status = lib.rod_newton_segments(
+        _address(bounds),
+        count,
+        _address(rotations),
+        _address(wrenches),
+        *problem,
+        _address(scale),
+        float(tol),
+        int(max_iter),
+        _address(traj),
+        _address(out),
+    )
+    if status < 0:
+        raise MemoryError("rod multiple shooting: no memory for the Newton matrices")
+    return int(status), int(out[0]), float(out[1])
