@@ -356,18 +356,29 @@ class _Kernel:
         self.residual_tangent = ca.Function(
             "residual_tangent", [q, p], [rho, tangent], ["q", "p"], ["rho", "tangent"], cse
         )
+        # The rootfinder's Newton steps and the equilibrium's tangent at the root come from one
+        # function (outputs in the order the rootfinder takes: Jacobian, residual), so the
+        # generated C holds the residual's Jacobian once, not twice (the rootfinder's own
+        # would be a second copy: ~40 % of a kernel's code and of its compile time).
+        self.tangent_residual = ca.Function(
+            "tangent_residual", [q, p], [tangent, rho], ["q", "p"], ["tangent", "rho"], cse
+        )
         # Failures are detected from the residual and stability outputs (as the compiled code
         # does), not by an exception, so the virtual-machine fallback behaves the same.
         self.rootfinder = ca.rootfinder(
             "equilibrium_rf",
             "fast_newton",
             self.residual,
-            {**NEWTON_OPTIONS, "error_on_fail": False},
+            {
+                **NEWTON_OPTIONS,
+                "error_on_fail": False,
+                "jacobian_function": self.tangent_residual,
+            },
         )
         q0 = ca.MX.sym("q0", statics.n_dofs)
         pm = ca.MX.sym("p", p.numel())
         qs = self.rootfinder(q0, pm)
-        rho_s, tangent_s = self.residual_tangent(qs, pm)
+        tangent_s, rho_s = self.tangent_residual(qs, pm)
         t = ca.SX.sym("t", statics.n_dofs, statics.n_dofs)
         checks = ca.Function(
             "checks", [t], [ldl_pivots(t), ca.mmax(ca.fabs(t - t.T))], {"cse": True}

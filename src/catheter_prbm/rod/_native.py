@@ -42,6 +42,14 @@ _SIGNATURES: dict[str, tuple[list[Any], Any]] = {
     "rod_newton_segments": ([_P, _I, _P, _P, *_PROBLEM, _P, _D, _I, _P, _P], _I),
 }
 
+# Compiler flags. -O1 compiles in ~0.4 s where -O3 -march=native takes ~1.7 s, for solves
+# ~1.4x slower (Table II's 30 rod solves: 76 against 55 ms, measured; -O2 is no faster than
+# -O1): the first run of a command waits on the compile, and the rod solves of a command take
+# tens of milliseconds. Strict IEEE as the statics' (no fused multiply-adds), so every flag set
+# gives the same bits (measured for -O1, -O2, -O3 -march=native). $CATHETER_PRBM_CFLAGS
+# replaces the optimisation flags, as for the statics.
+_ROD_FLAGS = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")
+
 _lock = threading.Lock()
 _state: dict[str, Any] = {}
 
@@ -55,8 +63,11 @@ def _load() -> ctypes.CDLL | None:
     with tempfile.TemporaryDirectory() as scratch:
         source = Path(scratch) / _SOURCE.name  # the compiler writes next to its source
         source.write_text(_SOURCE.read_text())
-        path = _compile._cached_library("rod_kernels", source, compiler, _compile._flags())
-        if path is None and _compile._flags() != _compile._PORTABLE_FLAGS:
+        flags = _ROD_FLAGS
+        if os.environ.get("CATHETER_PRBM_CFLAGS"):
+            flags = _compile._flags()
+        path = _compile._cached_library("rod_kernels", source, compiler, flags)
+        if path is None and flags != _compile._PORTABLE_FLAGS:
             path = _compile._cached_library(
                 "rod_kernels", source, compiler, _compile._PORTABLE_FLAGS
             )
