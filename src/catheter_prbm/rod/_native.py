@@ -48,7 +48,7 @@ _SIGNATURES: dict[str, tuple[list[Any], Any]] = {
 # tens of milliseconds. Strict IEEE as the statics' (no fused multiply-adds), so every flag set
 # gives the same bits (measured for -O1, -O2, -O3 -march=native). $CATHETER_PRBM_CFLAGS
 # replaces the optimisation flags, as for the statics.
-_ROD_FLAGS = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")
+_ROD_FLAGS: tuple[str, ...] = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")
 
 _lock = threading.Lock()
 _state: dict[str, Any] = {}
