@@ -2,12 +2,15 @@
 
 Run: ``python benchmarks/rod_speed.py [--repeats N]``. Prints medians over repeated solves,
 measured in this one run (the machines are noisy: compare figures from the same run only), and
-the position error of the default discretisation against a 16 times finer one.
+the position error of the default discretisation against a 16 times finer one. The last rows
+solve Table II on each kernel backend, the C kernels (the default) and the numba ones (the
+fallback without a compiler), alternating, with their ratio.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -83,6 +86,24 @@ def main() -> None:
         f"{sol.diagnostics['continuation_steps']} continuation steps"
     )
     print("goal: at most 2 ms per solve at 1e-8 L accuracy")
+
+    backends: dict[str, list[float]] = {"c": [], "numba": []}
+    for backend in backends:  # compile (or load) each outside the timings
+        os.environ["CATHETER_PRBM_ROD_KERNELS"] = backend
+        rod.solve(in_plane)
+    for _ in range(max(3, args.repeats // 10)):
+        for backend, times in backends.items():
+            os.environ["CATHETER_PRBM_ROD_KERNELS"] = backend
+            start = time.perf_counter()
+            for case in cases:
+                rod.solve(case)
+            times.append(1e3 * (time.perf_counter() - start) / len(cases))
+    os.environ.pop("CATHETER_PRBM_ROD_KERNELS")
+    c_ms, numba_ms = (statistics.median(backends[name]) for name in ("c", "numba"))
+    print(
+        f"  Table II per solve: C kernels {c_ms:.3f} ms, numba kernels {numba_ms:.3f} ms "
+        f"(C / numba {c_ms / numba_ms:.2f})"
+    )
 
 
 if __name__ == "__main__":

@@ -160,3 +160,25 @@ def test_warmup_starts_quietly_and_can_be_turned_off(monkeypatch):
     assert process.wait(timeout=600) == 0  # warm caches here: loads and exits
     monkeypatch.setenv("CATHETER_PRBM_WARMUP", "0")
     assert _warmup.start(None, ["rod"]) is None
+
+
+def test_a_c_compile_counts_as_compiling_for_the_notice(tmp_path, monkeypatch):
+    """While this process compiles a library (or waits on another's compile), the notice's
+    default test says so; before and after, it does not."""
+    from catheter_prbm.prbm import _compile
+
+    monkeypatch.setenv("CATHETER_PRBM_CACHE", str(tmp_path))
+    seen: list[bool] = []
+    original = _compile._run_compiler
+    monkeypatch.setattr(
+        _compile,
+        "_run_compiler",
+        lambda command: (seen.append(_warmup._compiling()), original(command))[1],
+    )
+    source = tmp_path / "probe.c"
+    source.write_text("double probe(double x) { return 2.0 * x; }\n")
+    assert not _warmup._compiling()
+    compiler = _compile._compiler()
+    assert compiler is not None
+    assert _compile._cached_library("probe", source, compiler, _compile._PORTABLE_FLAGS)
+    assert seen == [True] and not _warmup._compiling()

@@ -72,18 +72,27 @@ def _numba_compiling() -> bool:
     return True
 
 
+def _compiling() -> bool:
+    """Whether this process compiles now: C (or waits for another process's compile of a
+    library it needs), or numba."""
+    from .prbm._compile import compiling
+
+    return compiling() or _numba_compiling()
+
+
 @contextlib.contextmanager
 def compile_notice(
-    say: Callable[[str], None], compiling: Callable[[], bool] = _numba_compiling
+    say: Callable[[str], None], compiling: Callable[[], bool] = _compiling
 ) -> Iterator[None]:
-    """Say once, if the block is still running after :data:`NOTICE_AFTER` seconds and numba is
-    compiling then, that the first run compiles the rod's kernels (and that it is cached)."""
+    """Say once, if the block is still running after :data:`NOTICE_AFTER` seconds and a compile
+    is in progress then, that the first run compiles kernels (and that they are cached)."""
 
     def notice() -> None:
         if compiling():
             say(
-                "first run: compiling the rod's numba kernels (about 15 to 25 s on 2 cores, part "
-                "of it in a background process); later runs load them from the cache"
+                "first run: compiling the kernels (C: seconds, part of it in a background "
+                "process; the rod's numba kernels, used without a C compiler: 15 to 25 s); "
+                "later runs load them from the cache"
             )
 
     timer = threading.Timer(NOTICE_AFTER, notice)

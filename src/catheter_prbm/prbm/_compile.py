@@ -163,7 +163,7 @@ def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]
         return library
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        with _compile_lock(directory / f".{library.name}.lock"):
+        with _busy(), _compile_lock(directory / f".{library.name}.lock"):
             if _valid_entry(library):  # another process compiled it while this one waited
                 return library
             _build(library, source, compiler, flags, directory)
@@ -175,6 +175,29 @@ def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]
         )
         return None
     return library
+
+
+_busy_count = [0]
+_busy_lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def _busy() -> Iterator[None]:
+    """Count this process's compiles in progress (and waits on another's), for
+    :func:`compiling`."""
+    with _busy_lock:
+        _busy_count[0] += 1
+    try:
+        yield
+    finally:
+        with _busy_lock:
+            _busy_count[0] -= 1
+
+
+def compiling() -> bool:
+    """Whether a thread of this process compiles a library now, or waits on another process
+    compiling it (the first-run notice's test)."""
+    return _busy_count[0] > 0
 
 
 @contextlib.contextmanager
