@@ -55,6 +55,7 @@ def _non_negative(name: str, value: object, unit: str) -> float:
 # (docs/configuration.md, "Limits").
 MAX_JOINTS = 20  # PRBM joints: the first spatial solve at 20 joints compiles for minutes
 MAX_ROD_STEPS = 100_000  # rod RK4 steps: ~1 s per rod solve at the limit
+MIN_ROD_ACCURACY = 1e-10  # rod.accuracy [L]: RK4's error meets rounding's near here
 MAX_ITERATIONS = 100_000  # any iteration or step count (rod Newton and continuation, PSO, IPOPT)
 MAX_PARTICLES = 10_000  # PSO swarm size
 MAX_LOAD_CASES = 100_000  # load cases in the training or the validation set
@@ -387,6 +388,13 @@ class RodSolverSpec:
         Newton iterations allowed per continuation step, >= 1.
     max_continuation_steps : int
         Load steps allowed from the unloaded state to the full load, >= 1.
+    accuracy : float or None
+        Target error of the positions at the named points and load points, as a fraction of L
+        [unitless], in [1e-10, 1e-2]; None (the default): ``steps`` fixed RK4 steps. With a
+        target, each solve chooses its steps: a first solve on the steps the default catheter's
+        measured errors predict for it, then the same equilibrium on twice the steps (from the
+        first as warm start), until the Richardson estimate of the finer one's error,
+        |p_N - p_2N| / 15, meets the target (``docs/rod.md``).
     """
 
     model: str = "kirchhoff"
@@ -394,6 +402,7 @@ class RodSolverSpec:
     tolerance: float = 1e-11
     max_iterations: int = 16
     max_continuation_steps: int = 400
+    accuracy: float | None = None
 
     def __post_init__(self) -> None:
         if self.model not in ROD_MODELS:
@@ -404,6 +413,14 @@ class RodSolverSpec:
         _positive("rod.tolerance", self.tolerance, "unitless")
         _integer("rod.max_iterations", self.max_iterations, 1, MAX_ITERATIONS)
         _integer("rod.max_continuation_steps", self.max_continuation_steps, 1, MAX_ITERATIONS)
+        if self.accuracy is not None:
+            value = _positive("rod.accuracy", self.accuracy, "unitless, fraction of L")
+            if not MIN_ROD_ACCURACY <= value <= 1e-2:
+                raise ConfigError(
+                    f"rod.accuracy = {self.accuracy!r}: expected a fraction of L in "
+                    f"[{MIN_ROD_ACCURACY:g}, 0.01] (rounding limits the rod near 1e-10 L)"
+                )
+            object.__setattr__(self, "accuracy", value)
 
 
 @dataclass(frozen=True)
@@ -844,7 +861,14 @@ _TUBE_KEYS = (
 _COIL_KEYS = ("position", "mass", "turns", "area", "max_current")
 _FIELD_KEYS = ("magnitude", "direction")
 _GRAVITY_KEYS = ("enabled", "magnitude", "direction", "tube")
-_ROD_KEYS = ("model", "steps", "tolerance", "max_iterations", "max_continuation_steps")
+_ROD_KEYS = (
+    "model",
+    "steps",
+    "tolerance",
+    "max_iterations",
+    "max_continuation_steps",
+    "accuracy",
+)
 _TOP_KEYS = ("tube", "coils", "gravity", "rod", "identify", "field")
 _IDENTIFY_KEYS = (
     "joints",

@@ -12,13 +12,14 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal, overload
 
 import numpy as np
 
-from ..config import CatheterConfig
+from ..config import MAX_ROD_STEPS, CatheterConfig
 from ..errors import ConfigError, ConvergenceError
 from ..loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads, merge_loads, tube_weight
 from . import _native
@@ -52,6 +53,10 @@ _Z_SCALES = (1.0, 1e-1, 1e-2, 1e-3, 1e-4)
 # default tube; Tables II and IV stay below 16 mN) the rod is split into segments of growth
 # _SEGMENT_GROWTH (exp(4) ~ 55 each), at most _MAX_SEGMENTS.
 _SINGLE_SHOOTING_GROWTH = 8.0
+# rod.accuracy's first step count: _ACCURACY_STEPS (_ACCURACY_AT / accuracy)^(1/4), from the
+# largest error over Tables II and IV at 16 steps, 1.1e-4 L (docs/rod.md).
+_ACCURACY_STEPS = 16
+_ACCURACY_AT = 1.1e-4
 _SEGMENT_GROWTH = 4.0
 _MAX_SEGMENTS = 32
 
@@ -271,6 +276,10 @@ class RodModel:
         if self.model not in ("kirchhoff", "cosserat"):
             raise ConfigError(f"rod model {self.model!r}: expected 'kirchhoff' or 'cosserat'")
         self.steps = config.rod.steps if steps is None else steps
+        # rod.accuracy chooses the steps per solve, unless they are given here
+        self.accuracy = config.rod.accuracy if steps is None else None
+        self._grids: dict[int, RodModel] = {}
+        self._grids_lock = threading.Lock()
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
             raise ConfigError(f"rod steps = {self.steps!r}: expected an integer >= 1")
         tube = config.tube
@@ -492,8 +501,83 @@ class RodModel:
         Raises
         ------
         ConvergenceError
-            If continuation cannot reach the full load on a stable branch, with diagnostics.
+            If continuation cannot reach the full load on a stable branch, with diagnostics;
+            with ``rod.accuracy``, also if the target needs more than ``MAX_ROD_STEPS`` steps.
+
+        Notes
+        -----
+        With ``rod.accuracy`` (and no ``steps`` given to the model), the steps are chosen per
+        solve (:meth:`_solve_to_accuracy`); ``diagnostics`` then has ``rod_steps`` and
+        ``error_estimate`` [fraction of L].
         """
+        if self.accuracy is not None:
+            return self._solve_to_accuracy(loads, gravity, warm_start, self.accuracy)
+        return self._solve_fixed(loads, gravity, warm_start)
+
+    def _grid(self, steps: int) -> RodModel:
+        """The same rod on ``steps`` fixed RK4 steps (made once per count)."""
+        with self._grids_lock:
+            model = self._grids.get(steps)
+            if model is None:
+                model = self._grids[steps] = RodModel(self.config, self.model, steps)
+            return model
+
+    def _solve_to_accuracy(
+        self,
+        loads: Sequence[AnyLoad],
+        gravity: bool | None,
+        warm_start: RodSolution | None,
+        accuracy: float,
+    ) -> RodSolution:
+        """Solve on N steps and estimate that solution's position error from the same
+        equilibrium on 2N steps (Newton from the N-step solution, no continuation, no stability
+        test): RK4's error falls as N^-4, so the N-step error is about 16/15 max |p_N - p_2N|
+        over the named points and the load points (Richardson). If it exceeds ``accuracy`` L,
+        solve again (from the last solution) on the steps the estimate predicts, with a 10 %
+        margin. The first N is what the default catheter's largest measured error over Tables
+        II and IV (``docs/rod.md``: 1.1e-4 L at 16 steps) predicts for the target."""
+        steps = max(8, math.ceil(_ACCURACY_STEPS * (_ACCURACY_AT / accuracy) ** 0.25))
+        solution = self._grid(steps)._solve_fixed(loads, gravity, warm_start)
+        points: list[str | float] = [*self.config.named_points]
+        points += [float(load.s) for load in solution.loads]
+        while True:
+            if 2 * steps > MAX_ROD_STEPS:
+                raise ConvergenceError(
+                    f"rod equilibrium: rod.accuracy = {accuracy:g} L needs more than "
+                    f"{MAX_ROD_STEPS // 2} RK4 steps",
+                    {"rod_steps": steps, "accuracy": accuracy},
+                )
+            finer = self._grid(2 * steps)._refined(solution)
+            difference = max(
+                float(np.linalg.norm(solution.position(at) - finer.position(at))) for at in points
+            )
+            estimate = 16.0 / 15.0 * difference / self.length
+            if estimate <= accuracy:
+                solution.diagnostics.update({"rod_steps": steps, "error_estimate": estimate})
+                return solution
+            steps = math.ceil(1.1 * steps * (estimate / accuracy) ** 0.25)
+            solution = self._grid(steps)._solve_fixed(loads, gravity, solution)
+
+    def _refined(self, solution: RodSolution) -> RodSolution:
+        """The equilibrium of ``solution`` (solved on other steps) on this model's steps: Newton
+        from it, falling back to a full solve if Newton does not converge there. Its stability
+        is ``solution``'s (the two differ by the discretisation error only)."""
+        layout = self._layout(solution.loads, solution.distributed)
+        bounds = self._unloaded(layout).bounds
+        starts = np.array([solution.state(float(layout.nodes[b])) for b in bounds[:-1]])
+        starts[0, 12:18] = -solution.base_wrench
+        status, _, _, states = self._newton(_Unknowns.from_states(bounds, starts), layout, 1.0)
+        if status != 0:
+            return self._solve_fixed(solution.loads, False, solution)
+        return self._solution(solution.loads, layout, states, solution.stability, {})
+
+    def _solve_fixed(
+        self,
+        loads: Sequence[AnyLoad],
+        gravity: bool | None,
+        warm_start: RodSolution | None,
+    ) -> RodSolution:
+        """:meth:`solve` on this model's fixed steps."""
         with_gravity = self.config.gravity.enabled if gravity is None else gravity
         all_loads = tuple(loads)
         distributed = tube_weight(self.config, force_enabled=True) if with_gravity else None
