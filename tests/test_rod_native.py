@@ -78,15 +78,21 @@ def test_single_shooting_and_stability_kernels_match_numba_bit_for_bit(name, cos
             assert np.array_equal(np.asarray(a), np.asarray(b)), name
 
 
-def test_multiple_shooting_matches_numba_bit_for_bit():
-    """A 1 N lateral tip force: multiple shooting (several segments), solved through the model
-    on each backend, and one Newton call on each from the same unknowns."""
+@pytest.mark.parametrize(
+    ("force", "factor"),
+    [((1.0, 0.0, 0.2), 0.002), ((0.8, 0.6, 0.0), 0.01), ((0.3, -1.2, 0.4), 0.005)],
+)
+def test_multiple_shooting_matches_numba_bit_for_bit(force, factor):
+    """Lateral tip forces of about 1 N: multiple shooting (several segments), one Newton call on
+    each backend from the same unknowns (a continuation step from the unloaded tube). The
+    second case differed while numba's rotation update went through BLAS (found by a fuzz run:
+    3.5 % of random rotation vectors); both now multiply 3 x 3 matrices in one fixed order."""
     rod = RodModel(CONFIG)
-    loads = [PointLoad.at(CONFIG, "tip", force=(1.0, 0.0, 0.2))]
+    loads = [PointLoad.at(CONFIG, "tip", force=force)]
     layout = rod._layout(loads)
     bounds = rod._segment_bounds(layout)
     assert len(bounds) > 3
-    problem = _problem(rod, layout, 0.002, False)  # a continuation step from the unloaded
+    problem = _problem(rod, layout, factor, False)
     results = []
     for kernels in (numba_kernels, _native):
         unknowns = rod._unloaded(layout)
@@ -105,6 +111,40 @@ def test_multiple_shooting_matches_numba_bit_for_bit():
     assert results[0][0][0] == 0
     for a, b in zip(*results, strict=True):
         assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_exp_rotation_in_a_fixed_order():
+    """numba's rotation update against the same products written out in the C's order, in
+    Python floats (math.sin and cos are the C library's, as in both kernels)."""
+    import math
+
+    rng = np.random.default_rng(0)
+    for phi in rng.normal(scale=0.5, size=(2000, 3)).tolist():
+        t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+        t = math.sqrt(t2)
+        a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
+        h = [[0.0, -phi[2], phi[1]], [phi[2], 0.0, -phi[0]], [-phi[1], phi[0], 0.0]]
+        expected = [
+            [
+                (1.0 if i == j else 0.0)
+                + a * h[i][j]
+                + b * ((h[i][0] * h[0][j] + h[i][1] * h[1][j]) + h[i][2] * h[2][j])
+                for j in range(3)
+            ]
+            for i in range(3)
+        ]
+        assert numba_kernels._exp_rotation(np.array(phi)).tolist() == expected
+
+
+def test_a_singular_frame_gives_no_phase_on_either_backend():
+    ys = np.zeros((5, 3, 3))
+    zs = np.zeros((5, 3, 3))
+    ys[:] = np.eye(3)
+    ys[3] = 0.0  # Y + iZ singular at node 3
+    for kernels in (numba_kernels, _native):
+        phase, max_step = kernels.cayley_phase(ys, zs, 1.0)
+        assert max_step == np.inf
+        assert np.isnan(phase[:3]).all()
 
 
 def test_the_model_solves_the_same_bits_on_either_backend(monkeypatch):
@@ -179,3 +219,61 @@ def test_bad_arrays_are_refused_before_the_c_call():
     with pytest.raises(ValueError, match="load_index"):
         _native.newton(np.zeros(6), problem[0], problem[1][:-1], *problem[2:], rod._scale,
                        1e-10, 5, traj)  # fmt: skip
+    # shapes the C would read or write past (found by a review; each crashed the process)
+    with pytest.raises(ValueError, match="w: shape"):
+        _native.newton(np.zeros(5), *problem, rod._scale, 1e-10, 5, traj)
+    with pytest.raises(ValueError, match="scale: shape"):
+        _native.newton(np.zeros(6), *problem, rod._scale[:3], 1e-10, 5, traj)
+    with pytest.raises(ValueError, match="res, jac"):
+        _native.shoot(np.zeros(6), *problem, np.empty(3), np.empty((6, 6)), np.empty((0, 18)))
+    with pytest.raises(ValueError, match="y_tip: shape"):
+        ys = np.empty((len(layout.nodes), 3, 3))
+        _native.jacobi_fields(traj[-1][:9], *problem, ys, ys.copy())
+    bad_index = problem[1].copy()
+    bad_index[3] = 10**12
+    with pytest.raises(ValueError, match=r"load_index: values in \[-1, 1\)"):
+        _native.newton(np.zeros(6), problem[0], bad_index, *problem[2:], rod._scale, 1e-10, 5, traj)
+    with pytest.raises(ValueError, match="nodes: a 1-D array"):
+        _native.newton(np.zeros(6), np.empty(0), np.empty(0, np.int64), *problem[2:],
+                       rod._scale, 1e-10, 5, np.empty((0, 18)))  # fmt: skip
+    with pytest.raises(ValueError, match="Fw, Mw"):
+        _native.newton(np.zeros(6), *problem[:2], np.zeros((2, 3)), *problem[3:], rod._scale,
+                       1e-10, 5, traj)  # fmt: skip
+    unknowns = rod._unloaded(layout)
+    bounds = np.array([0, 50, 10**9])
+    with pytest.raises(ValueError, match="bounds: increasing"):
+        _native.newton_segments(bounds, np.tile(np.eye(3).ravel(), (2, 1)), np.zeros((2, 6)),
+                                *problem, rod._scale, 1e-10, 5, traj)  # fmt: skip
+    assert len(unknowns.bounds) == 2  # (single shooting here)
+
+
+def test_custom_flags_keep_strict_arithmetic(tmp_path):
+    """$CATHETER_PRBM_CFLAGS with -march=native (FMA on this CPU) still gives numba's bits:
+    -ffp-contract=off is added to any flags."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    probe = (
+        "import json\n"
+        "from catheter_prbm import PointLoad, RodModel, default_config\n"
+        "from catheter_prbm.rod import _native\n"
+        "c = default_config()\n"
+        "s = RodModel(c).solve([PointLoad.at(c, 'tip', force=(3e-3, 1e-3, -2e-3))])\n"
+        "print(json.dumps([_native.backend().__name__, s.states.tolist()]))\n"
+    )
+    results = []
+    for kernels, flags in (("numba", ""), ("c", "-O3 -march=native")):
+        env = {
+            **os.environ,
+            "CATHETER_PRBM_CACHE": str(tmp_path),
+            "CATHETER_PRBM_CFLAGS": flags,
+            "CATHETER_PRBM_ROD_KERNELS": kernels,
+        }
+        out = subprocess.run(
+            [sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True
+        ).stdout
+        results.append(json.loads(out.strip().splitlines()[-1]))
+    assert results[1][0] == "catheter_prbm.rod._native"
+    assert results[0][1] == results[1][1]

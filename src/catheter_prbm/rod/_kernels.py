@@ -636,6 +636,10 @@ def cayley_phase(ys, zs, zscale):  # type: ignore[no-untyped-def]
             - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
             + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0])
         )
+        if previous == 0.0:  # Y + iZ singular at the previous node: no phase to read
+            for j in range(k + 1):
+                phase[j] = np.nan
+            return phase, np.inf
         step = 2.0 * np.angle(d / previous)
         if k < count - 1:
             phase[k] = phase[k + 1] + step
@@ -678,7 +682,16 @@ def _exp_rotation(phi):  # type: ignore[no-untyped-def]
     h[1, 2] = -phi[0]
     h[2, 0] = -phi[1]
     h[2, 1] = phi[0]
-    return np.eye(3) + a * h + b * (h @ h)
+    # h h by loops in a fixed order (as the C kernel): numba's @ goes to BLAS, whose order and
+    # fused multiply-adds differ between machines and from the C
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            hh = 0.0
+            for c in range(3):
+                hh += h[i, c] * h[c, j]
+            out[i, j] = (1.0 if i == j else 0.0) + a * h[i, j] + b * hh
+    return out
 
 
 @njit(cache=True, nogil=True)
@@ -815,7 +828,13 @@ def shoot_segments(  # type: ignore[no-untyped-def]
                     jac[row + 6 + i, column + d] = T[15 + i, d]
             # R_next^T = exp(-phi^) Rbar^T: d A / d phi_k = -e_k^ A
             for k in range(3):
-                dA[:, :] = -(_hat(k) @ A)
+                hk = _hat(k)  # e_k^ A by loops (not BLAS), as in the C
+                for a in range(3):
+                    for b in range(3):
+                        value = 0.0
+                        for c in range(3):
+                            value += hk[a, c] * A[c, b]
+                        dA[a, b] = -value
                 dv = _vee_skew(dA)
                 for i in range(3):
                     jac[row + i, nxt_column + k] = dv[i]

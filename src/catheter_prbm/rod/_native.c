@@ -469,7 +469,7 @@ static cplx c_add(cplx a, cplx b) {
     return r;
 }
 
-static cplx c_div(cplx a, cplx b) { /* CPython's _Py_c_quot; b = 0 gives NaN here */
+static cplx c_div(cplx a, cplx b) { /* CPython's _Py_c_quot (the caller excludes b = 0) */
     double abs_re = fabs(b.re), abs_im = fabs(b.im);
     cplx r;
     if (abs_re >= abs_im) {
@@ -493,7 +493,8 @@ static cplx c_div(cplx a, cplx b) { /* CPython's _Py_c_quot; b = 0 gives NaN her
 }
 
 /* As _kernels.cayley_phase: phase (count) unwrapped arg det Omega from the tip; returns the
- * largest step between neighbouring nodes [rad]. */
+ * largest step between neighbouring nodes [rad] (infinity, and NaN phases from there on, where
+ * Y + iZ is singular at a node). */
 double rod_cayley_phase(const double *ys, const double *zs, int64_t count, double zscale,
                         double *phase) {
     cplx previous = {1.0, 0.0};
@@ -509,6 +510,10 @@ double rod_cayley_phase(const double *ys, const double *zs, int64_t count, doubl
             c_sub(c_mul(a[0], c_sub(c_mul(a[4], a[8]), c_mul(a[5], a[7]))),
                   c_mul(a[1], c_sub(c_mul(a[3], a[8]), c_mul(a[5], a[6])))),
             c_mul(a[2], c_sub(c_mul(a[3], a[7]), c_mul(a[4], a[6]))));
+        if (previous.re == 0.0 && previous.im == 0.0) { /* Y + iZ singular: no phase */
+            for (int64_t j = 0; j <= k; j++) phase[j] = NAN;
+            return INFINITY;
+        }
         cplx q = c_div(d, previous);
         double step = 2.0 * atan2(q.im, q.re);
         if (k < count - 1) {

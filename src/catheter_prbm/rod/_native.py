@@ -46,9 +46,13 @@ _SIGNATURES: dict[str, tuple[list[Any], Any]] = {
 # ~1.4x slower (Table II's 30 rod solves: 76 against 55 ms, measured; -O2 is no faster than
 # -O1): the first run of a command waits on the compile, and the rod solves of a command take
 # tens of milliseconds. Strict IEEE as the statics' (no fused multiply-adds), so every flag set
-# gives the same bits (measured for -O1, -O2, -O3 -march=native). $CATHETER_PRBM_CFLAGS
-# replaces the optimisation flags, as for the statics.
-_ROD_FLAGS: tuple[str, ...] = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")
+# gives the same bits (measured for -O1, -O2, -O3 -march=native, each with
+# -ffp-contract=off). $CATHETER_PRBM_CFLAGS replaces the optimisation flags, as for the statics.
+# -ffp-contract=off is added to any flags ($CATHETER_PRBM_CFLAGS, the portable fallback): a
+# compiler that fuses multiply-adds (clang by default, gcc with -march on FMA CPUs) would give
+# other bits than numba (measured with "-O3 -march=native" alone).
+_STRICT = "-ffp-contract=off"
+_ROD_FLAGS: tuple[str, ...] = ("-O1", _STRICT, "-fPIC", "-shared")
 
 _lock = threading.Lock()
 _state: dict[str, Any] = {}
@@ -65,12 +69,11 @@ def _load() -> ctypes.CDLL | None:
         source.write_text(_SOURCE.read_text())
         flags = _ROD_FLAGS
         if os.environ.get("CATHETER_PRBM_CFLAGS"):
-            flags = _compile._flags()
+            flags = (*_compile._flags(), _STRICT)
         path = _compile._cached_library("rod_kernels", source, compiler, flags)
-        if path is None and flags != _compile._PORTABLE_FLAGS:
-            path = _compile._cached_library(
-                "rod_kernels", source, compiler, _compile._PORTABLE_FLAGS
-            )
+        portable = (*_compile._PORTABLE_FLAGS, _STRICT)
+        if path is None and flags != portable:
+            path = _compile._cached_library("rod_kernels", source, compiler, portable)
     if path is None:
         return None
     library = _compile.load_library(path)
@@ -123,6 +126,14 @@ def _output(array: np.ndarray, name: str) -> np.ndarray:
     return array
 
 
+def _vector(array: Any, size: int, name: str) -> np.ndarray:
+    """``array`` as C-contiguous float64 of shape (size,), else ValueError."""
+    result = _input(array)
+    if result.shape != (size,):
+        raise ValueError(f"{name}: shape ({size},) expected, got {result.shape}")
+    return result
+
+
 def _problem(
     nodes: Any,
     load_index: Any,
@@ -139,11 +150,23 @@ def _problem(
 ) -> tuple[list[np.ndarray], list[Any]]:
     """The problem's arrays (kept alive by the caller) and their C arguments."""
     nodes = _input(nodes)
+    if nodes.ndim != 1 or len(nodes) < 1:
+        raise ValueError("nodes: a 1-D array of at least one node expected")
+    if np.asarray(load_index).dtype.kind not in "iu":
+        raise ValueError("load_index: integers expected")
     index = _input(load_index, np.int64)
     if index.shape != nodes.shape:
         raise ValueError("load_index: one entry per node expected")
-    loads = [_input(a).reshape(-1, 3) for a in (Fw, Mw, Fb, Mb, Db)]
-    rest = [_input(a).reshape(3) for a in (Bf, fd, binv, cinv)]
+    loads = [_input(a) for a in (Fw, Mw, Fb, Mb, Db)]
+    rows = loads[0].shape[0] if loads[0].ndim == 2 else -1
+    if any(a.shape != (rows, 3) for a in loads):
+        raise ValueError("Fw, Mw, Fb, Mb, Db: the same shape (n_loads, 3) expected")
+    if len(index) and (index.min() < -1 or index.max() >= rows):
+        raise ValueError(f"load_index: values in [-1, {rows}) expected")
+    rest = [
+        _vector(a, 3, name)
+        for a, name in zip((Bf, fd, binv, cinv), ("Bf", "fd", "binv", "cinv"), strict=True)
+    ]
     arrays = [nodes, index, *loads, *rest]
     pointers = [_address(nodes), len(nodes), *(_address(a) for a in arrays[1:])]
     return arrays, [*pointers, int(bool(cosserat))]
@@ -154,8 +177,10 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat
     lib = library()
     assert lib is not None
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
-    w = _input(w)
+    w = _vector(w, 6, "w")
     out = [_output(res, "res"), _output(jac, "jac"), _output(traj, "traj")]
+    if res.shape != (6,) or jac.shape != (6, 6):
+        raise ValueError("res, jac: shapes (6,), (6, 6) expected")
     store = int(traj.shape[0] > 0)
     if store and traj.shape != (len(arrays[0]), 18):
         raise ValueError("traj: shape (N+1, 18) or (0, 18) expected")
@@ -185,12 +210,13 @@ def newton(  # type: ignore[no-untyped-def]
     lib = library()
     assert lib is not None
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
-    _output(w, "w")
+    if _output(w, "w").shape != (6,):
+        raise ValueError("w: shape (6,) expected")
     _output(traj, "traj")
     store = int(traj.shape[0] > 0)
     if store and traj.shape != (len(arrays[0]), 18):
         raise ValueError("traj: shape (N+1, 18) or (0, 18) expected")
-    scale = _input(scale)
+    scale = _vector(scale, 6, "scale")
     out = np.empty(2)
     status = lib.rod_newton(
         _address(w),
@@ -212,7 +238,7 @@ def jacobi_fields(  # type: ignore[no-untyped-def]
     lib = library()
     assert lib is not None
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
-    y_tip = _input(y_tip)
+    y_tip = _vector(y_tip, 18, "y_tip")
     for array, name in ((ys, "ys"), (zs, "zs")):
         if _output(array, name).shape != (len(arrays[0]), 3, 3):
             raise ValueError(f"{name}: shape (N+1, 3, 3) expected")
@@ -223,7 +249,7 @@ def advance(y0, h, fd, binv, cinv, cosserat):  # type: ignore[no-untyped-def]
     """As :func:`catheter_prbm.rod._kernels.advance`."""
     lib = library()
     assert lib is not None
-    arrays = [_input(y0).reshape(18), *(_input(a).reshape(3) for a in (fd, binv, cinv))]
+    arrays = [_vector(y0, 18, "y0"), *(_vector(a, 3, "fd, binv, cinv") for a in (fd, binv, cinv))]
     y = np.empty(18)
     lib.rod_advance(
         *(_address(a) for a in arrays[:1]),
@@ -241,7 +267,7 @@ def cayley_phase(ys, zs, zscale):  # type: ignore[no-untyped-def]
     assert lib is not None
     ys = _input(ys)
     zs = _input(zs)
-    if ys.shape != zs.shape or ys.shape[1:] != (3, 3):
+    if ys.shape != zs.shape or ys.ndim != 3 or ys.shape[1:] != (3, 3):
         raise ValueError("ys, zs: the same shape (N+1, 3, 3) expected")
     phase = np.empty(len(ys))
     max_step = lib.rod_cayley_phase(
@@ -250,11 +276,27 @@ def cayley_phase(ys, zs, zscale):  # type: ignore[no-untyped-def]
     return phase, float(max_step)
 
 
-def _segments(bounds: Any, rotations: np.ndarray, wrenches: np.ndarray) -> tuple[np.ndarray, int]:
+def _segments(
+    bounds: Any, rotations: np.ndarray, wrenches: np.ndarray, nodes: Any
+) -> tuple[np.ndarray, int]:
+    if np.asarray(bounds).dtype.kind not in "iu":
+        raise ValueError("bounds: integers expected")
     bounds = _input(bounds, np.int64)
     count = len(bounds) - 1
-    if count < 1 or rotations.shape != (count, 9) or wrenches.shape != (count, 6):
+    if (
+        bounds.ndim != 1
+        or count < 1
+        or rotations.shape != (count, 9)
+        or wrenches.shape
+        != (
+            count,
+            6,
+        )
+    ):
         raise ValueError("bounds, rotations, wrenches: shapes (S+1,), (S, 9), (S, 6) expected")
+    last = len(np.asarray(nodes)) - 1
+    if bounds[0] != 0 or bounds[-1] != last or np.any(np.diff(bounds) <= 0):
+        raise ValueError(f"bounds: increasing node indices from 0 to {last} expected")
     return bounds, count
 
 
@@ -283,7 +325,7 @@ def shoot_segments(  # type: ignore[no-untyped-def]
     assert lib is not None
     rotations = _input(rotations)
     wrenches = _input(wrenches)
-    bounds, count = _segments(bounds, rotations, wrenches)
+    bounds, count = _segments(bounds, rotations, wrenches, nodes)
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
     n = 6 + 9 * (count - 1)
     if _output(res, "res").shape != (n,) or _output(jac, "jac").shape != (n, n):
@@ -332,11 +374,11 @@ def newton_segments(  # type: ignore[no-untyped-def]
     assert lib is not None
     _output(rotations, "rotations")
     _output(wrenches, "wrenches")
-    bounds, count = _segments(bounds, rotations, wrenches)
+    bounds, count = _segments(bounds, rotations, wrenches, nodes)
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
     if _output(traj, "traj").shape != (len(arrays[0]), 18):
         raise ValueError("traj: shape (N+1, 18) expected")
-    scale = _input(scale)
+    scale = _vector(scale, 6, "scale")
     out = np.empty(2)
     status = lib.rod_newton_segments(
         _address(bounds),
