@@ -1,6 +1,6 @@
 """The joint layout search (identify.layout): the layouts it walks, and on a small case that it
-finds the best layout an exhaustive enumeration finds, never does worse than the apportioned
-layout, and is reproducible."""
+finds the best layout an exhaustive enumeration finds, keeps the least selection objective
+among its full runs, never does worse than the apportioned layout, and is reproducible."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from catheter_prbm import RodModel, default_config
 from catheter_prbm.config import CatheterConfig, config_from_dict
 from catheter_prbm.errors import ConfigError
 from catheter_prbm.identify import identify
+from catheter_prbm.identify.algorithm import SELECTION_CANDIDATES, _Runner, selection_objective
 from catheter_prbm.identify.layout import (
     layout_of,
     minimum_counts,
@@ -122,6 +123,30 @@ def test_search_finds_the_best_layout_of_five_joints(
     apportioned = exhaustive[(2, 1, 2)]
     assert found.stages[-1].objective <= apportioned
     assert found.layout.full[(2, 1, 2)] == pytest.approx(apportioned, rel=1e-12)
+    # the kept layout: the least selection objective ((2a) in l1) of the full runs, which are
+    # the apportioned layout, the descent's end and the two screened layouts of least l1
+    choice = found.layout
+    screened = sorted(choice.screened_selection, key=choice.screened_selection.__getitem__)
+    assert set(choice.full) == {(2, 1, 2), best, *screened[:SELECTION_CANDIDATES]}
+    assert set(choice.selection) == set(choice.full)
+    assert choice.selection[best] == min(choice.selection.values())
+
+
+def test_the_selection_objective_is_the_l1_sum_of_the_fit() -> None:
+    """With identify.norm = "l1" the fit minimises what layouts are compared on: a run's
+    selection objective equals its (2a); with l2 it is the l1 sum of the same errors, which
+    the l2 value bounds: sqrt(sum t^2) <= sum t <= sqrt(count) sqrt(sum t^2) for the terms t."""
+    config = _small(default_config())
+    rod = RodModel(config)
+    for norm in ("l1", "l2"):
+        runner = _Runner(_identify_settings(config, norm=norm), 5, 0, rod, lambda line: None)
+        run = runner.run(topology_of(config, (2, 2, 1)), config.identify.ipopt, False)
+        value = selection_objective(run)
+        if norm == "l1":
+            assert value == pytest.approx(run.objective, rel=1e-12)
+        else:
+            count = run.problem.count * 3 * 2  # cases x points x (position, angle) terms
+            assert run.objective <= value <= np.sqrt(count) * run.objective
 
 
 def test_search_is_reproducible(small_case: tuple[CatheterConfig, RodModel]) -> None:

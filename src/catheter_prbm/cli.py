@@ -636,7 +636,11 @@ def _identify(args: argparse.Namespace) -> int:
         f"(seed {result.seed})"
     )
     choice = result.layout
-    searched = f", the best of {len(choice.trials)} screened" if choice.mode == "search" else ""
+    searched = (
+        f", {len(choice.trials)} screened, {len(choice.full)} run in full"
+        if choice.mode == "search"
+        else ""
+    )
     print(
         "joints per interval between reference points: "
         + ", ".join(str(c) for c in choice.layout)

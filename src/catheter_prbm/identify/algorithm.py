@@ -26,10 +26,10 @@ from .layout import (
     search_layout,
     topology_of,
 )
-from .objective import ReferenceData, rod_reference
+from .objective import ReferenceData, objective_2a, rod_reference
 from .plan import Stage, initial_parameters, layout_mode, stages_for, topology_for
 from .pso import run_pso
-from .stage import DataFit, StageProblem
+from .stage import FAILURE_PENALTY, VIOLATION_PENALTY, DataFit, StageProblem
 
 Progress = Callable[[str], None]
 
@@ -152,10 +152,14 @@ class LayoutChoice:
     trials : list of Trial
         The search's screening runs, in order (empty unless ``mode`` is ``search``).
     full : dict of tuple to float
-        Final-stage (2a) of every layout run in full (the apportioned one and the search's
-        best); the least is kept.
+        Final-stage (2a) (the training objective) of every layout run in full: the apportioned
+        one, the descent's end and the screened layouts of least selection objective.
     seconds : float
         Wall time of the search [s] (0 without one).
+    screened_selection, selection : dict of tuple to float
+        :func:`selection_objective` of every screening run and of every full run; of the full
+        runs no worse than the apportioned layout's on the training objective, the least
+        selection objective is kept.
     """
 
     mode: str
@@ -163,6 +167,8 @@ class LayoutChoice:
     trials: list[Trial] = field(default_factory=list)
     full: dict[tuple[int, ...], float] = field(default_factory=dict)
     seconds: float = 0.0
+    screened_selection: dict[tuple[int, ...], float] = field(default_factory=dict)
+    selection: dict[tuple[int, ...], float] = field(default_factory=dict)
 
 
 # A screening run of the layout search, per stage: PSO for at most 30 iterations (its best
@@ -465,9 +471,42 @@ def _scale_bounds(data: DataSet, name: str) -> tuple[float, ...]:
     return data.spec.moment_scale_bounds
 
 
+# The layout search runs in full this many of the screened layouts of least selection
+# objective (beside the apportioned layout and the descent's end) [count].
+SELECTION_CANDIDATES = 2
+
+
+def selection_objective(run: _Run) -> float:
+    """What layouts are compared on: the final stage's (2a) of the run's parameters in the l1
+    norm, the paper's sum (with its failure and constraint penalties) [unitless], whatever norm
+    the fit minimised; for a measured data fit, its objective J.
+
+    Why l1 here even where the fit is l2 (``identify.norm``, beyond 4 joints): within a layout
+    l2 gives the few largest errors (Table II's compressive tip loads beyond the Euler load, its
+    largest coil loads) the weight that keeps them fitted, but between layouts it lets those few
+    decide, where l1 weighs every case's error in proportion. Measured on the default catheter
+    (``docs/identification.md``, "Joint layout"): at n = 5 to 10 the layout of least l1 among the
+    descent's end and its neighbours, each fitted in full in l2, is the free-fit bound's layout
+    at every n; the least l2 is not at n = 10 (5, 3, 2 for 6, 3, 1: coil 1 1.5x the bound on
+    Table IV against 1.14x) and is a 0.8 % tie the other way at n = 8 (4, 3, 1 for 5, 2, 1:
+    coil 1 1.76x against 1.05x)."""
+    if run.problem.fit is not None:
+        return run.objective
+    evaluation = run.problem.evaluate(run.variables[None])
+    stage = run.problem.stage
+    value = objective_2a(
+        evaluation.position_error, evaluation.angle_error, stage.alpha, stage.beta, "l1"
+    )[0]
+    penalty = FAILURE_PENALTY * evaluation.failed[0] + VIOLATION_PENALTY * evaluation.violation[0]
+    return float(value + penalty)
+
+
 def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
-    """The layout search: screening runs from the apportioned layout, then full runs of the
-    apportioned layout and of the best screened one; the better full run is kept."""
+    """The layout search: a descent over layouts on screening runs (the training objective)
+    from the apportioned layout, then full runs of the apportioned layout, of the descent's end
+    and of the :data:`SELECTION_CANDIDATES` screened layouts of least
+    :func:`selection_objective`; of the full runs no worse than the apportioned layout's on the
+    training objective, the one of least :func:`selection_objective` is kept."""
     config, n = runner.config, runner.n
     clock = time.perf_counter()
     start = layout_of(config, topology_for(config, n))
@@ -482,12 +521,15 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
     pso = config.identify.pso
     screening_pso = dataclasses.replace(pso, iterations=min(pso.iterations, SCREEN_PSO_ITERATIONS))
 
+    screened: dict[tuple[int, ...], float] = {}  # selection objective of each screening run
+
     def score(layout: tuple[int, ...]) -> float:
         try:
             run = runner.run(topology_of(config, layout), screening, False, screening_pso)
         except ConvergenceError as error:
             failures[layout] = str(error)
             return float("inf")
+        screened[layout] = selection_objective(run)
         return run.objective
 
     def report(trial: Trial) -> None:
@@ -497,9 +539,11 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
         say(f"layout search step {trial.step}: joints per interval {joined}, {crit} {value}")
 
     best, trials = search_layout(start, minimum_counts(config, n), score, closed, report)
+    ranked = sorted(screened, key=lambda layout: (screened[layout], layout))
     full: dict[tuple[int, ...], float] = {}
+    selection: dict[tuple[int, ...], float] = {}
     runs: list[_Run] = []
-    for layout in dict.fromkeys((start, best)):
+    for layout in dict.fromkeys((start, best, *ranked[:SELECTION_CANDIDATES])):
         joined = ", ".join(str(c) for c in layout)
         say(f"layout {joined}: full run ({ipopt.candidates} IPOPT candidates)")
         try:
@@ -508,15 +552,23 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
             full[layout] = float("inf")
             continue
         full[layout] = run.objective
+        selection[layout] = selection_objective(run)
         runs.append(run)
     if not runs:
         raise ConvergenceError(
             "identification: no layout with stable equilibria under every training load",
             {"layouts": {str(k): v for k, v in failures.items()}},
         )
-    chosen = min(runs, key=lambda run: run.objective)
+    # never worse than the apportioned layout on the training objective
+    allowed = [run for run in runs if run.objective <= full[start]] or runs
+
+    def key(run: _Run) -> tuple[float, float]:
+        return selection[layout_of(config, run.topology)], run.objective
+
+    chosen = min(allowed, key=key)
     layout = layout_of(config, chosen.topology)
-    return chosen, LayoutChoice("search", layout, trials, full, time.perf_counter() - clock)
+    seconds = time.perf_counter() - clock
+    return chosen, LayoutChoice("search", layout, trials, full, seconds, screened, selection)
 
 
 @guarded

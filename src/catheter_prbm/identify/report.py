@@ -66,13 +66,27 @@ def layout_document(result: Identification) -> dict[str, Any]:
     screened layout with its (2a), and the full runs."""
     choice = result.layout
     key = "objective_2a" if result.data is None else "objective_data"
+    picked = "selection_2a_l1" if result.data is None else "selection_data"
+
+    def selected(values: dict[tuple[int, ...], float], layout: tuple[int, ...]) -> dict[str, float]:
+        return {picked: values[layout]} if layout in values else {}
+
     return {
         "mode": choice.mode,
         "joints_per_interval": list(choice.layout),
         "screened": [
-            {"layout": list(t.layout), key: t.objective, "step": t.step} for t in choice.trials
+            {
+                "layout": list(t.layout),
+                key: t.objective,
+                **selected(choice.screened_selection, t.layout),
+                "step": t.step,
+            }
+            for t in choice.trials
         ],
-        "full": [{"layout": list(k), key: v} for k, v in choice.full.items()],
+        "full": [
+            {"layout": list(k), key: v, **selected(choice.selection, k)}
+            for k, v in choice.full.items()
+        ],
         "seconds": choice.seconds,
     }
 
@@ -244,6 +258,7 @@ def draw_parity_figure(path: Path, residuals: DataResiduals) -> None:
 def _layout_lines(result: Identification) -> list[str]:
     choice = result.layout
     crit = "(2a)" if result.data is None else "J"
+    sel = "(2a) in l1" if result.data is None else "J"
     joined = ", ".join(str(c) for c in choice.layout)
     if choice.mode != "search":
         rule = {"given": "identify.topology", "apportioned": "apportioned to the intervals"}
@@ -253,15 +268,23 @@ def _layout_lines(result: Identification) -> list[str]:
         f"({len(choice.trials)} layouts screened, {choice.seconds:.1f} s with the full runs, "
         "`docs/identification.md`):",
         "",
-        f"| step | joints per interval | screening {crit} | full run {crit} |",
-        "|---|---|---|---|",
+        f"| step | joints per interval | screening {crit} | full run {crit} | full run, "
+        f"selection {sel} |",
+        "|---|---|---|---|---|",
     ]
     for trial in choice.trials:
         full = choice.full.get(trial.layout)
+        picked = choice.selection.get(trial.layout)
         lines.append(
             f"| {trial.step} | {', '.join(str(c) for c in trial.layout)} | "
-            f"{trial.objective:.6g} | {'-' if full is None else f'{full:.6g}'} |"
+            f"{trial.objective:.6g} | {'-' if full is None else f'{full:.6g}'} | "
+            f"{'-' if picked is None else f'{picked:.6g}'} |"
         )
+    lines += [
+        "",
+        f"Kept: of the full runs no worse than the apportioned layout's on {crit}, the least "
+        f'selection {sel} (`docs/identification.md`, "Joint layout").',
+    ]
     return lines
 
 
