@@ -14,6 +14,10 @@ For each n, three parameter sets of the default catheter (seed 0):
   the position of every reference point up to theirs (alpha 1, beta 0.1 as
   ``identify.angle_weight`` beyond 4 joints), the paper's l1 sum, and the layout
   search: the best fit of a chain of n joints placed anywhere, as close as PSO and IPOPT get.
+  The bound of each point is the least error at that point over every layout the free fit's
+  search ran in full (each identified again with its layout fixed): layouts whose l1 sums lie
+  close can trade one point's error for another's, and a point's bound is the best any of
+  these n-joint chains reaches there.
 
 Each is validated on the spatial chain (rotation-vector joints) against the rod:
 
@@ -39,6 +43,7 @@ import numpy as np
 from catheter_prbm import RodModel, default_config
 from catheter_prbm.config import CatheterConfig, LoadRangeSpec, SubproblemSpec
 from catheter_prbm.identify import identify
+from catheter_prbm.identify.layout import topology_of
 from catheter_prbm.identify.plan import ANGLE_WEIGHT_BEYOND
 from catheter_prbm.identify.validate import plane_references, validate_currents, validate_planes
 from catheter_prbm.loads import table_iv
@@ -104,19 +109,37 @@ def main() -> None:
         "free fit": free_fit_config(config),
     }
     rows: dict[str, dict[int, dict[str, object]]] = {kind: {} for kind in KINDS}
+
+    def worst_planes(result) -> np.ndarray:  # type: ignore[no-untyped-def]
+        return validate_planes(
+            config,
+            result.parameters,
+            result.topology,
+            rod,
+            joint_types=("rotation-vector",),
+            references=references,
+        ).rms("rotation-vector")
+
+    bounds: dict[int, dict[str, object]] = {}
     for n in args.joints:
         for kind in KINDS:
             start = time.perf_counter()
             result = identify(settings[kind], joints=n, rod=rod)
             seconds = time.perf_counter() - start
-            planes = validate_planes(
-                config,
-                result.parameters,
-                result.topology,
-                rod,
-                joint_types=("rotation-vector",),
-                references=references,
-            ).rms("rotation-vector")
+            planes = worst_planes(result)
+            if kind == "free fit":
+                per_layout = {tuple(result.layout.layout): 1e3 * planes.max(axis=0)}
+                for layout in result.layout.full:
+                    if layout not in per_layout:
+                        fixed = with_identify(
+                            settings[kind], layout="auto", topology=topology_of(config, layout)
+                        )
+                        other = identify(fixed, joints=n, rod=rod)
+                        per_layout[layout] = 1e3 * worst_planes(other).max(axis=0)
+                bounds[n] = {
+                    "bound_mm": np.min(list(per_layout.values()), axis=0).tolist(),
+                    "layouts": {str(list(k)): v.tolist() for k, v in per_layout.items()},
+                }
             currents = validate_currents(config, result.parameters, result.topology, rod)
             row = {
                 "layout": list(result.layout.layout),
@@ -135,12 +158,14 @@ def main() -> None:
                 + " / ".join(f"{v:.3f}" for v in row["currents_mm"]),
                 flush=True,
             )
-        ratio = np.array(rows["search"][n]["planes_worst_mm"]) / np.array(
-            rows["free fit"][n]["planes_worst_mm"]
-        )
+        bound = np.array(bounds[n]["bound_mm"])
+        rows["free fit"][n]["bound_mm"] = bound.tolist()
+        rows["free fit"][n]["bound_layouts"] = bounds[n]["layouts"]
+        ratio = np.array(rows["search"][n]["planes_worst_mm"]) / bound
         print(
-            f"n = {n:2d} search / free fit (Table IV, worst plane): "
-            + " / ".join(f"{v:.2f}" for v in ratio),
+            f"n = {n:2d} bound per point (least over the free fit's {len(bounds[n]['layouts'])} "
+            "full-run layouts) [mm] " + " / ".join(f"{v:.3f}" for v in bound) + "; search / "
+            "bound (Table IV, worst plane): " + " / ".join(f"{v:.2f}" for v in ratio),
             flush=True,
         )
     if args.json:
@@ -156,9 +181,10 @@ def main() -> None:
         for kind in KINDS:
             joints = sorted(rows[kind])
             label = f"{name}, {kind}"
+            field = "bound_mm" if kind == "free fit" else "planes_worst_mm"
             left.semilogy(
                 joints,
-                [rows[kind][n]["planes_worst_mm"][index] for n in joints],  # type: ignore[index]
+                [rows[kind][n][field][index] for n in joints],  # type: ignore[index]
                 styles[kind],
                 color=f"C{index}",
                 label=label,
