@@ -2,7 +2,7 @@
 layout, and the best free fit to the validation loads as the bound.
 
 Run: ``python benchmarks/joints_sweep.py [--joints 4 5 ... 10] [--figure FILE] [--json FILE]
-[--norm auto|l1|l2]``.
+[--norm auto|l1|l2]``; ``--replot FILE.json`` draws the figure again from a saved run.
 
 For each n, three parameter sets of the default catheter (seed 0):
 
@@ -97,10 +97,21 @@ def main() -> None:
         choices=["auto", "l1", "l2"],
         help="identify.norm of the search and apportioned runs (the free fit stays l1)",
     )
+    parser.add_argument(
+        "--replot", default=None, help="draw the figure from a --json file of an earlier run"
+    )
     args = parser.parse_args()
     config = default_config()
-    rod = RodModel(config)
     names = list(config.named_points)
+    if args.replot:
+        saved = json.loads(Path(args.replot).read_text())
+        plot(
+            {kind: {int(n): row for n, row in saved[kind].items()} for kind in KINDS},
+            names,
+            args.figure,
+        )
+        return
+    rod = RodModel(config)
     # one rod reference per azimuth, shared by every parameter set
     references = plane_references(config, rod, sorted(config.named_points.values()))
     settings = {
@@ -170,6 +181,11 @@ def main() -> None:
         )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
+    plot(rows, names, args.figure)
+
+
+def plot(rows: dict[str, dict[int, dict[str, object]]], names: list[str], path: str) -> None:
+    """The figure: per point, the search, the apportioned layout and the bound against n."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -180,7 +196,7 @@ def main() -> None:
     for index, name in enumerate(names):
         for kind in KINDS:
             joints = sorted(rows[kind])
-            label = f"{name}, {kind}"
+            label = f"{name}, {'bound (free fit)' if kind == 'free fit' else kind}"
             field = "bound_mm" if kind == "free fit" else "planes_worst_mm"
             left.semilogy(
                 joints,
@@ -207,9 +223,9 @@ def main() -> None:
         "PRBM vs rod: layout search, apportioned layout, free-fit bound (line: 0.1 % L)"
     )
     figure.tight_layout()
-    Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(args.figure, dpi=120)
-    print(f"wrote {args.figure}")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=120)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
