@@ -86,3 +86,34 @@ def test_bad_accuracy_is_refused_with_the_field(value):
 
 def test_accuracy_reads_from_toml():
     assert _from_toml("accuracy = 1e-6").rod.accuracy == 1e-6
+
+
+def test_deflect_json_reports_the_steps_and_the_estimate(tmp_path, capsys):
+    import json
+
+    from catheter_prbm import cli
+
+    text = resources.files("catheter_prbm").joinpath("data/default.toml").read_text("utf-8")
+    fixed = tmp_path / "fixed.toml"
+    fixed.write_text(text)
+    chosen = tmp_path / "accuracy.toml"
+    chosen.write_text(text.replace("[rod]\n", "[rod]\naccuracy = 1e-6\n", 1))
+    documents = []
+    for path in (fixed, chosen):
+        argv = [
+            "deflect",
+            "--config",
+            str(path),
+            "--model",
+            "rod",
+            "--force",
+            "tip",
+            "0.005",
+            "0",
+            "0",
+        ]
+        assert cli.main([*argv, "--json"]) == 0
+        documents.append(json.loads(capsys.readouterr().out))
+    assert documents[0]["rod"] == {"steps": BASE.rod.steps, "error_estimate": None}
+    assert documents[1]["rod"]["steps"] == 52  # 16 (1.1e-4 / 1e-6)^(1/4), rounded up
+    assert 0.0 < documents[1]["rod"]["error_estimate"] <= 1e-6

@@ -91,7 +91,7 @@ def compile_notice(
         if compiling():
             say(
                 "first run: compiling the kernels (C: seconds, part of it in a background "
-                "process; the rod's numba kernels, used without a C compiler: 15 to 25 s); "
+                "process; the rod's numba kernels, used without a C compiler: 10 to 25 s); "
                 "later runs load them from the cache"
             )
 

@@ -432,6 +432,14 @@ def _deflect(args: argparse.Namespace) -> int:
             # the tube's weight along the body (gravity with gravity.tube), not a point wrench
             "distributed_force": tube_weight(config).tolist(),
         }
+        if args.model == "rod":
+            # RK4 steps over the length, and the Richardson estimate of the position error
+            # [fraction of L] when rod.accuracy chose them (null with fixed steps)
+            diagnostics = getattr(solution, "diagnostics", {})
+            document["rod"] = {
+                "steps": int(diagnostics.get("rod_steps", config.rod.steps)),
+                "error_estimate": diagnostics.get("error_estimate"),
+            }
         print(json.dumps(document, indent=2))
     else:
         print(_table(args.model, entries))

@@ -391,10 +391,10 @@ class RodSolverSpec:
     accuracy : float or None
         Target error of the positions at the named points and load points, as a fraction of L
         [unitless], in [1e-10, 1e-2]; None (the default): ``steps`` fixed RK4 steps. With a
-        target, each solve chooses its steps: a first solve on the steps the default catheter's
-        measured errors predict for it, then the same equilibrium on twice the steps (from the
-        first as warm start), until the Richardson estimate of the finer one's error,
-        |p_N - p_2N| / 15, meets the target (``docs/rod.md``).
+        target, each solve chooses its steps: a solve on the N steps the default catheter's
+        measured errors predict for it, then the same equilibrium on 2N steps (Newton from the
+        first), and the N-step solution is returned once the Richardson estimate of its error,
+        16/15 max |p_N - p_2N|, meets the target; otherwise N grows (``docs/rod.md``).
     """
 
     model: str = "kirchhoff"

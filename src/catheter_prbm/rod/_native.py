@@ -4,9 +4,9 @@ A first run used to spend ~15 s on one core compiling the rod's numba kernels be
 solve (issue 12). The same kernels in C compile in ~1-2 s, once per machine, into the cache the
 PRBM statics use (:func:`catheter_prbm.prbm._compile.cache_directory`, keyed by the code, the
 compiler, its flags and the CPU; written whole, one compiler per library across processes).
-They follow the numba kernels' operation order and the same strict IEEE flags, so shooting,
-Newton and the state between nodes give the same bits (tested); the stability kernels agree to
-rounding.
+They follow the numba kernels' operation order under strict IEEE flags (no fused
+multiply-adds), so every kernel gives the same bits as its numba version (tested, and fuzzed
+on 63,000 cases).
 
 :func:`backend` returns this module, or :mod:`catheter_prbm.rod._kernels` (numba) when there
 is no C compiler, ``CATHETER_PRBM_COMPILE=0`` is set or ``CATHETER_PRBM_ROD_KERNELS=numba``
