@@ -149,7 +149,9 @@ def test_deflect_prbm_has_the_rod_json_layout(config):
     rod = json.loads(run("deflect", "--model", "rod", *LOADS, "--at", "0.03", "--json").stdout)
     prbm = json.loads(run("deflect", "--model", "prbm", *LOADS, "--at", "0.03", "--json").stdout)
     assert prbm["model"] == "prbm"
-    assert prbm.keys() == rod.keys()
+    # the same layout; the rod adds its steps and error estimate ("rod")
+    assert prbm.keys() == rod.keys() - {"rod"}
+    assert rod["rod"] == {"steps": config.rod.steps, "error_estimate": None}
     for a, b in zip(prbm["points"], rod["points"], strict=True):
         assert a.keys() == b.keys() and a["s"] == b["s"] and a["name"] == b["name"]
         # Table III PRBM vs rod: the paper's accuracy, a few tenths of a millimetre.

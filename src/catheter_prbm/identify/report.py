@@ -268,17 +268,20 @@ def _layout_lines(result: Identification) -> list[str]:
         f"({len(choice.trials)} layouts screened, {choice.seconds:.1f} s with the full runs, "
         "`docs/identification.md`):",
         "",
-        f"| step | joints per interval | screening {crit} | full run {crit} | full run, "
-        f"selection {sel} |",
-        "|---|---|---|---|---|",
+        f"| step | joints per interval | screening {crit} | screening, selection {sel} | "
+        f"full run {crit} | full run, selection {sel} |",
+        "|---|---|---|---|---|---|",
     ]
+
+    def value(number: float | None) -> str:
+        return "-" if number is None else f"{number:.6g}"
+
     for trial in choice.trials:
-        full = choice.full.get(trial.layout)
-        picked = choice.selection.get(trial.layout)
         lines.append(
             f"| {trial.step} | {', '.join(str(c) for c in trial.layout)} | "
-            f"{trial.objective:.6g} | {'-' if full is None else f'{full:.6g}'} | "
-            f"{'-' if picked is None else f'{picked:.6g}'} |"
+            f"{trial.objective:.6g} | {value(choice.screened_selection.get(trial.layout))} | "
+            f"{value(choice.full.get(trial.layout))} | "
+            f"{value(choice.selection.get(trial.layout))} |"
         )
     lines += [
         "",
