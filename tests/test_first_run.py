@@ -12,6 +12,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from catheter_prbm import _warmup
 
 PRBM_PROBE = """
@@ -94,6 +96,10 @@ def test_rod_c_kernels_are_compiled_once_and_reused_without_numba(tmp_path):
 def test_warmup_skips_the_rod_when_it_runs_on_c(monkeypatch):
     monkeypatch.setenv("CATHETER_PRBM_WARMUP", "1")
     monkeypatch.delenv("CATHETER_PRBM_ROD_KERNELS", raising=False)
+    from catheter_prbm.rod import _native
+
+    if _native.uses_numba():
+        pytest.skip("no C compiler: the rod runs on numba and is warmed up")
     assert _warmup.start(None, ["rod", "segments"]) is None  # nothing left to warm up
 
 

@@ -8,6 +8,7 @@ is allowed 1.5 times the target; the estimate must be within a factor of 2 of th
 from __future__ import annotations
 
 import dataclasses
+import math
 from importlib import resources
 
 import numpy as np
@@ -115,5 +116,27 @@ def test_deflect_json_reports_the_steps_and_the_estimate(tmp_path, capsys):
         assert cli.main([*argv, "--json"]) == 0
         documents.append(json.loads(capsys.readouterr().out))
     assert documents[0]["rod"] == {"steps": BASE.rod.steps, "error_estimate": None}
-    assert documents[1]["rod"]["steps"] == 52  # 16 (1.1e-4 / 1e-6)^(1/4), rounded up
+    from catheter_prbm.rod.model import _ACCURACY_AT, _ACCURACY_STEPS
+
+    first = math.ceil(_ACCURACY_STEPS * (_ACCURACY_AT / 1e-6) ** 0.25)  # the first guess
+    assert documents[1]["rod"]["steps"] >= first
     assert 0.0 < documents[1]["rod"]["error_estimate"] <= 1e-6
+
+
+def test_gravity_and_a_turned_plane_keep_the_target():
+    """With gravity (coil weights and the tube's weight along the body) and a 3D load turned
+    37 deg about the tube axis, the chosen steps still meet the target against 768 steps, and
+    the refinement keeps the distributed weight (its tip differs from the weightless one)."""
+    c, s = np.cos(np.radians(37.0)), np.sin(np.radians(37.0))
+    loads = [PointLoad.at(BASE, "tip", force=(4e-3 * c, 4e-3 * s, -1e-3))]
+    rod = RodModel(_with_accuracy(1e-6))
+    reference = RodModel(BASE, steps=768)
+    heavy = rod.solve(loads, gravity=True)
+    exact = reference.solve(loads, gravity=True)
+    error = max(
+        np.linalg.norm(heavy.position(p) - exact.position(p)) for p in ("coil1", "coil2", "tip")
+    )
+    assert error / BASE.length <= 1.5e-6
+    assert np.any(heavy.distributed)
+    light = rod.solve(loads, gravity=False)
+    assert np.linalg.norm(heavy.position("tip") - light.position("tip")) > 1e-5

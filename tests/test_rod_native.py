@@ -145,6 +145,13 @@ def test_a_singular_frame_gives_no_phase_on_either_backend():
         phase, max_step = kernels.cayley_phase(ys, zs, 1.0)
         assert max_step == np.inf
         assert np.isnan(phase[:3]).all()
+    # the stability test reads it as unresolved (refine) or not shown stable, never raises
+    from catheter_prbm.rod.model import cayley_crossings
+
+    nodes = np.linspace(0.0, CONFIG.length, 5)
+    assert cayley_crossings(ys, zs, nodes, resolved_only=True) is None
+    stability = cayley_crossings(ys, zs, nodes)
+    assert not stability.stable and stability.margin == 0.0
 
 
 def test_the_model_solves_the_same_bits_on_either_backend(monkeypatch):

@@ -1,7 +1,7 @@
 """Compile kernels in a background process while the command starts its work (issue 12).
 
 A first run compiles the PRBM statics' C (seconds per chain) and the rod's kernels: their C
-in ~2 s, or, without a C compiler, their numba version (~25 s on the 2-core machine, one
+in ~0.4 s, or, without a C compiler, their numba version (10-25 s on the 2-core machine, one
 core). The command's own process compiles what it needs first; this process, on the other
 core, compiles what comes next into the same caches: for ``identify`` and ``validate`` the
 spatial statics the validation uses, and, when the rod runs on numba, its stability test
@@ -40,7 +40,7 @@ def start(config: str | None, parts: list[str]) -> subprocess.Popen[bytes] | Non
         return None
     from .rod._native import uses_numba
 
-    if not uses_numba():  # the rod's C compiles in ~2 s where it is first needed
+    if not uses_numba():  # the rod's C compiles in ~0.4 s where it is first needed
         parts = [part for part in parts if part not in ("rod", "segments")]
     if not parts:
         return None

@@ -1,7 +1,7 @@
 """The rod's kernels compiled from C (``_native.c``), with the numba kernels' signatures.
 
 A first run used to spend ~15 s on one core compiling the rod's numba kernels before its first
-solve (issue 12). The same kernels in C compile in ~1-2 s, once per machine, into the cache the
+solve (issue 12). The same kernels in C compile in ~0.4 s, once per machine, into the cache the
 PRBM statics use (:func:`catheter_prbm.prbm._compile.cache_directory`, keyed by the code, the
 compiler, its flags and the CPU; written whole, one compiler per library across processes).
 They follow the numba kernels' operation order under strict IEEE flags (no fused
@@ -100,16 +100,29 @@ def uses_numba() -> bool:
     )
 
 
+# The settings the choice of kernels depends on (read on each call, so that a change takes
+# effect), and the choice made for each: finding the compiler costs ~25 us (shutil.which),
+# ten times a kernel call's own overhead.
+_CHOICE_ENVIRONMENT = ("CATHETER_PRBM_ROD_KERNELS", "CATHETER_PRBM_COMPILE", "CC", "PATH")
+_choices: dict[tuple[str | None, ...], ModuleType] = {}
+
+
 def backend() -> ModuleType:
     """The kernels the rod solves with: this module when its C library is available, else the
     numba kernels (``CATHETER_PRBM_ROD_KERNELS=numba`` chooses them)."""
-    if uses_numba() or library() is None:
-        from . import _kernels
+    key = tuple(os.environ.get(name) for name in _CHOICE_ENVIRONMENT)
+    choice = _choices.get(key)
+    if choice is None:
+        if uses_numba() or library() is None:
+            from . import _kernels
 
-        return _kernels
-    import sys
+            choice = _kernels
+        else:
+            import sys
 
-    return sys.modules[__name__]
+            choice = sys.modules[__name__]
+        _choices[key] = choice
+    return choice
 
 
 def _address(array: np.ndarray) -> int:
@@ -132,6 +145,16 @@ def _vector(array: Any, size: int, name: str) -> np.ndarray:
     if result.shape != (size,):
         raise ValueError(f"{name}: shape ({size},) expected, got {result.shape}")
     return result
+
+
+def _trajectory(traj: np.ndarray, nodes: np.ndarray, required: bool = False) -> int:
+    """Check ``traj`` (N+1, 18), or (0, 18) if not ``required``: 1 if it is to be filled."""
+    _output(traj, "traj")
+    store = int(traj.shape[0] > 0) if not required else 1
+    if store and traj.shape != (len(nodes), 18):
+        expected = "(N+1, 18)" if required else "(N+1, 18) or (0, 18)"
+        raise ValueError(f"traj: shape {expected} expected")
+    return store
 
 
 def _problem(
@@ -178,12 +201,10 @@ def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat
     assert lib is not None
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
     w = _vector(w, 6, "w")
-    out = [_output(res, "res"), _output(jac, "jac"), _output(traj, "traj")]
+    out = [_output(res, "res"), _output(jac, "jac"), traj]
     if res.shape != (6,) or jac.shape != (6, 6):
         raise ValueError("res, jac: shapes (6,), (6, 6) expected")
-    store = int(traj.shape[0] > 0)
-    if store and traj.shape != (len(arrays[0]), 18):
-        raise ValueError("traj: shape (N+1, 18) or (0, 18) expected")
+    store = _trajectory(traj, arrays[0])
     lib.rod_shoot(_address(w), *problem, *(_address(a) for a in out), store)
 
 
@@ -212,10 +233,7 @@ def newton(  # type: ignore[no-untyped-def]
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
     if _output(w, "w").shape != (6,):
         raise ValueError("w: shape (6,) expected")
-    _output(traj, "traj")
-    store = int(traj.shape[0] > 0)
-    if store and traj.shape != (len(arrays[0]), 18):
-        raise ValueError("traj: shape (N+1, 18) or (0, 18) expected")
+    store = _trajectory(traj, arrays[0])
     scale = _vector(scale, 6, "scale")
     out = np.empty(2)
     status = lib.rod_newton(
@@ -330,10 +348,7 @@ def shoot_segments(  # type: ignore[no-untyped-def]
     n = 6 + 9 * (count - 1)
     if _output(res, "res").shape != (n,) or _output(jac, "jac").shape != (n, n):
         raise ValueError(f"res, jac: shapes ({n},), ({n}, {n}) expected")
-    _output(traj, "traj")
-    store = int(traj.shape[0] > 0)
-    if store and traj.shape != (len(arrays[0]), 18):
-        raise ValueError("traj: shape (N+1, 18) or (0, 18) expected")
+    store = _trajectory(traj, arrays[0])
     lib.rod_shoot_segments(
         _address(bounds),
         count,
@@ -376,8 +391,7 @@ def newton_segments(  # type: ignore[no-untyped-def]
     _output(wrenches, "wrenches")
     bounds, count = _segments(bounds, rotations, wrenches, nodes)
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
-    if _output(traj, "traj").shape != (len(arrays[0]), 18):
-        raise ValueError("traj: shape (N+1, 18) expected")
+    _trajectory(traj, arrays[0], required=True)
     scale = _vector(scale, 6, "scale")
     out = np.empty(2)
     status = lib.rod_newton_segments(

@@ -547,7 +547,7 @@ class RodModel:
                     f"{MAX_ROD_STEPS // 2} RK4 steps",
                     {"rod_steps": steps, "accuracy": accuracy},
                 )
-            finer = self._grid(2 * steps)._refined(solution)
+            finer = self._grid(2 * steps)._refined(solution, loads, gravity)
             difference = max(
                 float(np.linalg.norm(solution.position(at) - finer.position(at))) for at in points
             )
@@ -558,18 +558,27 @@ class RodModel:
             steps = math.ceil(1.1 * steps * (estimate / accuracy) ** 0.25)
             solution = self._grid(steps)._solve_fixed(loads, gravity, solution)
 
-    def _refined(self, solution: RodSolution) -> RodSolution:
-        """The equilibrium of ``solution`` (solved on other steps) on this model's steps: Newton
-        from it, falling back to a full solve if Newton does not converge there. Its stability
-        is ``solution``'s (the two differ by the discretisation error only)."""
+    def _refined(
+        self, solution: RodSolution, loads: Sequence[AnyLoad], gravity: bool | None
+    ) -> RodSolution:
+        """The equilibrium of ``solution`` (solved on other steps for ``loads`` and ``gravity``)
+        on this model's steps: Newton from it, falling back to a full solve if Newton does not
+        converge there. Its stability is ``solution``'s (the two differ by the discretisation
+        error only)."""
         layout = self._layout(solution.loads, solution.distributed)
-        bounds = self._unloaded(layout).bounds
+        unknowns = self._unknowns_from(solution, layout)
+        status, _, _, states = self._newton(unknowns, layout, 1.0)
+        if status != 0:
+            return self._solve_fixed(loads, gravity, solution)
+        return self._solution(solution.loads, layout, states, solution.stability, {})
+
+    def _unknowns_from(self, solution: RodSolution, layout: _Layout) -> _Unknowns:
+        """Shooting unknowns for ``layout`` read from a solution (of nearby loads or on other
+        steps): its states at the segment starts and its base wrench."""
+        bounds = self._segment_bounds(layout)
         starts = np.array([solution.state(float(layout.nodes[b])) for b in bounds[:-1]])
         starts[0, 12:18] = -solution.base_wrench
-        status, _, _, states = self._newton(_Unknowns.from_states(bounds, starts), layout, 1.0)
-        if status != 0:
-            return self._solve_fixed(solution.loads, False, solution)
-        return self._solution(solution.loads, layout, states, solution.stability, {})
+        return _Unknowns.from_states(bounds, starts)
 
     def _solve_fixed(
         self,
@@ -589,10 +598,7 @@ class RodModel:
 
         unloaded = self._unloaded(layout)
         if warm_start is not None:
-            bounds = unloaded.bounds
-            starts = np.array([warm_start.state(float(layout.nodes[b])) for b in bounds[:-1]])
-            starts[0, 12:18] = -warm_start.base_wrench
-            warm = _Unknowns.from_states(bounds, starts)
+            warm = self._unknowns_from(warm_start, layout)
             status, iterations, residual, warm_states = self._newton(warm, layout, 1.0)
             near = not bounded or (
                 _max_rotation_change(
@@ -878,11 +884,14 @@ def cayley_crossings(
         eig = np.linalg.eigvals(omega)
         return float(np.angle(eig).sum()), float(np.min(np.abs(eig + 1.0)))
 
+    unresolved = not max_step <= _MAX_PHASE_STEP  # also inf: Y + iZ singular at a node
+    if unresolved and resolved_only:
+        return None  # the caller refines the grid
+    if not np.isfinite(phase[0]):  # a singular frame: no crossing count to read
+        return Stability(False, 1, None, 0.0)
     wrapped, margin = wrapped_at(0)
     total = round(abs(phase[0] - wrapped) / (2.0 * np.pi))
-    if max_step > _MAX_PHASE_STEP:
-        if resolved_only:
-            return None  # the caller refines the grid
+    if unresolved:
         # too coarse to count reliably: report as not shown stable
         return Stability(False, max(total, 1), None, margin)
     first = None
