@@ -14,11 +14,13 @@ from ..config import CatheterConfig, IdentifySpec, IpoptSpec, PsoSpec
 from ..errors import ConfigError, ConvergenceError
 from ..loads import AnyLoad, LoadCase, gravity_loads, tube_weight
 from ..prbm import PrbmChain, PrbmParameters
+from ..prbm.chain import TOPOLOGY_TOLERANCE
 from ..rod import RodModel
 from .data import DataCase, DataReference, DataSet, case_loads, check_scales, data_stages
 from .data import model_cases as rod_cases
 from .layout import (
     Trial,
+    every_layout,
     layout_index,
     layout_of,
     minimum_counts,
@@ -26,10 +28,10 @@ from .layout import (
     search_layout,
     topology_of,
 )
-from .objective import ReferenceData, objective_2a, rod_reference
+from .objective import ReferenceData, objective_2a, perturbed, rod_reference
 from .plan import Stage, initial_parameters, layout_mode, stages_for, topology_for
-from .pso import run_pso
-from .stage import FAILURE_PENALTY, VIOLATION_PENALTY, DataFit, StageProblem
+from .pso import PsoOutcome, run_pso
+from .stage import FAILURE_PENALTY, REGULARISATION, VIOLATION_PENALTY, DataFit, StageProblem
 
 Progress = Callable[[str], None]
 
@@ -209,8 +211,10 @@ class _Runner:
         say: Progress,
         data: DataSet | None = None,
         with_model: bool = False,
+        perturbation: float = 0.0,
     ) -> None:
         self.config = config
+        self.perturbation = perturbation
         self.n = n
         self.seed = seed
         self.rod = rod
@@ -240,7 +244,8 @@ class _Runner:
             for stage in stages:
                 for case in stage.cases(self.config):
                     self.solved.setdefault(case, len(self.solved))
-            self.reference = rod_reference(self.rod, list(self.solved), arc_lengths)
+            reference = rod_reference(self.rod, list(self.solved), arc_lengths)
+            self.reference = perturbed(reference, self.perturbation)
             self.say(
                 f"rod reference for {len(self.solved)} training load cases "
                 f"({time.perf_counter() - clock:.1f} s)"
@@ -394,37 +399,44 @@ class _Runner:
             if i % report_every == 0 or i == pso.iterations:
                 say(f"{label}: PSO iteration {i}/{pso.iterations}, best {crit} {best:.6g}")
 
-        outcome = run_pso(cost, lower, upper, pso, self.seed + index, start, on_iteration)
+        outcome = run_pso(cost, lower, upper, pso, pso_seed(self.seed, index), start, on_iteration)
         pso_seconds = time.perf_counter() - clock
-        best_x = outcome.best_position
-        best_eval = problem.evaluate(best_x[None])
-        best_cost = float(best_eval.objective[0])
-        best_failed = int(best_eval.failed[0])
-        pso_cost = best_cost
+        best_eval = problem.evaluate(outcome.best_position[None])
+        pso_cost = float(best_eval.objective[0])
         clock = time.perf_counter()
         refinements: list[dict[str, object]] = []
+        refined: list[tuple[np.ndarray, float]] = []
         for candidate in _distinct(outcome.personal_best, ipopt.candidates):
             evaluation = problem.evaluate(candidate[None])
-            if evaluation.failed[0] or evaluation.violation[0] > 0:
+            if evaluation.failed[0]:
                 continue
-            x, info = problem.refine(candidate, evaluation.angles[0], ipopt)
+            x, info = problem.refine(candidate, evaluation, ipopt)
             check_interrupt()  # IPOPT swallows a Ctrl-C; raise it here
             after = problem.evaluate(x[None])
+            nlp_angles = np.asarray(info.pop("angles"))
             exact = float(after.objective[0])
-            refinements.append({"start": float(evaluation.objective[0]), "end": exact, **info})
-            if exact < best_cost and after.failed[0] == 0 and after.violation[0] <= 1e-9:
-                best_x, best_cost, best_failed = x, exact, 0
+            # the NLP's equilibria must be those of the loading path at its result
+            branch = bool(np.nanmax(np.abs(after.angles[0] - nlp_angles)) <= BRANCH_TOLERANCE)
+            usable = after.failed[0] == 0 and after.violation[0] <= FEASIBILITY and branch
+            refinements.append(
+                {"start": float(evaluation.objective[0]), "end": exact, **info, "branch": branch}
+            )
+            if usable:
+                refined.append((x, exact))
         ipopt_seconds = time.perf_counter() - clock
-        if not np.isfinite(best_cost) or best_failed:
+        best_x, best_cost = _choose(problem, refined, outcome, pso_cost)
+        if best_x is None:
             raise ConvergenceError(
                 f"identification stage {stage.point}: no parameters with stable equilibria "
-                "under every training load",
+                "under every training load that meet the bounds and the topology",
                 {"pso_best": outcome.best_cost},
             )
+        converged = sum(bool(item["converged"]) for item in refinements)
         m = stage.joints
         say(
             f"{label}: PSO {crit} {pso_cost:.6g} in {pso_seconds:.1f} s; IPOPT {crit} "
-            f"{best_cost:.6g} in {ipopt_seconds:.1f} s"
+            f"{best_cost:.6g} in {ipopt_seconds:.1f} s ({converged} of {len(refinements)} "
+            "runs converged)"
         )
         result = StageResult(
             point=stage.point,
@@ -474,6 +486,9 @@ def _scale_bounds(data: DataSet, name: str) -> tuple[float, ...]:
 # The layout search runs in full this many of the screened layouts of least selection
 # objective (beside the apportioned layout and the descent's end) [count].
 SELECTION_CANDIDATES = 2
+# With at most this many layouts in all (n = 4 on the default catheter: 3), every one is run in
+# full, as the search would run that many in full anyway [count].
+FULL_RUNS = 2 + SELECTION_CANDIDATES
 
 
 def selection_objective(run: _Run) -> float:
@@ -502,11 +517,14 @@ def selection_objective(run: _Run) -> float:
 
 
 def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
-    """The layout search: a descent over layouts on screening runs (the training objective)
-    from the apportioned layout, then full runs of the apportioned layout, of the descent's end
-    and of the :data:`SELECTION_CANDIDATES` screened layouts of least
-    :func:`selection_objective`; of the full runs no worse than the apportioned layout's on the
-    training objective, the one of least :func:`selection_objective` is kept."""
+    """The layout search: with at most :data:`FULL_RUNS` layouts in all, a full run of each;
+    else a descent over layouts on screening runs (the training objective) from the
+    apportioned layout, then full runs of the apportioned layout, of the descent's end and of
+    the :data:`SELECTION_CANDIDATES` screened layouts of least :func:`selection_objective`.
+    Of the full runs no worse than the apportioned layout's on the training objective (within
+    :data:`TIE_TOLERANCE`), the one of least :func:`selection_objective` is kept; values within
+    :data:`TIE_TOLERANCE` of the least are ties, and of those the layout with more joints
+    proximal wins."""
     config, n = runner.config, runner.n
     clock = time.perf_counter()
     start = layout_of(config, topology_for(config, n))
@@ -538,17 +556,26 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
         crit = "(2a)" if runner.data is None else "J"
         say(f"layout search step {trial.step}: joints per interval {joined}, {crit} {value}")
 
-    best, trials = search_layout(start, minimum_counts(config, n), score, closed, report)
-    ranked = sorted(screened, key=lambda layout: (screened[layout], layout))
+    minimum = minimum_counts(config, n)
+    layouts = every_layout(n, minimum, closed)
+    trials: list[Trial] = []
+    if len(layouts) <= FULL_RUNS:
+        # every layout would be run in full anyway: no screening
+        candidates = [start, *(layout for layout in layouts if layout != start)]
+    else:
+        best, trials = search_layout(start, minimum, score, closed, report)
+        ranked = sorted(screened, key=lambda layout: (screened[layout], layout))
+        candidates = list(dict.fromkeys((start, best, *ranked[:SELECTION_CANDIDATES])))
     full: dict[tuple[int, ...], float] = {}
     selection: dict[tuple[int, ...], float] = {}
     runs: list[_Run] = []
-    for layout in dict.fromkeys((start, best, *ranked[:SELECTION_CANDIDATES])):
+    for layout in candidates:
         joined = ", ".join(str(c) for c in layout)
         say(f"layout {joined}: full run ({ipopt.candidates} IPOPT candidates)")
         try:
             run = runner.run(topology_of(config, layout), ipopt, True)
-        except ConvergenceError:
+        except ConvergenceError as error:
+            failures[layout] = str(error)
             full[layout] = float("inf")
             continue
         full[layout] = run.objective
@@ -559,13 +586,20 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
             "identification: no layout with stable equilibria under every training load",
             {"layouts": {str(k): v for k, v in failures.items()}},
         )
-    # never worse than the apportioned layout on the training objective
-    allowed = [run for run in runs if run.objective <= full[start]] or runs
+    # never worse than the apportioned layout on the training objective (within the tie
+    # tolerance: a difference in the last digits is no evidence)
+    limit = full[start] + TIE_TOLERANCE * abs(full[start])
+    allowed = [run for run in runs if run.objective <= limit] or runs
+    least = min(selection[layout_of(config, run.topology)] for run in allowed)
+    ties = [
+        run
+        for run in allowed
+        if selection[layout_of(config, run.topology)] <= least + TIE_TOLERANCE * abs(least)
+    ]
 
-    def key(run: _Run) -> tuple[float, float]:
-        return selection[layout_of(config, run.topology)], run.objective
-
-    chosen = min(allowed, key=key)
+    # of tied selection values, the layout with more joints proximal (lexicographically
+    # largest): a deterministic rule, not the last bits of the values
+    chosen = max(ties, key=lambda run: layout_of(config, run.topology))
     layout = layout_of(config, chosen.topology)
     seconds = time.perf_counter() - clock
     return chosen, LayoutChoice("search", layout, trials, full, seconds, screened, selection)
@@ -580,6 +614,7 @@ def identify(
     rod: RodModel | None = None,
     data: DataSet | None = None,
     with_model: bool = False,
+    reference_perturbation: float = 0.0,
 ) -> Identification:
     """Identify a PRBM of ``config``'s catheter with Algorithm 1.
 
@@ -602,6 +637,11 @@ def identify(
     with_model : bool
         With ``data``: fit the rod reference under the training loads too, its poses counted as
         measurements of sigma ``identify.data.model_position_sigma`` and ``model_angle_sigma``.
+    reference_perturbation : float
+        Multiply every rod reference pose component by ``1 + reference_perturbation u``, u
+        seeded uniform in [-1, 1) (:func:`~.objective.perturbed`) [unitless]: with 1e-13, what
+        another machine's last bits do, a check that the result does not depend on them.
+        Default 0 (none).
 
     Raises
     ------
@@ -621,7 +661,20 @@ def identify(
         check_scales(data, with_model)
     elif with_model:
         raise ConfigError("with_model: only with data (the rod reference is fitted anyway)")
-    runner = _Runner(config, n, seed, rod or RodModel(config), say, data, with_model)
+    if not (isinstance(reference_perturbation, float | int) and 0.0 <= reference_perturbation < 1):
+        raise ConfigError(
+            f"reference_perturbation = {reference_perturbation!r}: expected a number in [0, 1)"
+        )
+    runner = _Runner(
+        config,
+        n,
+        seed,
+        rod or RodModel(config),
+        say,
+        data,
+        with_model,
+        float(reference_perturbation),
+    )
     mode = layout_mode(spec, n)
     if mode == "search":
         run, choice = _search(runner, say)
@@ -692,6 +745,57 @@ def identify(
         scales=scales,
         data=data,
     )
+
+
+# A refined candidate is kept only if the equilibria solved afresh along the loading path at its
+# parameters are the NLP's own to this [rad] (else the NLP followed another branch), and if it
+# meets the bounds and the topology to this [unitless, fraction of L] (the chain's check).
+BRANCH_TOLERANCE = 1e-6
+FEASIBILITY = TOPOLOGY_TOLERANCE
+# Two refined results whose choice values lie within this of each other [relative] are the
+# same minimum reached twice, or a tie: the lexicographically smallest variables win, so the
+# choice does not rest on the last bits of either value.
+TIE_TOLERANCE = 1e-9
+
+
+def pso_seed(seed: int, stage: int) -> int:
+    """The PSO seed of stage ``stage`` (1, 2, ...) of a run of ``seed``: ``seed + stage``
+    modulo 2^32, NumPy's range of seeds."""
+    return (seed + stage) % 2**32
+
+
+def _choose(
+    problem: StageProblem,
+    refined: list[tuple[np.ndarray, float]],
+    outcome: PsoOutcome,
+    pso_cost: float,
+) -> tuple[np.ndarray | None, float]:
+    """The stage's result: of the usable IPOPT results, the least (2a) plus the anchor term
+    IPOPT minimised (:data:`~.stage.REGULARISATION`, on the scale of PSO's best), ties within
+    :data:`TIE_TOLERANCE` to the lexicographically smallest variables; without one, the best
+    PSO position that meets the bounds and the topology (None if there is none)."""
+    if refined:
+        scale = pso_cost if np.isfinite(pso_cost) else 1.0
+
+        def value(item: tuple[np.ndarray, float]) -> float:
+            return item[1] + REGULARISATION * scale * problem.anchor_term(item[0])
+
+        values = [value(item) for item in refined]
+        least = min(values)
+        ties = [
+            item
+            for item, v in zip(refined, values, strict=True)
+            if v <= least + TIE_TOLERANCE * abs(least)
+        ]
+        x, cost = min(ties, key=lambda item: tuple(np.round(item[0], 9)))
+        return x, cost
+    personal = outcome.personal_best
+    evaluation = problem.evaluate(personal)
+    usable = (evaluation.failed == 0) & (evaluation.violation <= FEASIBILITY)
+    if not usable.any():
+        return None, float("inf")
+    index = int(np.flatnonzero(usable)[np.argmin(evaluation.objective[usable])])
+    return personal[index], float(evaluation.objective[index])
 
 
 def _distinct(positions: np.ndarray, count: int, tolerance: float = 1e-6) -> list[np.ndarray]:

@@ -345,22 +345,22 @@ def data_objective(
 
 
 def smooth_data_objective(
-    positions: ca.MX,
-    tangents: ca.MX,
+    positions: ca.SX,
+    tangents: ca.SX,
     reference: DataReference,
     loss: str,
     threshold: float,
     smoothing: float,
-) -> ca.MX:
-    """The smooth equivalent of :func:`data_objective` as a CasADi expression: the angle as
+) -> ca.SX:
+    """J^2 = 2 sum rho(r) (:func:`data_objective` squared: the same minimisers, and a Hessian
+    that keeps the cases apart) in smooth form as a CasADi expression: the angle as
     2 asin(|u - u^| / 2) with the chord smoothed by eps (as in (2a)), and for Huber's loss each
-    position residual as sqrt(r^2 + eps^2) (Huber's rho is then once differentiable); the
-    root of the sum becomes sqrt(sum + eps^2).
+    position residual as sqrt(r^2 + eps^2) (Huber's rho is then once differentiable).
 
     Parameters
     ----------
-    positions, tangents : casadi.MX, shape (3, C n_points)
-        Case-major columns, as :func:`~catheter_prbm.identify.objective.smooth_objective`.
+    positions, tangents : casadi.SX, shape (3, C n_points)
+        Case-major columns, as :func:`~catheter_prbm.identify.objective.smooth_form`.
     reference : DataReference
     loss : {"huber", "l2"}
     threshold : float
@@ -377,18 +377,17 @@ def smooth_data_objective(
     chord = ca.sqrt(ca.sum1((tangents - ref_u) ** 2) + eps2)
     angle = 2.0 * ca.asin(ca.fmin(chord / 2.0, 1.0))
     if loss == "l2":
-        total = ca.sum2(wx**2 * squared + (wu * angle) ** 2)
-        return ca.sqrt(total + eps2)
+        return ca.sum2(wx**2 * squared + (wu * angle) ** 2)
     if loss != "huber":
         raise ValueError(f"loss = {loss!r}: expected huber or l2")
     r_x = ca.sqrt(wx**2 * squared + eps2)
     r_u = wu * angle
 
-    def huber(r: ca.MX) -> ca.MX:
+    def huber(r: ca.SX) -> ca.SX:
         return ca.if_else(r <= threshold, 0.5 * r**2, threshold * (r - 0.5 * threshold))
 
     # columns without a measurement have weight zero: r_x = eps there, a constant
-    return ca.sqrt(2.0 * ca.sum2(huber(r_x) + huber(r_u)) + eps2)
+    return 2.0 * ca.sum2(huber(r_x) + huber(r_u))
 
 
 def check_scales(data: DataSet, with_model: bool) -> None:

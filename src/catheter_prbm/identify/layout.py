@@ -110,6 +110,31 @@ def neighbours(
     return result
 
 
+def every_layout(
+    joints: int, minimum: Layout, closed: tuple[bool, ...] | None = None
+) -> list[Layout]:
+    """Every layout of ``joints`` joints with at least ``minimum`` joints per interval and none
+    in a ``closed`` interval, in lexicographic order (the first interval's count first)."""
+    closed = closed or (False,) * len(minimum)
+    result: list[Layout] = []
+
+    def extend(prefix: tuple[int, ...], left: int) -> None:
+        i = len(prefix)
+        if i == len(minimum):
+            if left == 0:
+                result.append(prefix)
+            return
+        if closed[i]:
+            extend((*prefix, 0), left)
+            return
+        rest = sum(minimum[i + 1 :])
+        for count in range(minimum[i], left - rest + 1):
+            extend((*prefix, count), left - count)
+
+    extend((), joints)
+    return result
+
+
 def search_layout(
     start: Layout,
     minimum: Layout,

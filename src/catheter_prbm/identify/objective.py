@@ -10,11 +10,9 @@ with x the point's position and u its unit tangent, or, in the ``l2`` norm
 then weighted and summed under a root, as the validation's RMS errors sum squares.
 :func:`objective_2a` evaluates either exactly as written. It is not differentiable where an
 error vanishes (a norm), and arccos has an infinite slope there, so the gradient-based stage
-minimises a smooth equivalent instead: ``arccos(u . u^) = 2 asin(|u - u^| / 2)`` for unit
-vectors (same value, bounded slope), and each norm |e| becomes ``sqrt(|e|^2 + eps^2)``, which
-changes each term by at most eps (1e-9 by default, ``identify.ipopt.smoothing``) and makes it
-smooth everywhere; in the ``l2`` norm the squared position errors are smooth as they are, and
-the root of the sum becomes ``sqrt(sum + eps^2)``.
+solves :func:`smooth_form`, a smooth NLP with the same minimisers: in the ``l1`` norm an epigraph
+variable per norm under a smooth constraint, in the ``l2`` norm the root of the sum smoothed by
+eps (1e-9 by default, ``identify.ipopt.smoothing``).
 """
 
 from __future__ import annotations
@@ -63,6 +61,30 @@ def rod_reference(rod: RodModel, cases: list[LoadCase], arc_lengths: list[float]
         for j, s in enumerate(arc_lengths):
             positions[c, j] = solution.position(s)
             tangents[c, j] = solution.tangent(s)
+    return ReferenceData(positions, tangents)
+
+
+def perturbed(reference: ReferenceData, relative: float, seed: int = 0) -> ReferenceData:
+    """``reference`` with every position and tangent component multiplied by ``1 + relative
+    u``, u uniform in [-1, 1) from ``numpy.random.default_rng(seed)`` (tangents renormalised).
+
+    A relative 1e-13 is about what another CPU, compiler or library build changes in the rod's
+    last bits: an identification that depends on such bits changes under it.
+
+    Parameters
+    ----------
+    reference : ReferenceData
+    relative : float
+        Size of the perturbation [unitless], >= 0.
+    seed : int
+    """
+    if relative == 0.0:
+        return reference
+    rng = np.random.default_rng(seed)
+    shape = reference.positions.shape
+    positions = reference.positions * (1.0 + relative * rng.uniform(-1.0, 1.0, shape))
+    tangents = reference.tangents * (1.0 + relative * rng.uniform(-1.0, 1.0, shape))
+    tangents /= np.linalg.norm(tangents, axis=-1, keepdims=True)
     return ReferenceData(positions, tangents)
 
 
@@ -119,21 +141,89 @@ def objective_2a(
     raise ValueError(f"norm = {norm!r}: expected one of {', '.join(NORMS)}")
 
 
-def smooth_objective(
-    positions: ca.MX,
-    tangents: ca.MX,
+# Largest |y| component of a reference tangent for which the angle error of a planar chain is
+# taken as the signed in-plane angle (the chain's tangents have y = 0 exactly) [unitless].
+PLANAR_TANGENT_TOLERANCE = 1e-12
+
+
+def signed_planar_angle(tangents: ca.SX, reference: ca.DM) -> ca.SX:
+    """phi - phi^ in (-pi, pi] of unit tangents in the xz-plane, columnwise, shape (1, N): for
+    ``u = (sin phi, 0, cos phi)`` and ``u^ = (sin phi^, 0, cos phi^)`` the y component of
+    ``u^ x u`` is ``sin(phi - phi^)`` and ``u^ . u`` its cosine. Its magnitude is arccos(u . u^)
+    exactly, and it is smooth where that has a kink (at zero).
+
+    Parameters
+    ----------
+    tangents : casadi.SX, shape (3, N)
+    reference : casadi.DM, shape (3, N)
+    """
+    sine = reference[2, :] * tangents[0, :] - reference[0, :] * tangents[2, :]
+    return ca.atan2(sine, ca.sum1(reference * tangents))
+
+
+@dataclass(frozen=True)
+class SmoothForm:
+    """A stage objective in the form IPOPT is given: minimise ``objective`` over the stage's
+    variables and the epigraph ``bounds`` subject to ``constraints <= 0``.
+
+    Attributes
+    ----------
+    objective : casadi.SX, scalar
+        [unitless]
+    bounds : casadi.SX, shape (T, 1)
+        Epigraph variables t (T >= 0; none in the l2 norm) [unitless], each >= 0.
+    initial : ndarray, shape (T,)
+        Starting values of ``bounds``.
+    constraints : casadi.SX, shape (G, 1)
+        Smooth functions that must be <= 0 (G >= 0).
+    start_value : float
+        ``objective`` at the start (with ``bounds`` at the errors there) [unitless].
+    """
+
+    objective: ca.SX
+    bounds: ca.SX
+    initial: np.ndarray
+    constraints: ca.SX
+    start_value: float = 1.0
+
+
+def smooth_form(
+    positions: ca.SX,
+    tangents: ca.SX,
     reference: ReferenceData,
     alpha: np.ndarray,
     beta: np.ndarray,
     length: float,
     smoothing: float,
     norm: str = "l1",
-) -> ca.MX:
-    """The smooth equivalent of (2a) in ``norm`` as a CasADi expression.
+    planar: bool = False,
+    start_errors: tuple[np.ndarray, np.ndarray] | None = None,
+) -> SmoothForm:
+    """(2a) in ``norm`` as a smooth NLP with the same minimisers.
+
+    ``l1``: (2a) is a weighted sum of Euclidean norms, with a kink wherever one of them
+    vanishes, and the minimum sits on such kinks (a stage can match the rod's angle under
+    every pure moment exactly). Each weighted norm gets an epigraph variable t >= 0 and the
+    objective becomes the linear sum_i w_i t_i under one smooth constraint per norm (the
+    standard way to hand a sum of norms to an interior-point method; the kink is then where
+    a constraint becomes active, which the barrier handles, not curvature the line search
+    has to cross):
+
+    - a position error, ``sqrt(|x - x^|^2 / L^2 + eps^2) - t <= 0`` (eps keeps the cone smooth
+      at its apex and raises the term by at most eps);
+    - an angle error of a planar chain, ``d - t <= 0`` and ``-d - t <= 0`` with d the signed
+      in-plane angle (:func:`signed_planar_angle`): exact, and linear in d;
+    - an angle error of a spatial chain, ``2 asin(sqrt(|u - u^|^2 + eps^2) / 2) - t <= 0``
+      (``arccos(u . u^) = 2 asin(|u - u^| / 2)`` for unit vectors: the same value with a
+      bounded slope).
+
+    Terms of weight zero are left out. ``l2``: (2a) is the root of the sum of weighted
+    squares; the objective is that sum itself (the same minimisers), with the squared angle
+    of a planar chain ``d^2`` and of a spatial chain the smoothed asin form squared.
 
     Parameters
     ----------
-    positions, tangents : casadi.MX, shape (3, C n_points)
+    positions, tangents : casadi.SX, shape (3, C n_points)
         Case-major: column ``c n_points + j`` is point j of case c [m], [unitless].
     reference : ReferenceData
     alpha, beta : ndarray, shape (n_points,)
@@ -142,20 +232,49 @@ def smooth_objective(
     smoothing : float
         eps [unitless].
     norm : {"l1", "l2"}
+    planar : bool
+        The chain's and the reference's tangents lie in the xz-plane.
+    start_errors : (ndarray, ndarray), each of shape (C, n_points), optional
+        e_x [unitless] and e_u [rad] at the start: the epigraph variables start just above
+        them and ``start_value`` is the objective there (default: zero errors).
     """
+    if norm not in NORMS:
+        raise ValueError(f"norm = {norm!r}: expected one of {', '.join(NORMS)}")
     count = reference.positions.shape[0]
     ref_x = ca.DM(reference.positions.reshape(-1, 3).T)
     ref_u = ca.DM(reference.tangents.reshape(-1, 3).T)
     dx = (positions - ref_x) / length
-    du = tangents - ref_u
     eps2 = smoothing**2
-    chord = ca.sqrt(ca.sum1(du**2) + eps2)
-    e_u = 2.0 * ca.asin(ca.fmin(chord / 2.0, 1.0))
-    a = ca.DM(np.tile(alpha, count)).T
-    b = ca.DM(np.tile(beta, count)).T
+    a = np.tile(np.asarray(alpha, dtype=float), count)
+    b = np.tile(np.asarray(beta, dtype=float), count)
+    if planar:
+        angle = signed_planar_angle(tangents, ref_u)
+    else:
+        chord = ca.sqrt(ca.sum1((tangents - ref_u) ** 2) + eps2)
+        angle = 2.0 * ca.asin(ca.fmin(chord / 2.0, 1.0))
+    squared = ca.sum1(dx**2)
+    if start_errors is None:
+        e_x = e_u = np.zeros(len(a))
+    else:
+        e_x, e_u = (np.asarray(e, dtype=float).reshape(-1) for e in start_errors)
     if norm == "l2":
-        return ca.sqrt(ca.sum2(a * ca.sum1(dx**2) + b * (e_u / np.pi) ** 2) + eps2)
-    if norm != "l1":
-        raise ValueError(f"norm = {norm!r}: expected one of {', '.join(NORMS)}")
-    e_x = ca.sqrt(ca.sum1(dx**2) + eps2)
-    return ca.sum2(a * e_x + b * e_u / np.pi)
+        # the root is monotonic: minimise the sum of squares itself, whose Hessian keeps the
+        # cases apart (the root's couples every pair)
+        total = ca.mtimes(squared, ca.DM(a)) + ca.mtimes(angle**2, ca.DM(b / np.pi**2))
+        value = float(np.sum(a * e_x**2 + b * (e_u / np.pi) ** 2))
+        return SmoothForm(total, ca.SX.sym("t", 0), np.zeros(0), ca.SX(0, 1), value)
+    positional = np.flatnonzero(a > 0)
+    angular = np.flatnonzero(b > 0)
+    t = ca.SX.sym("t", len(positional) + len(angular))
+    t_x, t_u = t[: len(positional)], t[len(positional) :]
+    distance = ca.sqrt(squared[positional] + eps2).T
+    parts = [distance - t_x]
+    if planar:
+        parts += [angle[angular].T - t_u, -angle[angular].T - t_u]
+    else:
+        parts.append(angle[angular].T - t_u)
+    weights = np.concatenate([a[positional], b[angular] / np.pi])
+    errors = np.concatenate([np.hypot(e_x[positional], smoothing), e_u[angular]])
+    initial = 1.1 * errors + 10.0 * smoothing
+    value = float(weights @ errors)
+    return SmoothForm(ca.dot(ca.DM(weights), t), t, initial, ca.vertcat(*parts), value)

@@ -218,11 +218,11 @@ PAPER_JOINTS = 4
 
 def layout_mode(spec: IdentifySpec, joints: int) -> str:
     """The layout rule in force: ``given`` (``identify.topology``), ``apportioned`` or
-    ``search`` (``identify.layout``; ``auto`` searches for more than 4 joints)."""
+    ``search`` (``identify.layout``; ``auto`` searches at every n)."""
     if spec.topology:
         return "given"
     if spec.layout == "auto":
-        return "search" if joints > PAPER_JOINTS else "apportioned"
+        return "search"
     return spec.layout
 
 

@@ -4,6 +4,7 @@ equilibrium by implicit differentiation of the rootfinder)."""
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,16 +14,16 @@ import numpy as np
 from ..config import IpoptSpec
 from ..prbm import PrbmChain
 from ..prbm._compile import CASADI_LOCK
-from ..prbm.statics import (
-    DIPOLE_BODY,
-    DIRECT_TRUST_ANGLE,
-    LOAD_WIDTH,
-    RESIDUAL_TOLERANCE,
-    loads_array,
-    statics_for,
-)
+from ..prbm.statics import DIPOLE_BODY, LOAD_WIDTH, loads_array, statics_for
 from .data import DataReference, data_objective, residuals, smooth_data_objective
-from .objective import ReferenceData, objective_2a, pose_errors, smooth_objective
+from .objective import (
+    PLANAR_TANGENT_TOLERANCE,
+    ReferenceData,
+    SmoothForm,
+    objective_2a,
+    pose_errors,
+    smooth_form,
+)
 from .plan import Stage
 
 # Cost of a load case without a stable PRBM equilibrium: above any attainable (2a) term
@@ -30,6 +31,32 @@ from .plan import Stage
 FAILURE_PENALTY = 10.0
 # Cost per unit of constraint violation (topology, (2b) on the last link) in PSO [unitless].
 VIOLATION_PENALTY = 1e3
+
+# Weight of the anchor term of the local stage's objective: 1e-6 times the sum of squared
+# relative deviations of the stage's lengths and stiffnesses from the evenly spaced chain of
+# stiffness n (initial_parameters) [unitless; the objective is 1 at the start]. Where (2a)
+# leaves parameters undetermined (a flat valley: a nearly rigid joint whose position barely
+# matters), it makes the minimum unique, and so the result independent of where a candidate
+# entered the valley; elsewhere it moves (2a) by under ~1e-6 relative. Measured on the 3, 2, 3
+# layout at n = 8 (tip stage, l2): without it three candidates ended 0.5 apart in k at the
+# same (2a) to 8 digits, after 330-475 iterations; with it they agree, after 28-38 iterations,
+# at a (2a) 5e-4 relative above the valley's floor.
+REGULARISATION = 1e-6
+
+# IPOPT settings of the local stage beside identify.ipopt's tolerance and iteration limit.
+# - exact Hessians: on the epigraph form a stage converges in ~20 iterations (L-BFGS: 30-400,
+#   and on the earlier smoothed sum of norms it never met its test in 150);
+# - mu_init 1e-6: the start is a PSO candidate, near a minimum; the default 0.1 first drives
+#   the iterate far into the interior and costs 2-5 times the iterations;
+# - bound_relax_factor 0: the bounds and the topology hold exactly at the result, not to a
+#   relative 1e-8 (the chain's topology check allows 1e-12 L).
+IPOPT_OPTIONS: dict[str, object] = {
+    "print_level": 0,
+    "sb": "yes",
+    "hessian_approximation": "exact",
+    "mu_init": 1e-6,
+    "bound_relax_factor": 0.0,
+}
 
 
 @dataclass(frozen=True)
@@ -153,6 +180,15 @@ class StageProblem:
         )
         # the measured poses and weights at the stage's points (a data fit only)
         self.measured = fit.reference.select(self.indices) if fit else None
+        # where the anchor term pulls: the evenly spaced chain of stiffness n
+        even = np.asarray(chain.parameters.to_vector(), dtype=float)
+        self.anchor = np.concatenate([even[: self.m], even[self.n + 1 : self.n + 1 + self.m]])
+        self._lock = threading.Lock()
+        self._solvers: dict[tuple[object, ...], _LocalSolver] = {}
+        # a planar chain under loads in its plane: angle errors are signed in-plane angles
+        self.planar = not chain.spatial and bool(
+            np.all(np.abs(self.reference.tangents[..., 1]) <= PLANAR_TANGENT_TOLERANCE)
+        )
         self.scale_names = fit.scale_names if fit else []
         # each moment scale's dipole columns in the measured cases, (count, n_loads)
         self.moment_parts: list[np.ndarray] = []
@@ -278,59 +314,53 @@ class StageProblem:
     # local stage
     # ------------------------------------------------------------------------------------------
 
-    def refine(
-        self, start: np.ndarray, angles: np.ndarray, spec: IpoptSpec
-    ) -> tuple[np.ndarray, dict[str, object]]:
-        """IPOPT from ``start`` on the smooth objective, under the bounds, the topology and, in
-        the final stage, (2d) with the last link as a variable bounded by (2b).
+    def anchor_term(self, variables: np.ndarray) -> float:
+        """Sum of squared relative deviations of variables (dimension,) from the anchor (the
+        data fit's scales: from 1), which :data:`REGULARISATION` weighs [unitless]."""
+        v = np.asarray(variables, dtype=float)
+        m = self.m
+        deviation = (v[: 2 * m] - self.anchor) / self.anchor
+        return float(np.sum(deviation**2) + np.sum((v[2 * m :] - 1.0) ** 2))
 
-        Parameters
-        ----------
-        start : ndarray, shape (dimension,)
-            Initial variables.
-        angles : ndarray, shape (C, n_dofs)
-            Equilibria at ``start``: each case's Newton starts there.
-        spec : IpoptSpec
+    def _local_solver(self, spec: IpoptSpec) -> _LocalSolver:
+        """The stage's IPOPT problem, built once per settings and shared by its candidates."""
+        key = (spec.max_iterations, spec.tolerance, spec.smoothing)
+        with self._lock:
+            solver = self._solvers.get(key)
+            if solver is None:
+                solver = self._solvers[key] = self._build_local_solver(spec)
+        return solver
 
-        Returns
-        -------
-        variables (dimension,), and IPOPT's statistics (``return_status``, ``success``,
-        ``iter_count``, smooth objective ``f``).
-        """
+    def _build_local_solver(self, spec: IpoptSpec) -> _LocalSolver:
         n, m = self.n, self.m
         final = self.stage.final
         dimension = self.dimension
         size = dimension + (1 if final else 0)
-        x = ca.MX.sym("x", size)
-        r_entries = [x[i] if i < m else ca.MX(self.base[i]) for i in range(n + 1)]
+        x = ca.SX.sym("x", size)
+        r_entries = [x[i] if i < m else ca.SX(self.base[i]) for i in range(n + 1)]
         if final:
             r_entries[n] = x[dimension]
-        k_entries = [x[m + j] if j < m else ca.MX(self.base[n + 1 + j]) for j in range(n)]
+        k_entries = [x[m + j] if j < m else ca.SX(self.base[n + 1 + j]) for j in range(n)]
         r = ca.vertcat(*r_entries)
         k = ca.vertcat(*k_entries)
-        theta0 = ca.MX.sym("theta0", self.statics.n_dofs, self.count)
+        # Every case's equilibrium angles are variables too, under the equilibrium equations:
+        # IPOPT then sees explicit, sparse expressions (exact Hessians cost little), where a
+        # rootfinder inside the NLP costs second derivatives by the implicit function theorem
+        # (5-10 times the time per iteration). The angles start at the candidate's equilibria.
+        theta = ca.SX.sym("theta", self.statics.n_dofs, self.count)
         kernel = self.statics.kernel_for(self.loads)
-        # The kernel's rootfinder does not raise on failure (error_on_fail off): a failed
-        # Newton solve returns its last iterate, and the objective becomes NaN unless the
-        # residual is converged, which IPOPT treats as an evaluation error and backtracks.
         stiffness = ca.repmat(k, 1, self.count)
-        loads = ca.MX(ca.DM(self.loads.T))
+        loads = ca.SX(ca.DM(self.loads.T))
         for i, part in enumerate(self.moment_parts):
             loads = loads + (x[2 * m + i] - 1.0) * ca.DM(part.T)
         if self.modulus_cases.any():
             mask = ca.DM(self.modulus_cases.astype(float).reshape(1, -1))
             stiffness = stiffness * (1.0 + (x[dimension - 1] - 1.0) * ca.repmat(mask, n, 1))
         p = ca.vertcat(ca.repmat(r, 1, self.count), stiffness, loads)
-        theta = kernel.rootfinder.map(self.count)(theta0, p)
         residual = kernel.residual.map(self.count)(theta, p)
-        # The same branch rule as the batched statics: a root further than the direct-solve
-        # trust angle from its start may belong to another branch.
-        jump = ca.mmax(ca.fabs(theta - theta0))
-        unconverged = ca.logic_or(
-            ca.mmax(ca.fabs(residual)) > RESIDUAL_TOLERANCE, jump > DIRECT_TRUST_ANGLE
+        positions, rotations = self.statics.poses.map(self.count)(
+            theta, ca.repmat(r, 1, self.count)
         )
-        poses = self.statics.poses.map(self.count)
-        positions, rotations = poses(theta, ca.repmat(r, 1, self.count))
         n_points = self.statics.n_points
         columns = [c * n_points + j for c in range(self.count) for j in self.indices]
         tangent_columns = [3 * col + 2 for col in columns]
@@ -343,8 +373,9 @@ class StageProblem:
                 self.fit.threshold,
                 spec.smoothing,
             )
+            form = SmoothForm(objective, ca.SX.sym("t", 0), np.zeros(0), ca.SX(0, 1))
         else:
-            objective = smooth_objective(
+            form = smooth_form(
                 positions[:, columns],
                 rotations[:, tangent_columns],
                 self.reference,
@@ -353,53 +384,140 @@ class StageProblem:
                 self.chain.length,
                 spec.smoothing,
                 self.stage.norm,
+                self.planar,
             )
-        objective = ca.if_else(unconverged, np.nan, objective)
-        constraints = (
-            [ca.mtimes(ca.DM(self.topology_matrix), x[: 2 * m])] if len(self.topology_limit) else []
-        )
-        g_lower = [-np.inf * np.ones(len(self.topology_limit))]
-        g_upper = [self.topology_limit]
+        # f = objective / its start value + the anchor term (:data:`REGULARISATION`)
+        scale = ca.SX.sym("scale")
+        anchor = self.anchor
+        pull = ca.sumsqr((x[: 2 * m] - anchor) / anchor)
+        if self.scale_names:
+            pull = pull + ca.sumsqr(x[2 * m : dimension] - 1.0)
+        objective = form.objective / scale + REGULARISATION * pull
+        constraints: list[ca.SX] = [ca.vec(residual)]
+        upper = [np.zeros(residual.numel())]
+        lower = [np.zeros(residual.numel())]
+        if form.constraints.numel():
+            constraints.append(form.constraints)
+            upper.append(np.zeros(form.constraints.numel()))
+            lower.append(np.full(form.constraints.numel(), -np.inf))
+        if len(self.topology_limit):
+            constraints.append(ca.mtimes(ca.DM(self.topology_matrix), x[: 2 * m]))
+            upper.append(self.topology_limit)
+            lower.append(np.full(len(self.topology_limit), -np.inf))
         if final:
             constraints.append(ca.sum1(r) - 1.0)  # (2d)
-            g_lower.append(np.zeros(1))
-            g_upper.append(np.zeros(1))
+            upper.append(np.zeros(1))
+            lower.append(np.zeros(1))
         nlp: dict[str, Any] = {
-            "x": x,
-            "p": ca.vec(theta0),
+            "x": ca.vertcat(x, ca.vec(theta), form.bounds),
+            "p": scale,
             "f": objective,
             "g": ca.vertcat(*constraints),
         }
         options: dict[str, Any] = {
             "print_time": False,
-            "show_eval_warnings": False,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.hessian_approximation": "limited-memory",
+            **{f"ipopt.{key}": value for key, value in IPOPT_OPTIONS.items()},
             "ipopt.max_iter": spec.max_iterations,
             "ipopt.tol": spec.tolerance,
         }
-        solver = ca.nlpsol("stage_refine", "ipopt", nlp, options)
-        x0 = np.concatenate([start, [1.0 - start[:n].sum()]]) if final else start
-        lower, upper = self.lower, self.upper
+        with CASADI_LOCK:
+            solver = ca.nlpsol(f"stage_{self.stage.point}", "ipopt", nlp, options)
+        x_lower, x_upper = self.lower, self.upper
         if final:
-            lower = np.concatenate([lower, [self.link_length_bounds[0]]])
-            upper = np.concatenate([upper, [self.link_length_bounds[1]]])
+            x_lower = np.concatenate([x_lower, [self.link_length_bounds[0]]])
+            x_upper = np.concatenate([x_upper, [self.link_length_bounds[1]]])
+        free = np.full(residual.numel(), np.inf)
+        bounds = form.bounds.numel()
+        return _LocalSolver(
+            solver,
+            np.concatenate([x_lower, -free, np.zeros(bounds)]),
+            np.concatenate([x_upper, free, np.full(bounds, np.inf)]),
+            np.concatenate(lower),
+            np.concatenate(upper),
+            size,
+        )
+
+    def _start_form(self, evaluation: Evaluation, spec: IpoptSpec) -> tuple[np.ndarray, float]:
+        """Starting epigraph variables and objective value of a candidate's evaluation."""
+        e_x, e_u = evaluation.position_error[0], evaluation.angle_error[0]
+        if self.fit is not None:
+            total = float(data_objective(e_x, e_u, self.fit.loss, self.fit.threshold) ** 2)
+            return np.zeros(0), total
+        eps = spec.smoothing
+        if self.stage.norm == "l2":
+            alpha, beta = self.stage.alpha, self.stage.beta
+            return np.zeros(0), float(np.sum(alpha * e_x**2 + beta * (e_u / np.pi) ** 2))
+        a = np.tile(self.stage.alpha, self.count)
+        b = np.tile(self.stage.beta, self.count)
+        errors = np.concatenate(
+            [np.hypot(e_x.reshape(-1)[a > 0], eps), e_u.reshape(-1)[b > 0]]
+        )
+        weights = np.concatenate([a[a > 0], b[b > 0] / np.pi])
+        return 1.1 * errors + 10.0 * eps, float(weights @ errors)
+
+    def refine(
+        self, start: np.ndarray, evaluation: Evaluation, spec: IpoptSpec
+    ) -> tuple[np.ndarray, dict[str, object]]:
+        """IPOPT from ``start`` on the smooth form of the objective (:func:`smooth_form`; a data
+        fit's :func:`smooth_data_objective`), under the bounds, the topology and, in the final
+        stage, (2d) with the last link as a variable bounded by (2b).
+
+        The equilibrium angles of every case are variables of the NLP under the equilibrium
+        equations, starting at the candidate's equilibria; the caller checks that the result's
+        equilibria, solved afresh along the loading path, are the NLP's (the same branch). The
+        objective is divided by its value at ``start`` (order 1 for IPOPT's tolerances), with
+        the anchor term of :data:`REGULARISATION`.
+
+        Parameters
+        ----------
+        start : ndarray, shape (dimension,)
+            Initial variables.
+        evaluation : Evaluation
+            :meth:`evaluate` of ``start`` alone (M = 1).
+        spec : IpoptSpec
+
+        Returns
+        -------
+        variables (dimension,), and IPOPT's statistics: ``return_status``, ``converged``
+        (IPOPT's convergence test was met), ``iter_count``, the final scaled objective ``f``,
+        and the NLP's equilibria ``angles`` (C, n_dofs) [rad].
+        """
+        local = self._local_solver(spec)
+        initial, value = self._start_form(evaluation, spec)
+        n = self.n
+        x0 = np.concatenate([start, [1.0 - start[:n].sum()]]) if self.stage.final else start
+        angles = np.nan_to_num(evaluation.angles[0], nan=0.0)
+        x0 = np.concatenate([x0, angles.reshape(-1), initial])
         with CASADI_LOCK:  # IPOPT (MUMPS) and the virtual machine: one thread at a time
-            solution = solver(
-                x0=np.clip(x0, lower, upper),
-                p=np.nan_to_num(angles.T, nan=0.0).ravel(order="F"),
-                lbx=lower,
-                ubx=upper,
-                lbg=np.concatenate(g_lower),
-                ubg=np.concatenate(g_upper),
+            solution = local.solver(
+                x0=np.clip(x0, local.lower, local.upper),
+                p=value if value > 0.0 else 1.0,
+                lbx=local.lower,
+                ubx=local.upper,
+                lbg=local.g_lower,
+                ubg=local.g_upper,
             )
-            stats = solver.stats()
-        result = np.asarray(solution["x"]).ravel()[:dimension]
+            stats = local.solver.stats()
+        full = np.asarray(solution["x"]).ravel()
+        status = str(stats.get("return_status"))
+        count = self.count * self.statics.n_dofs
         info: dict[str, object] = {
-            "return_status": stats.get("return_status"),
-            "success": bool(stats.get("success")),
+            "return_status": status,
+            "converged": status == "Solve_Succeeded",
             "iter_count": int(stats.get("iter_count", 0)),
             "f": float(solution["f"]),
+            "angles": full[local.size : local.size + count].reshape(self.count, -1),
         }
-        return result, info
+        return full[: self.dimension], info
+
+
+@dataclass(frozen=True)
+class _LocalSolver:
+    """A stage's IPOPT solver and the bounds of its variables and constraints."""
+
+    solver: Any
+    lower: np.ndarray
+    upper: np.ndarray
+    g_lower: np.ndarray
+    g_upper: np.ndarray
+    size: int
