@@ -17,7 +17,7 @@ from catheter_prbm.identify.objective import (
     ReferenceData,
     pose_errors,
     rod_reference,
-    smooth_objective,
+    smooth_form,
 )
 from catheter_prbm.identify.validate import validate_with_baseline
 from catheter_prbm.prbm import PrbmModel, PrbmParameters, load_params
@@ -68,43 +68,52 @@ def test_objective_2a_in_the_l2_norm_as_written():
         objective_2a(e_x, e_u, np.ones(2), np.ones(2), "l3")
 
 
+@pytest.mark.parametrize("planar", [False, True])
 @pytest.mark.parametrize("norm", ["l1", "l2"])
-def test_smooth_objective_is_within_epsilon_of_2a(norm):
-    """Each smoothed term exceeds the exact one by at most eps (norms) or ~eps (angles)."""
+def test_smooth_form_has_the_minimum_of_2a(norm, planar):
+    """The NLP IPOPT solves: in l1, the least objective over the epigraph variables (each t at
+    the largest of its constraints' values at t = 0) is (2a) plus at most eps per position
+    term, exactly (2a) in its angles (planar: the signed in-plane angle) or within ~eps
+    (spatial); in l2 it is the sum of squares under (2a)'s root."""
     rng = np.random.default_rng(0)
     count, points, L, eps = 6, 3, 0.06, 1e-6
-    ref_t = rng.normal(size=(count, points, 3))
-    ref_t /= np.linalg.norm(ref_t, axis=-1, keepdims=True)
-    tangents = ref_t + 0.05 * rng.normal(size=ref_t.shape)
-    tangents /= np.linalg.norm(tangents, axis=-1, keepdims=True)
+
+    def unit(v):
+        if planar:
+            v[..., 1] = 0.0
+        return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+    ref_t = unit(rng.normal(size=(count, points, 3)))
+    tangents = unit(ref_t + 0.05 * rng.normal(size=ref_t.shape))
     tangents[0, 0] = ref_t[0, 0]  # an exact match: the kink of (2a)
     reference = ReferenceData(rng.normal(size=(count, points, 3)) * 1e-3, ref_t)
     positions = reference.positions + rng.normal(size=(count, points, 3)) * 1e-4
     positions[1, 2] = reference.positions[1, 2]
     alpha, beta = np.array([1.0, 0.5, 2.0]), np.array([1.0, 1.0, 0.0])
-    exact = objective_2a(*pose_errors(positions, tangents, reference, L), alpha, beta, norm)
-    smooth = float(
-        smooth_objective(
-            ca.DM(positions.reshape(-1, 3).T),
-            ca.DM(tangents.reshape(-1, 3).T),
-            reference,
-            alpha,
-            beta,
-            L,
-            eps,
-            norm,
-        )
-    )
-    if norm == "l1":
-        bound = count * (alpha.sum() + beta.sum()) * eps
-    else:
-        # the root gains at most eps; each smoothed angle exceeds its exact value by at most
-        # ~eps, so each squared angle term by at most beta (2 e_u eps + eps^2) / pi^2 and the
-        # root by that over 2 sqrt(sum)
-        e_u = pose_errors(positions, tangents, reference, L)[1]
-        extra = (beta * (2.0 * e_u * eps + eps**2) / np.pi**2).sum()
-        bound = eps + extra / (2.0 * exact)
-    assert exact <= smooth <= exact + bound
+    e_x, e_u = pose_errors(positions, tangents, reference, L)
+    exact = float(objective_2a(e_x, e_u, alpha, beta, norm))
+    px, pu = ca.SX.sym("x", 3, count * points), ca.SX.sym("u", 3, count * points)
+    form = smooth_form(px, pu, reference, alpha, beta, L, eps, norm, planar, (e_x, e_u))
+    function = ca.Function("form", [px, pu, form.bounds], [form.objective, form.constraints])
+    values = [positions.reshape(-1, 3).T, tangents.reshape(-1, 3).T]
+    if norm == "l2":
+        assert form.bounds.numel() == 0
+        value = float(function(*values, np.zeros(0))[0])
+        assert value == pytest.approx(exact**2, rel=1e-9 if planar else 1e-6)
+        assert form.start_value == pytest.approx(exact**2, rel=1e-12)
+        return
+    size = form.bounds.numel()
+    assert size == count * (np.count_nonzero(alpha) + np.count_nonzero(beta))
+    at_zero = np.asarray(function(*values, np.zeros(size))[1]).ravel()
+    n_x = count * np.count_nonzero(alpha)
+    t = at_zero[:size].copy()
+    if planar:  # d - t and -d - t: t = |d|
+        t[n_x:] = np.maximum(at_zero[n_x:size], at_zero[size:])
+    value = float(function(*values, t)[0])
+    bound = n_x * alpha.max() * eps + (0.0 if planar else count * beta.sum() * eps)
+    assert exact - 1e-15 <= value <= exact + bound
+    assert form.start_value == pytest.approx(value, abs=bound)
+    assert np.all(form.initial >= t)  # the epigraph variables start feasible
 
 
 def test_default_plan_is_the_papers(config):

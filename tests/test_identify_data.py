@@ -88,7 +88,7 @@ def test_smooth_objective_matches_the_exact_one(loss):
     smooth = ca.Function(
         "J", [px, pu], [smooth_data_objective(px, pu, reference, loss, delta, eps)]
     )
-    value = float(smooth(x.reshape(-1, 3).T, u.reshape(-1, 3).T))
+    value = math.sqrt(float(smooth(x.reshape(-1, 3).T, u.reshape(-1, 3).T)))  # J^2 -> J
     distance = np.linalg.norm(x - measured_x, axis=-1) * weight_x
     angle = np.arccos(np.clip(np.sum(u * measured_u, axis=-1), -1, 1)) * weight_u
     exact = float(data_objective(distance[None], angle[None], loss, delta)[0])

@@ -656,6 +656,10 @@ def _identify(args: argparse.Namespace) -> int:
     )
     print("link lengths r: " + ", ".join(f"{v:.4f}" for v in result.parameters.link_lengths))
     print("stiffness k:    " + ", ".join(f"{v:.3f}" for v in result.parameters.stiffness))
+    stages = ", ".join(
+        f"{stage.point} {stage.converged} of {len(stage.ipopt)}" for stage in result.stages
+    )
+    print(f"IPOPT runs converged: {stages}")
     if data is not None:
         fitted = ", ".join(f"{name} {value:.4f}" for name, value in result.scales.items())
         print(

@@ -53,7 +53,9 @@ class StageResult:
     objective : float
         Exact (2a) of the stage's result (after IPOPT, if it improved).
     ipopt : list of dict
-        One entry per refined candidate: start and end objective, IPOPT status.
+        One entry per refined candidate: start and end objective, IPOPT's status
+        (``return_status``, ``converged``, ``iter_count``), and ``branch`` (the NLP's
+        equilibria are those of the loading path).
     seconds : dict
         Wall time of ``pso`` and ``ipopt`` [s].
     scales : dict of str to float
@@ -68,6 +70,11 @@ class StageResult:
     ipopt: list[dict[str, object]] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
     scales: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def converged(self) -> int:
+        """How many of the stage's IPOPT runs met IPOPT's convergence test."""
+        return sum(bool(item.get("converged")) for item in self.ipopt)
 
 
 @dataclass(frozen=True)
@@ -162,6 +169,8 @@ class LayoutChoice:
         :func:`selection_objective` of every screening run and of every full run; of the full
         runs no worse than the apportioned layout's on the training objective, the least
         selection objective is kept.
+    parameters : dict of tuple to PrbmParameters
+        The parameters of every full run (what that layout, fixed, identifies).
     """
 
     mode: str
@@ -171,6 +180,7 @@ class LayoutChoice:
     seconds: float = 0.0
     screened_selection: dict[tuple[int, ...], float] = field(default_factory=dict)
     selection: dict[tuple[int, ...], float] = field(default_factory=dict)
+    parameters: dict[tuple[int, ...], PrbmParameters] = field(default_factory=dict)
 
 
 # A screening run of the layout search, per stage: PSO for at most 30 iterations (its best
@@ -196,6 +206,14 @@ class _Run:
     @property
     def objective(self) -> float:
         return self.stages[-1].objective
+
+    @property
+    def parameters(self) -> PrbmParameters:
+        """The run's parameters (r normalised to sum 1)."""
+        full = self.problem.full_parameters(self.variables[None])[0]
+        n = self.problem.n
+        r = full[: n + 1]
+        return PrbmParameters(tuple(r / r.sum()), tuple(full[n + 1 :]))
 
 
 class _Runner:
@@ -568,6 +586,7 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
         candidates = list(dict.fromkeys((start, best, *ranked[:SELECTION_CANDIDATES])))
     full: dict[tuple[int, ...], float] = {}
     selection: dict[tuple[int, ...], float] = {}
+    parameters: dict[tuple[int, ...], PrbmParameters] = {}
     runs: list[_Run] = []
     for layout in candidates:
         joined = ", ".join(str(c) for c in layout)
@@ -580,6 +599,7 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
             continue
         full[layout] = run.objective
         selection[layout] = selection_objective(run)
+        parameters[layout] = run.parameters
         runs.append(run)
     if not runs:
         raise ConvergenceError(
@@ -602,7 +622,9 @@ def _search(runner: _Runner, say: Progress) -> tuple[_Run, LayoutChoice]:
     chosen = max(ties, key=lambda run: layout_of(config, run.topology))
     layout = layout_of(config, chosen.topology)
     seconds = time.perf_counter() - clock
-    return chosen, LayoutChoice("search", layout, trials, full, seconds, screened, selection)
+    return chosen, LayoutChoice(
+        "search", layout, trials, full, seconds, screened, selection, parameters
+    )
 
 
 @guarded
@@ -681,11 +703,11 @@ def identify(
     else:
         run = runner.run(topology_for(config, n), spec.ipopt, verbose=True)
         layout = layout_of(config, run.topology)
-        choice = LayoutChoice(mode, layout, full={layout: run.objective})
+        choice = LayoutChoice(
+            mode, layout, full={layout: run.objective}, parameters={layout: run.parameters}
+        )
     topology = run.topology
-    full = run.problem.full_parameters(run.variables[None])[0]
-    r = full[: n + 1]
-    parameters = PrbmParameters(tuple(r / r.sum()), tuple(full[n + 1 :]))
+    parameters = run.parameters
     final_chain = PrbmChain.from_config(config, parameters, spatial=False, topology=topology)
     stages = stages_for(config, n, topology)
     settings = {

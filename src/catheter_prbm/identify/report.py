@@ -30,11 +30,16 @@ from .validate import (
 
 
 def _ipopt_status(item: dict[str, object]) -> str:
-    """One IPOPT run's status for the report: its iteration limit said in words."""
+    """One IPOPT run's status for the report, in words, with its iteration count."""
     status = str(item.get("return_status"))
+    count = item.get("iter_count", "?")
+    if item.get("branch") is False:
+        return f"left the loading branch ({count})"
+    if status == "Solve_Succeeded":
+        return f"converged ({count})"
     if status == "Maximum_Iterations_Exceeded":
-        return f"iteration limit ({item.get('iter_count', '?')})"
-    return status
+        return f"iteration limit ({count})"
+    return f"{status} ({count})"
 
 
 def params_document(
@@ -359,9 +364,10 @@ def report_markdown(
         )
     lines += [
         "",
-        "IPOPT runs from the best distinct PSO candidates; it usually stops at its iteration",
-        "limit once the objective no longer moves in its leading digits, and every result is",
-        f"re-evaluated with the exact {crit}, the value in the table (`docs/identification.md`).",
+        "IPOPT runs from the best distinct PSO candidates (status and iterations of each);",
+        "converged means IPOPT's convergence test was met (tolerance "
+        f"{config.identify.ipopt.tolerance:g}). Every result is re-evaluated with the",
+        f"exact {crit}, the value in the table (`docs/identification.md`).",
     ]
     ours = validation.metrics()
     theirs = {} if baseline is None else baseline.metrics()
