@@ -285,7 +285,10 @@ def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
         "search",
     )
     assert "[1/3] coil1" in result.stderr and "[3/3] tip" in result.stderr
-    assert "layout search step 1" in result.stderr
+    # three 4-joint layouts: each is run in full, no screening
+    for layout in ("2, 1, 1", "1, 2, 1", "1, 1, 2"):
+        assert f"layout {layout}: full run" in result.stderr
+    assert "IPOPT runs converged:" in result.stdout
     assert "joints per interval between reference points" in result.stdout
     assert "validation (3D" in result.stdout
     names = sorted(path.name for path in out.iterdir())

@@ -71,10 +71,9 @@ def test_objective_2a_in_the_l2_norm_as_written():
 @pytest.mark.parametrize("planar", [False, True])
 @pytest.mark.parametrize("norm", ["l1", "l2"])
 def test_smooth_form_has_the_minimum_of_2a(norm, planar):
-    """The NLP IPOPT solves: in l1, the least objective over the epigraph variables (each t at
-    the largest of its constraints' values at t = 0) is (2a) plus at most eps per position
-    term, exactly (2a) in its angles (planar: the signed in-plane angle) or within ~eps
-    (spatial); in l2 it is the sum of squares under (2a)'s root."""
+    """The NLP IPOPT solves: in l1, with the epigraph variables at the errors every constraint
+    is active and the objective is (2a) exactly (positions, planar signed angles and spatial
+    chord angles alike); in l2 the objective is the sum of squares under (2a)'s root."""
     rng = np.random.default_rng(0)
     count, points, L, eps = 6, 3, 0.06, 1e-6
 
@@ -104,16 +103,24 @@ def test_smooth_form_has_the_minimum_of_2a(norm, planar):
         return
     size = form.bounds.numel()
     assert size == count * (np.count_nonzero(alpha) + np.count_nonzero(beta))
-    at_zero = np.asarray(function(*values, np.zeros(size))[1]).ravel()
+    # t at the errors (positions smoothed by eps): every constraint holds, those of the
+    # positions and spatial angles with equality, and the objective is (2a) plus at most eps
+    # per position term (exactly (2a) in the angles)
+    t = np.concatenate([np.hypot(e_x[:, alpha > 0].ravel(), eps), e_u[:, beta > 0].ravel()])
+    value, constraints = (np.asarray(v).ravel() for v in function(*values, t))
     n_x = count * np.count_nonzero(alpha)
-    t = at_zero[:size].copy()
-    if planar:  # d - t and -d - t: t = |d|
-        t[n_x:] = np.maximum(at_zero[n_x:size], at_zero[size:])
-    value = float(function(*values, t)[0])
-    bound = n_x * alpha.max() * eps + (0.0 if planar else count * beta.sum() * eps)
-    assert exact - 1e-15 <= value <= exact + bound
-    assert form.start_value == pytest.approx(value, abs=bound)
-    assert np.all(form.initial >= t)  # the epigraph variables start feasible
+    assert exact - 1e-15 <= value <= exact + n_x * alpha.max() * eps
+    # a spatial angle's smoothed chord raises it by at most eps (at an exact match)
+    assert np.all(constraints <= (1e-12 if planar else 1.01 * eps))
+    active = constraints[:n_x] if planar else constraints
+    assert np.all(np.abs(active) <= (1e-12 if planar else 1.01 * eps))
+    assert form.start_value == pytest.approx(value, rel=1e-14)
+    assert np.all(form.initial > t)
+    t_at = t
+    # and a t below its error breaks its constraint
+    lower = t_at.copy()
+    lower[0] *= 0.9
+    assert np.asarray(function(*values, lower)[1]).ravel()[0] > 0
 
 
 def test_default_plan_is_the_papers(config):
@@ -206,19 +213,23 @@ def test_default_run_meets_the_acceptance(config):
     for name, row in ours.metrics().items():
         assert row["position_rms"] <= baseline.metrics()[name]["position_rms"] / 3, name
     assert not ours.failed
-    # The committed parameters are this run's. The run is deterministic on one machine (see
-    # test_same_seed_same_parameters...), but PSO amplifies differences in the last bits of the
-    # arithmetic (another CPU, compiler or library version) into ~1e-3 changes of r and ~3e-2
-    # of k; so the committed file is checked to that level, and its validation to 10 %.
+    # The committed parameters are this run's, on any machine: every stage converges to an
+    # isolated minimum, so last-bit differences of the arithmetic (another CPU, compiler or
+    # library version; test_reproducible.py perturbs the rod reference by 1e-13) move the
+    # parameters by ~1e-9 relative. Checked to 1e-5, the objective to 1e-4, the validation to 1 %.
     committed, topology = load_params(ROOT / "urdf" / "catheter_prbm.params.json")
     assert topology == result.topology
     np.testing.assert_allclose(
-        result.parameters.to_vector(), committed.to_vector(), rtol=0, atol=5e-2
+        result.parameters.to_vector(), committed.to_vector(), rtol=1e-5, atol=0
     )
     document = json.loads((ROOT / "urdf" / "catheter_prbm.params.json").read_text())
+    for stage in result.stages:
+        final = document["objective_2a"][stage.point]["final"]
+        assert stage.objective == pytest.approx(final, rel=1e-4), stage.point
+        assert stage.converged == len(stage.ipopt), stage.point
     for name, row in ours.metrics().items():
         assert row["position_rms"] == pytest.approx(
-            document["validation"][name]["position_rms"], rel=0.1
+            document["validation"][name]["position_rms"], rel=0.01
         )
 
 

@@ -72,7 +72,7 @@ def _config_with_identify(**identify: object) -> CatheterConfig:
 def test_layout_settings() -> None:
     spec = default_config().identify
     assert spec.layout == "auto"
-    assert layout_mode(spec, 4) == "apportioned" and layout_mode(spec, 5) == "search"
+    assert all(layout_mode(spec, n) == "search" for n in (1, 3, 4, 5, 10))  # at every n
     assert _config_with_identify(layout="search", joints=6).identify.layout == "search"
     fixed = _config_with_identify(topology={"coil1": 2, "coil2": 3, "tip": 4})
     assert layout_mode(fixed.identify, 4) == "given"

@@ -644,11 +644,11 @@ def _identify(args: argparse.Namespace) -> int:
         f"(seed {result.seed})"
     )
     choice = result.layout
-    searched = (
-        f", {len(choice.trials)} screened, {len(choice.full)} run in full"
-        if choice.mode == "search"
-        else ""
-    )
+    searched = ""
+    if choice.mode == "search" and choice.trials:
+        searched = f", {len(choice.trials)} screened, {len(choice.full)} run in full"
+    elif choice.mode == "search":
+        searched = f", every layout run in full: {len(choice.full)}"
     print(
         "joints per interval between reference points: "
         + ", ".join(str(c) for c in choice.layout)

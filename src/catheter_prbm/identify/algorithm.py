@@ -60,6 +60,10 @@ class StageResult:
         Wall time of ``pso`` and ``ipopt`` [s].
     scales : dict of str to float
         The data fit's scale variables of this stage (``moment:<coil>``, ``modulus``).
+    valley : dict
+        The flat-valley probe (:func:`probe_valley`) of the identified run's stages: the
+        ``parameters`` it moved by more than :data:`DETERMINED` relative, each with the range
+        of its two values, and the stage ``objective`` at both; empty before the probe.
     """
 
     point: str
@@ -70,6 +74,7 @@ class StageResult:
     ipopt: list[dict[str, object]] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
     scales: dict[str, float] = field(default_factory=dict)
+    valley: dict[str, object] = field(default_factory=dict)
 
     @property
     def converged(self) -> int:
@@ -202,6 +207,8 @@ class _Run:
     stages: list[StageResult]
     variables: np.ndarray
     problem: StageProblem
+    problems: list[StageProblem] = field(default_factory=list)
+    solutions: list[np.ndarray] = field(default_factory=list)
 
     @property
     def objective(self) -> float:
@@ -306,6 +313,8 @@ class _Runner:
         scales: dict[str, float] = {}
         last: np.ndarray | None = None
         results: list[StageResult] = []
+        problems: list[StageProblem] = []
+        solutions: list[np.ndarray] = []
         layout = layout_of(config, topology)
         problem: StageProblem | None = None
         for index, (stage, rows) in enumerate(plan, start=1):
@@ -330,10 +339,12 @@ class _Runner:
                 )
                 self.memo[key] = (result, best_x, problem)
             results.append(result)
+            problems.append(problem)
+            solutions.append(best_x)
             last, previous, previous_joints = best_x, best_x[: 2 * stage.joints], stage.joints
             scales = {**scales, **result.scales}
         assert last is not None and problem is not None
-        return _Run(topology, results, last, problem)
+        return _Run(topology, results, last, problem, problems, solutions)
 
     def _data_cases(self, stages: list[Stage], arc_lengths: list[float]) -> list[DataCase]:
         """The measured cases, and with the model the rod reference's as cases too."""
@@ -708,6 +719,11 @@ def identify(
         )
     topology = run.topology
     parameters = run.parameters
+    say("flat-valley probe of each stage (IPOPT with the anchor moved)")
+    stage_results = [
+        dataclasses.replace(result, valley=probe_valley(problem, x, spec.ipopt))
+        for result, problem, x in zip(run.stages, run.problems, run.solutions, strict=True)
+    ]
     final_chain = PrbmChain.from_config(config, parameters, spatial=False, topology=topology)
     stages = stages_for(config, n, topology)
     settings = {
@@ -759,7 +775,7 @@ def identify(
         parameters=parameters,
         topology=topology,
         chain=final_chain,
-        stages=run.stages,
+        stages=stage_results,
         seed=seed,
         settings=settings,
         seconds=time.perf_counter() - started,
@@ -778,6 +794,58 @@ FEASIBILITY = TOPOLOGY_TOLERANCE
 # same minimum reached twice, or a tie: the lexicographically smallest variables win, so the
 # choice does not rest on the last bits of either value.
 TIE_TOLERANCE = 1e-9
+
+
+# A parameter whose two values under the flat-valley probe differ by more than this [relative]
+# is reported as undetermined by the objective (the agreement the identification promises
+# under last-bit changes of its inputs).
+DETERMINED = 1e-5
+
+
+def probe_valley(problem: StageProblem, x: np.ndarray, spec: IpoptSpec) -> dict[str, object]:
+    """Which of a stage's lengths and stiffnesses its objective leaves undetermined.
+
+    The stage's result ``x`` minimises (2a) plus the anchor term, which pulls towards the
+    evenly spaced chain of stiffness n. IPOPT is run again from ``x`` with the anchor at the
+    middle of the stage's box: in a flat valley of (2a) the minimum then slides along the
+    valley, elsewhere it stays put. Every parameter that moves by more than
+    :data:`DETERMINED` relative is listed with the range of its two values (a lower bound on
+    the valley's extent), with the exact objective at both ends.
+
+    Parameters
+    ----------
+    problem : StageProblem
+    x : ndarray, shape (dimension,)
+        The stage's result.
+    spec : IpoptSpec
+
+    Returns
+    -------
+    ``{"parameters": {name: [low, high]}, "objective": [f(x), f(probe)]}`` (names ``r_i``,
+    ``k_i`` for joint i, 1-based), or ``{"parameters": {}}`` when nothing moved, or ``{}`` if
+    the probe did not converge.
+    """
+    m = problem.m
+    probe = 0.5 * (problem.lower + problem.upper)[: 2 * m]
+    evaluation = problem.evaluate(x[None])
+    if evaluation.failed[0]:
+        return {}
+    y, info = problem.refine(x, evaluation, spec, anchor=probe)
+    check_interrupt()
+    after = problem.evaluate(y[None])
+    branch = np.nanmax(np.abs(after.angles[0] - np.asarray(info["angles"]))) <= BRANCH_TOLERANCE
+    if not (info["converged"] and branch and after.failed[0] == 0):
+        return {}
+    names = [f"r_{i + 1}" for i in range(m)] + [f"k_{i + 1}" for i in range(m)]
+    moved = {
+        name: [float(min(a, b)), float(max(a, b))]
+        for name, a, b in zip(names, x[: 2 * m], y[: 2 * m], strict=True)
+        if abs(b - a) > DETERMINED * abs(a)
+    }
+    if not moved:
+        return {"parameters": {}}
+    objective = [float(evaluation.objective[0]), float(after.objective[0])]
+    return {"parameters": moved, "objective": objective}
 
 
 def pso_seed(seed: int, stage: int) -> int:

@@ -30,6 +30,7 @@ from ..errors import ConfigError
 from ..loads import AnyLoad, PointLoad, coil_dipoles
 from ..measurements import Experiment, as_triple, read_measurements
 from ..prbm import PrbmParameters
+from .objective import tangent_angle
 from .plan import Stage
 
 
@@ -313,8 +314,7 @@ def residuals(
     reference : DataReference
     """
     distance = np.linalg.norm(positions - reference.positions, axis=-1)
-    cosine = np.clip(np.sum(tangents * reference.tangents, axis=-1), -1.0, 1.0)
-    angle = np.where(reference.angle_weight > 0, np.arccos(cosine), 0.0)
+    angle = np.where(reference.angle_weight > 0, tangent_angle(tangents, reference.tangents), 0.0)
     return distance * reference.position_weight, angle * reference.angle_weight
 
 

@@ -102,8 +102,21 @@ def pose_errors(
         L [m].
     """
     position_error = np.linalg.norm(positions - reference.positions, axis=-1) / length
-    cosine = np.clip(np.sum(tangents * reference.tangents, axis=-1), -1.0, 1.0)
-    return position_error, np.arccos(cosine)
+    return position_error, tangent_angle(tangents, reference.tangents)
+
+
+def tangent_angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """arccos(u . v) of unit vectors (..., 3), computed as atan2(|u x v|, u . v) [rad]: the same
+    value, accurate to rounding at every angle, where arccos of a rounded cosine is off by up
+    to ~1.5e-8 rad near zero (arccos(1 - 1e-16)).
+
+    Parameters
+    ----------
+    u, v : ndarray, shape (..., 3)
+        Unit vectors.
+    """
+    sine = np.linalg.norm(np.cross(u, v), axis=-1)
+    return np.arctan2(sine, np.sum(u * v, axis=-1))
 
 
 # The norms of the weighted errors over cases and points (IdentifySpec.norm resolved).
@@ -209,8 +222,8 @@ def smooth_form(
     a constraint becomes active, which the barrier handles, not curvature the line search
     has to cross):
 
-    - a position error, ``sqrt(|x - x^|^2 / L^2 + eps^2) - t <= 0`` (eps keeps the cone smooth
-      at its apex and raises the term by at most eps);
+    - a position error, ``sqrt(|x - x^|^2 / L^2 + eps^2) - t <= 0`` (eps keeps the cone
+      smooth at its apex and raises the term by at most eps);
     - an angle error of a planar chain, ``d - t <= 0`` and ``-d - t <= 0`` with d the signed
       in-plane angle (:func:`signed_planar_angle`): exact, and linear in d;
     - an angle error of a spatial chain, ``2 asin(sqrt(|u - u^|^2 + eps^2) / 2) - t <= 0``
@@ -267,8 +280,10 @@ def smooth_form(
     angular = np.flatnonzero(b > 0)
     t = ca.SX.sym("t", len(positional) + len(angular))
     t_x, t_u = t[: len(positional)], t[len(positional) :]
-    distance = ca.sqrt(squared[positional] + eps2).T
-    parts = [distance - t_x]
+    # |v| <= t as sqrt(|v|^2 + eps^2) - t <= 0: the gradient in t is -1 everywhere (the plain
+    # |v|^2 - t^2 <= 0 has a vanishing gradient and an unbounded multiplier at the apex, and
+    # |v|^2 / t - t <= 0 took three times the iterations on the default stages)
+    parts = [ca.sqrt(squared[positional] + eps2).T - t_x]
     if planar:
         parts += [angle[angular].T - t_u, -angle[angular].T - t_u]
     else:

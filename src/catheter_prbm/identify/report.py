@@ -18,8 +18,9 @@ from ..errors import ConvergenceError
 from ..loads import PointLoad
 from ..prbm import PrbmChain, PrbmModel, PrbmParameters, params_to_dict, urdf_from_chain
 from ..rod import RodModel
-from .algorithm import Identification
+from .algorithm import Identification, LayoutChoice
 from .data import DataResiduals, Residual, data_residuals
+from .stage import REGULARISATION_STEPS
 from .validate import (
     PAPER_TABLE_V,
     PlaneSweep,
@@ -29,17 +30,58 @@ from .validate import (
 )
 
 
+def _searched(choice: LayoutChoice) -> str:
+    """How many layouts the search screened and ran in full, in words."""
+    if not choice.trials:
+        return f"every layout run in full: {len(choice.full)}"
+    return f"{len(choice.trials)} layouts screened, {len(choice.full)} run in full"
+
+
 def _ipopt_status(item: dict[str, object]) -> str:
     """One IPOPT run's status for the report, in words, with its iteration count."""
     status = str(item.get("return_status"))
     count = item.get("iter_count", "?")
     if item.get("branch") is False:
         return f"left the loading branch ({count})"
+    weight = item.get("regularisation")
+    if status == "Solve_Succeeded" and weight not in (None, REGULARISATION_STEPS[0]):
+        return f"converged ({count}, anchor weight {weight:g})"
     if status == "Solve_Succeeded":
         return f"converged ({count})"
     if status == "Maximum_Iterations_Exceeded":
         return f"iteration limit ({count})"
     return f"{status} ({count})"
+
+
+def _valley_lines(result: Identification) -> list[str]:
+    """The flat-valley probe of every stage, for the report."""
+    lines = [
+        "Parameters the objective leaves undetermined: IPOPT is run again from each stage's "
+        "result with the anchor term moved from the evenly spaced chain to the middle of the "
+        "stage's bounds; a parameter that moves by more than 1e-5 relative lies in a flat "
+        "valley of the objective, and is listed with both values (a lower bound on the "
+        "valley's extent).",
+        "",
+    ]
+    for stage in result.stages:
+        valley = stage.valley
+        moved = valley.get("parameters") if valley else None
+        if not valley:
+            lines.append(f"- {stage.point}: not probed (the probe did not converge)")
+        elif not moved:
+            lines.append(f"- {stage.point}: every parameter determined to 1e-5 relative")
+        else:
+            assert isinstance(moved, dict)
+            ranges = ", ".join(
+                f"{name} {low:.5g} to {high:.5g}" for name, (low, high) in moved.items()
+            )
+            objective = valley.get("objective", [float("nan")] * 2)
+            assert isinstance(objective, list)
+            lines.append(
+                f"- {stage.point}: flat valley, {ranges} (objective {objective[0]:.8g} and "
+                f"{objective[1]:.8g})"
+            )
+    return lines
 
 
 def params_document(
@@ -53,6 +95,21 @@ def params_document(
         # (2a) on the rod reference, or J of the measured data (identify --data)
         "objective_2a" if result.data is None else "objective_data": {
             stage.point: {"pso": stage.pso_objective, "final": stage.objective}
+            for stage in result.stages
+        },
+        # each stage's IPOPT runs and its flat-valley probe (docs/identification.md)
+        "stages": {
+            stage.point: {
+                "ipopt": [
+                    {
+                        "status": str(item.get("return_status")),
+                        "converged": bool(item.get("converged")),
+                        "iterations": item.get("iter_count"),
+                    }
+                    for item in stage.ipopt
+                ],
+                "valley": stage.valley,
+            }
             for stage in result.stages
         },
         "validation": validation.metrics(),
@@ -270,7 +327,7 @@ def _layout_lines(result: Identification) -> list[str]:
         return [f"Joints per interval between reference points: {joined} ({rule[choice.mode]})."]
     lines = [
         f"Joints per interval between reference points: {joined}, chosen by the layout search "
-        f"({len(choice.trials)} layouts screened, {choice.seconds:.1f} s with the full runs, "
+        f"({_searched(choice)}, {choice.seconds:.1f} s with the full runs, "
         "`docs/identification.md`):",
         "",
         f"| step | joints per interval | screening {crit} | screening, selection {sel} | "
@@ -368,6 +425,8 @@ def report_markdown(
         "converged means IPOPT's convergence test was met (tolerance "
         f"{config.identify.ipopt.tolerance:g}). Every result is re-evaluated with the",
         f"exact {crit}, the value in the table (`docs/identification.md`).",
+        "",
+        *_valley_lines(result),
     ]
     ours = validation.metrics()
     theirs = {} if baseline is None else baseline.metrics()

@@ -32,16 +32,21 @@ FAILURE_PENALTY = 10.0
 # Cost per unit of constraint violation (topology, (2b) on the last link) in PSO [unitless].
 VIOLATION_PENALTY = 1e3
 
-# Weight of the anchor term of the local stage's objective: 1e-6 times the sum of squared
-# relative deviations of the stage's lengths and stiffnesses from the evenly spaced chain of
-# stiffness n (initial_parameters) [unitless; the objective is 1 at the start]. Where (2a)
-# leaves parameters undetermined (a flat valley: a nearly rigid joint whose position barely
-# matters), it makes the minimum unique, and so the result independent of where a candidate
-# entered the valley; elsewhere it moves (2a) by under ~1e-6 relative. Measured on the 3, 2, 3
-# layout at n = 8 (tip stage, l2): without it three candidates ended 0.5 apart in k at the
-# same (2a) to 8 digits, after 330-475 iterations; with it they agree, after 28-38 iterations,
-# at a (2a) 5e-4 relative above the valley's floor.
-REGULARISATION = 1e-6
+# Weights of the anchor term of the local stage's objective, tried in turn: the sum of squared
+# relative deviations of the stage's lengths and compliances (1 / k) from the evenly spaced
+# chain of stiffness n (initial_parameters), times the weight [unitless; the objective is 1 at
+# the start]. Where (2a) leaves parameters undetermined (a flat valley: with 3 joints between
+# coil 2 and the tip at n = 8, where only the tip is compared, k of the distal joints from 4
+# to 33 changes (2a) by under 1e-4 relative), the term makes the minimum unique, so the result
+# does not depend on where a candidate entered the valley; elsewhere it moves (2a) by far less
+# than 1e-6 relative. A valley is also nonconvex, and IPOPT then crawls: a run that does not
+# meet its convergence test is repeated from the same start with the next, stronger weight.
+# Measured on that stage: 1e-6 and 1e-4 reached the iteration limit (150) in two of three
+# candidates, 1e-2 converged in all three (17-34 iterations) at a (2a) 8e-4 relative above
+# the best point the weaker weights reached. Every other stage of the default runs at
+# n = 4 to 7 converges at 1e-6 (10-100 iterations).
+REGULARISATION_STEPS = (1e-6, 1e-4, 1e-2)
+REGULARISATION = REGULARISATION_STEPS[0]
 
 # IPOPT settings of the local stage beside identify.ipopt's tolerance and iteration limit.
 # - exact Hessians: on the epigraph form a stage converges in ~20 iterations (L-BFGS: 30-400,
@@ -319,8 +324,9 @@ class StageProblem:
         data fit's scales: from 1), which :data:`REGULARISATION` weighs [unitless]."""
         v = np.asarray(variables, dtype=float)
         m = self.m
-        deviation = (v[: 2 * m] - self.anchor) / self.anchor
-        return float(np.sum(deviation**2) + np.sum((v[2 * m :] - 1.0) ** 2))
+        lengths = (v[:m] - self.anchor[:m]) / self.anchor[:m]
+        compliances = self.anchor[m:] / v[m : 2 * m] - 1.0
+        return float(np.sum(lengths**2) + np.sum(compliances**2) + np.sum((v[2 * m :] - 1.0) ** 2))
 
     def _local_solver(self, spec: IpoptSpec) -> _LocalSolver:
         """The stage's IPOPT problem, built once per settings and shared by its candidates."""
@@ -340,24 +346,42 @@ class StageProblem:
         r_entries = [x[i] if i < m else ca.SX(self.base[i]) for i in range(n + 1)]
         if final:
             r_entries[n] = x[dimension]
-        k_entries = [x[m + j] if j < m else ca.SX(self.base[n + 1 + j]) for j in range(n)]
+        # The stiffnesses enter as compliances c = 1 / k: a joint's angle under a moment is
+        # linear in c, and a nearly rigid joint (k -> infinity, where (2a) stops depending on
+        # where the joint sits) is c -> 0, a regular point rather than one at infinity. In k
+        # the objective's curvature carries factors 1 / k^4; IPOPT crawled there for hundreds
+        # of iterations (the 3, 2, 3 layout at n = 8, a distal joint at k ~ 20).
+        c_entries = [x[m + j] if j < m else ca.SX(1.0 / self.base[n + 1 + j]) for j in range(n)]
         r = ca.vertcat(*r_entries)
-        k = ca.vertcat(*k_entries)
+        compliance = ca.vertcat(*c_entries)
+        chain = self.chain
+        ratio = chain.torsional_stiffness / chain.bending_stiffness
+        per_coordinate = ca.vertcat(
+            *[
+                compliance[j] / (ratio if component == 2 else 1.0)
+                for j in range(n)
+                for component in chain.axes
+            ]
+        )
         # Every case's equilibrium angles are variables too, under the equilibrium equations:
         # IPOPT then sees explicit, sparse expressions (exact Hessians cost little), where a
         # rootfinder inside the NLP costs second derivatives by the implicit function theorem
         # (5-10 times the time per iteration). The angles start at the candidate's equilibria.
         theta = ca.SX.sym("theta", self.statics.n_dofs, self.count)
         kernel = self.statics.kernel_for(self.loads)
-        stiffness = ca.repmat(k, 1, self.count)
+        coordinates = ca.repmat(per_coordinate, 1, self.count)
         loads = ca.SX(ca.DM(self.loads.T))
         for i, part in enumerate(self.moment_parts):
             loads = loads + (x[2 * m + i] - 1.0) * ca.DM(part.T)
         if self.modulus_cases.any():
             mask = ca.DM(self.modulus_cases.astype(float).reshape(1, -1))
-            stiffness = stiffness * (1.0 + (x[dimension - 1] - 1.0) * ca.repmat(mask, n, 1))
-        p = ca.vertcat(ca.repmat(r, 1, self.count), stiffness, loads)
-        residual = kernel.residual.map(self.count)(theta, p)
+            dofs = self.statics.n_dofs
+            coordinates = coordinates / (1.0 + (x[dimension - 1] - 1.0) * ca.repmat(mask, dofs, 1))
+        # With zero springs the residual is minus the loads' generalized forces tau; the
+        # equilibrium K theta = tau is then theta + C rho_0 = 0 with C = K^-1 (the residual
+        # scaled by each coordinate's compliance: the same roots).
+        p = ca.vertcat(ca.repmat(r, 1, self.count), ca.SX.zeros(n, self.count), loads)
+        residual = theta + coordinates * kernel.residual.map(self.count)(theta, p)
         positions, rotations = self.statics.poses.map(self.count)(
             theta, ca.repmat(r, 1, self.count)
         )
@@ -386,13 +410,16 @@ class StageProblem:
                 self.stage.norm,
                 self.planar,
             )
-        # f = objective / its start value + the anchor term (:data:`REGULARISATION`)
+        # f = objective / its start value + weight x the anchor term (:data:`REGULARISATION`)
         scale = ca.SX.sym("scale")
-        anchor = self.anchor
-        pull = ca.sumsqr((x[: 2 * m] - anchor) / anchor)
+        weight = ca.SX.sym("weight")
+        anchor = ca.SX.sym("anchor", 2 * m)
+        pull = ca.sumsqr((x[:m] - anchor[:m]) / anchor[:m]) + ca.sumsqr(
+            anchor[m:] * x[m : 2 * m] - 1
+        )
         if self.scale_names:
             pull = pull + ca.sumsqr(x[2 * m : dimension] - 1.0)
-        objective = form.objective / scale + REGULARISATION * pull
+        objective = form.objective / scale + weight * pull
         constraints: list[ca.SX] = [ca.vec(residual)]
         upper = [np.zeros(residual.numel())]
         lower = [np.zeros(residual.numel())]
@@ -410,7 +437,7 @@ class StageProblem:
             lower.append(np.zeros(1))
         nlp: dict[str, Any] = {
             "x": ca.vertcat(x, ca.vec(theta), form.bounds),
-            "p": scale,
+            "p": ca.vertcat(scale, weight, anchor),
             "f": objective,
             "g": ca.vertcat(*constraints),
         }
@@ -422,7 +449,11 @@ class StageProblem:
         }
         with CASADI_LOCK:
             solver = ca.nlpsol(f"stage_{self.stage.point}", "ipopt", nlp, options)
-        x_lower, x_upper = self.lower, self.upper
+        x_lower, x_upper = self.lower.copy(), self.upper.copy()
+        x_lower[m : 2 * m], x_upper[m : 2 * m] = (
+            1.0 / self.upper[m : 2 * m],
+            1.0 / self.lower[m : 2 * m],
+        )
         if final:
             x_lower = np.concatenate([x_lower, [self.link_length_bounds[0]]])
             x_upper = np.concatenate([x_upper, [self.link_length_bounds[1]]])
@@ -449,14 +480,16 @@ class StageProblem:
             return np.zeros(0), float(np.sum(alpha * e_x**2 + beta * (e_u / np.pi) ** 2))
         a = np.tile(self.stage.alpha, self.count)
         b = np.tile(self.stage.beta, self.count)
-        errors = np.concatenate(
-            [np.hypot(e_x.reshape(-1)[a > 0], eps), e_u.reshape(-1)[b > 0]]
-        )
+        errors = np.concatenate([np.hypot(e_x.reshape(-1)[a > 0], eps), e_u.reshape(-1)[b > 0]])
         weights = np.concatenate([a[a > 0], b[b > 0] / np.pi])
         return 1.1 * errors + 10.0 * eps, float(weights @ errors)
 
     def refine(
-        self, start: np.ndarray, evaluation: Evaluation, spec: IpoptSpec
+        self,
+        start: np.ndarray,
+        evaluation: Evaluation,
+        spec: IpoptSpec,
+        anchor: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict[str, object]]:
         """IPOPT from ``start`` on the smooth form of the objective (:func:`smooth_form`; a data
         fit's :func:`smooth_data_objective`), under the bounds, the topology and, in the final
@@ -466,7 +499,8 @@ class StageProblem:
         equations, starting at the candidate's equilibria; the caller checks that the result's
         equilibria, solved afresh along the loading path, are the NLP's (the same branch). The
         objective is divided by its value at ``start`` (order 1 for IPOPT's tolerances), with
-        the anchor term of :data:`REGULARISATION`.
+        the anchor term weighted by the first of :data:`REGULARISATION_STEPS` with which IPOPT
+        meets its convergence test (each attempt from ``start``).
 
         Parameters
         ----------
@@ -475,29 +509,40 @@ class StageProblem:
         evaluation : Evaluation
             :meth:`evaluate` of ``start`` alone (M = 1).
         spec : IpoptSpec
+        anchor : ndarray, shape (2 m,), optional
+            Where the anchor term pulls the lengths and stiffnesses (default :attr:`anchor`,
+            the evenly spaced chain; another one probes for flat valleys).
 
         Returns
         -------
-        variables (dimension,), and IPOPT's statistics: ``return_status``, ``converged``
-        (IPOPT's convergence test was met), ``iter_count``, the final scaled objective ``f``,
-        and the NLP's equilibria ``angles`` (C, n_dofs) [rad].
+        variables (dimension,), and IPOPT's statistics of the last attempt: ``return_status``,
+        ``converged`` (IPOPT's convergence test was met), ``iter_count``, the anchor weight
+        ``regularisation``, the iterations of every attempt ``attempts``, the final scaled
+        objective ``f``, and the NLP's equilibria ``angles`` (C, n_dofs) [rad].
         """
         local = self._local_solver(spec)
         initial, value = self._start_form(evaluation, spec)
+        pulled = self.anchor if anchor is None else np.asarray(anchor, dtype=float)
         n = self.n
-        x0 = np.concatenate([start, [1.0 - start[:n].sum()]]) if self.stage.final else start
+        x0 = np.concatenate([start, [1.0 - start[:n].sum()]]) if self.stage.final else start.copy()
+        x0[self.m : 2 * self.m] = 1.0 / x0[self.m : 2 * self.m]  # compliances
         angles = np.nan_to_num(evaluation.angles[0], nan=0.0)
         x0 = np.concatenate([x0, angles.reshape(-1), initial])
-        with CASADI_LOCK:  # IPOPT (MUMPS) and the virtual machine: one thread at a time
-            solution = local.solver(
-                x0=np.clip(x0, local.lower, local.upper),
-                p=value if value > 0.0 else 1.0,
-                lbx=local.lower,
-                ubx=local.upper,
-                lbg=local.g_lower,
-                ubg=local.g_upper,
-            )
-            stats = local.solver.stats()
+        attempts = []
+        for weight in REGULARISATION_STEPS:
+            with CASADI_LOCK:  # IPOPT (MUMPS) and the virtual machine: one thread at a time
+                solution = local.solver(
+                    x0=np.clip(x0, local.lower, local.upper),
+                    p=np.concatenate([[value if value > 0.0 else 1.0, weight], pulled]),
+                    lbx=local.lower,
+                    ubx=local.upper,
+                    lbg=local.g_lower,
+                    ubg=local.g_upper,
+                )
+                stats = local.solver.stats()
+            attempts.append(int(stats.get("iter_count", 0)))
+            if stats.get("return_status") == "Solve_Succeeded":
+                break
         full = np.asarray(solution["x"]).ravel()
         status = str(stats.get("return_status"))
         count = self.count * self.statics.n_dofs
@@ -505,10 +550,14 @@ class StageProblem:
             "return_status": status,
             "converged": status == "Solve_Succeeded",
             "iter_count": int(stats.get("iter_count", 0)),
+            "regularisation": weight,
+            "attempts": attempts,
             "f": float(solution["f"]),
             "angles": full[local.size : local.size + count].reshape(self.count, -1),
         }
-        return full[: self.dimension], info
+        result = full[: self.dimension].copy()
+        result[self.m : 2 * self.m] = 1.0 / result[self.m : 2 * self.m]
+        return result, info
 
 
 @dataclass(frozen=True)
