@@ -221,7 +221,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "--layout",
         choices=LAYOUTS,
         help="joints between reference points: apportioned to the intervals' lengths, or the "
-        "layout search (default: identify.layout; auto searches for more than 4 joints)",
+        "layout search (default: identify.layout; auto searches at every n)",
     )
     ident.add_argument(
         "--data",

@@ -495,8 +495,9 @@ class IpoptSpec:
     tolerance : float
         IPOPT ``tol`` [unitless], > 0.
     smoothing : float
-        epsilon of the smooth objective: each norm |e| becomes sqrt(|e|^2 + epsilon^2)
-        [unitless], > 0.
+        epsilon of the smooth form (:func:`~catheter_prbm.identify.objective.smooth_form`):
+        each position norm |e| becomes sqrt(|e|^2 + epsilon^2), and so does a spatial chain's
+        tangent chord [unitless], > 0.
     """
 
     candidates: int = 3
@@ -624,7 +625,7 @@ class IdentifySpec:
         interval for the default catheter at n = 4, the paper's layout: topology 2, 3, 4),
         ``search`` the layout of least final-stage (2a)
         found by a local search from the apportioned one (:mod:`~catheter_prbm.identify.layout`),
-        ``auto`` (default) ``search`` for more than 4 joints and ``apportioned`` otherwise.
+        ``auto`` (default) ``search`` at every n.
     positions : {"auto", "stage", "all"}
         Whose positions the default plan's subproblems weigh (when ``subproblems`` is empty):
         ``stage`` the stage point's only (the paper's alpha = [1], [0, 1], [0, 0, 1]), ``all``
