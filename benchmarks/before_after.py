@@ -17,15 +17,15 @@ The default earlier commit is the last one before the axisymmetric joints (issue
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import statistics
 import subprocess
 import sys
-import tarfile
 import tempfile
 from pathlib import Path
+
+from _earlier import earlier_source
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -53,14 +53,7 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="catheter-prbm-before-") as scratch:
         base = Path(scratch)
-        archive = subprocess.run(
-            ["git", "-C", str(ROOT), "archive", args.before, "src"],
-            check=True,
-            capture_output=True,
-        ).stdout
-        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-            tar.extractall(base / "before", filter="data")
-        trees = {"before": base / "before" / "src", "this": ROOT / "src"}
+        trees = {"before": earlier_source(args.before, base), "this": ROOT / "src"}
         samples: dict[str, dict[str, list[float]]] = {name: {} for name in trees}
         for round_number in range(args.rounds):
             for name, source in trees.items():

@@ -95,3 +95,22 @@ def test_reduced_settings_never_break_the_topology(config, candidates):
         except ConvergenceError:
             continue
         check_topology(result.parameters, config.length, result.chain.points)
+
+
+def test_a_flat_valley_is_reported_and_its_stage_still_converges(config):
+    """Eight joints laid out 3, 2, 3 (apportioned): with three joints between coil 2 and the
+    tip, where only the tip is compared, the distal stiffnesses are nearly free (a flat
+    valley). The tip stage still converges (the anchor term raised), the probe lists the
+    distal parameters with their ranges, and the well-posed first stage has none."""
+    spec = dataclasses.replace(config.identify, joints=8, layout="apportioned")
+    result = identify(dataclasses.replace(config, identify=spec))
+    assert result.layout.layout == (3, 2, 3)
+    first, tip = result.stages[0], result.stages[-1]
+    assert first.valley == {"parameters": {}}
+    assert tip.converged == len(tip.ipopt)
+    moved = tip.valley["parameters"]
+    assert {"k_7", "k_8"} <= set(moved), moved
+    for low, high in moved.values():
+        assert low < high
+    low, high = sorted(tip.valley["objective"])
+    assert high <= low * (1 + 1e-2)  # the same minimum to 1 %: a valley, not another basin

@@ -14,6 +14,7 @@ import math
 import os
 import re
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -637,8 +638,13 @@ def _identify(args: argparse.Namespace) -> int:
             with_model=args.with_model,
         )
     _stderr("validation: rod reference and PRBM under the validation loads")
+    clock = time.perf_counter()
     validation, baseline = validate_with_baseline(config, result.parameters, result.topology, rod)
+    validated = time.perf_counter() - clock
+    _stderr("report: every bending plane, coil currents, figures")
+    clock = time.perf_counter()
     written = write_outputs(args.out, config, result, validation, baseline, rod)
+    reported = time.perf_counter() - clock
     print(
         f"identified {result.parameters.n_joints}-joint PRBM in {result.seconds:.1f} s "
         f"(seed {result.seed})"
@@ -670,6 +676,10 @@ def _identify(args: argparse.Namespace) -> int:
     print("validation (3D, Table IV loads, both directions):")
     print(_metrics_table(validation.metrics()))
     print("wrote " + ", ".join(str(path) for path in written))
+    print(
+        f"times: identification {result.seconds:.1f} s ({len(choice.full)} layouts in full), "
+        f"validation {validated:.1f} s, report and figures {reported:.1f} s"
+    )
     return 0
 
 
