@@ -19,28 +19,28 @@
   </joint>
   <link name="link_0">
     <inertial>
-      <origin xyz="0 0 0.002335722345829832" rpy="0 0 0" />
+      <origin xyz="0 0 0.002418551936896064" rpy="0 0 0" />
       <mass value="2e-06" />
-      <inertia ixx="1.48121331240356e-12" ixy="0" ixz="0" iyy="1.48121331240356e-12" iyz="0" izz="1.7349060706164177e-13" />
+      <inertia ixx="1.637964790642542e-12" ixy="0" ixz="0" iyy="1.637964790642542e-12" iyz="0" izz="1.7964294621376933e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.002335722345829832" rpy="0 0 0" />
+      <origin xyz="0 0 0.002418551936896064" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.004671444691659664" />
+        <cylinder radius="0.0005" length="0.004837103873792128" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.002335722345829832" rpy="0 0 0" />
+      <origin xyz="0 0 0.002418551936896064" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.003671444691659664" />
+        <cylinder radius="0.0005" length="0.0038371038737921278" />
       </geometry>
     </collision>
   </link>
   <joint name="joint_1_x" type="revolute">
     <parent link="link_0" />
     <child link="gimbal_1_x" />
-    <origin xyz="0 0 0.004671444691659664" rpy="0 0 0" />
+    <origin xyz="0 0 0.004837103873792128" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
     <dynamics damping="1e-05" />
@@ -62,28 +62,28 @@
   </joint>
   <link name="link_1">
     <inertial>
-      <origin xyz="0 0 0.007192773386184211" rpy="0 0 0" />
-      <mass value="2.361361841027626e-06" />
-      <inertia ixx="4.0989592457267675e-11" ixy="0" ixz="0" iyy="4.0989592457267675e-11" iyz="0" izz="5.342581165325003e-13" />
+      <origin xyz="0 0 0.007355435895641415" rpy="0 0 0" />
+      <mass value="2.4147633625514125e-06" />
+      <inertia ixx="4.382136450914029e-11" ixy="0" ixz="0" iyy="4.382136450914029e-11" iyz="0" izz="5.463402107772571e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.007192773386184211" rpy="0 0 0" />
+      <origin xyz="0 0 0.007355435895641415" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.014385546772368422" />
+        <cylinder radius="0.0005" length="0.01471087179128283" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.007192773386184211" rpy="0 0 0" />
+      <origin xyz="0 0 0.007355435895641415" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.01338554677236842" />
+        <cylinder radius="0.0005" length="0.01371087179128283" />
       </geometry>
     </collision>
   </link>
   <joint name="joint_2_x" type="revolute">
     <parent link="link_1" />
     <child link="gimbal_2_x" />
-    <origin xyz="0 0 0.014385546772368422" rpy="0 0 0" />
+    <origin xyz="0 0 0.01471087179128283" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
     <dynamics damping="1e-05" />
@@ -105,28 +105,28 @@
   </joint>
   <link name="link_2">
     <inertial>
-      <origin xyz="0 0 0.005421193454618755" rpy="0 0 0" />
-      <mass value="1.7797584699601723e-06" />
-      <inertia ixx="1.7636643201175063e-11" ixy="0" ixz="0" iyy="1.7636643201175063e-11" iyz="0" izz="4.02670353828489e-13" />
+      <origin xyz="0 0 0.005185210360995561" rpy="0 0 0" />
+      <mass value="1.7022860622405292e-06" />
+      <inertia ixx="1.5448689453415607e-11" ixy="0" ixz="0" iyy="1.5448689453415607e-11" iyz="0" izz="3.8514222158191975e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.005421193454618755" rpy="0 0 0" />
+      <origin xyz="0 0 0.005185210360995561" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.01084238690923751" />
+        <cylinder radius="0.0005" length="0.010370420721991121" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.005421193454618755" rpy="0 0 0" />
+      <origin xyz="0 0 0.005185210360995561" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.00984238690923751" />
+        <cylinder radius="0.0005" length="0.00937042072199112" />
       </geometry>
     </collision>
   </link>
   <joint name="joint_3_x" type="revolute">
     <parent link="link_2" />
     <child link="gimbal_3_x" />
-    <origin xyz="0 0 0.01084238690923751" rpy="0 0 0" />
+    <origin xyz="0 0 0.010370420721991121" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
     <dynamics damping="1e-05" />
@@ -148,28 +148,28 @@
   </joint>
   <link name="link_3">
     <inertial>
-      <origin xyz="0 0 0.007947852178380352" rpy="0 0 0" />
-      <mass value="2.609251514611113e-06" />
-      <inertia ixx="5.52358795778237e-11" ixy="0" ixz="0" iyy="5.52358795778237e-11" iyz="0" izz="5.903431551807643e-13" />
+      <origin xyz="0 0 0.007942388579579672" rpy="0 0 0" />
+      <mass value="2.60745783461733e-06" />
+      <inertia ixx="5.512245072520642e-11" ixy="0" ixz="0" iyy="5.512245072520642e-11" iyz="0" izz="5.899373350821709e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.007947852178380352" rpy="0 0 0" />
+      <origin xyz="0 0 0.007942388579579672" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.015895704356760704" />
+        <cylinder radius="0.0005" length="0.015884777159159345" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.007947852178380352" rpy="0 0 0" />
+      <origin xyz="0 0 0.007942388579579672" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.014895704356760704" />
+        <cylinder radius="0.0005" length="0.014884777159159344" />
       </geometry>
     </collision>
   </link>
   <joint name="joint_4_x" type="revolute">
     <parent link="link_3" />
     <child link="gimbal_4_x" />
-    <origin xyz="0 0 0.015895704356760704" rpy="0 0 0" />
+    <origin xyz="0 0 0.015884777159159345" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
     <dynamics damping="1e-05" />
@@ -191,32 +191,32 @@
   </joint>
   <link name="link_4">
     <inertial>
-      <origin xyz="0 0 0.007099411300459144" rpy="0 0 0" />
-      <mass value="2.3307118304254574e-06" />
-      <inertia ixx="3.947144611026157e-11" ixy="0" ixz="0" iyy="3.947144611026157e-11" iyz="0" izz="5.275498016337598e-13" />
+      <origin xyz="0 0 0.00709536589161445" rpy="0 0 0" />
+      <mass value="2.329383737379173e-06" />
+      <inertia ixx="3.9404338476021677e-11" ixy="0" ixz="0" iyy="3.9404338476021677e-11" iyz="0" izz="5.272493205820379e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0071024586349868486" rpy="0 0 0" />
+      <origin xyz="0 0 0.0070984132268872855" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.014204917269973697" />
+        <cylinder radius="0.0005" length="0.014196826453774571" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.0071024586349868486" rpy="0 0 0" />
+      <origin xyz="0 0 0.0070984132268872855" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.013204917269973696" />
+        <cylinder radius="0.0005" length="0.013196826453774572" />
       </geometry>
     </collision>
   </link>
   <joint name="coil1_joint" type="fixed">
     <parent link="link_2" />
     <child link="coil1" />
-    <origin xyz="0 0 0.0034430085359719136" rpy="0 0 0" />
+    <origin xyz="0 0 0.0029520243349250436" rpy="0 0 0" />
   </joint>
   <link name="coil1">
     <inertial>
-      <origin xyz="0 0 6.899816705354701e-06" rpy="0 0 0" />
+      <origin xyz="0 0 5.915880430711843e-06" rpy="0 0 0" />
       <mass value="0.000998" />
       <inertia ixx="4.739583333333333e-10" ixy="0" ixz="0" iyy="4.739583333333333e-10" iyz="0" izz="2.8125000000000004e-10" />
     </inertial>
@@ -237,11 +237,11 @@
   <joint name="coil2_joint" type="fixed">
     <parent link="link_3" />
     <child link="coil2" />
-    <origin xyz="0 0 0.007600621626734402" rpy="0 0 0" />
+    <origin xyz="0 0 0.007581603612933922" rpy="0 0 0" />
   </joint>
   <link name="coil2">
     <inertial>
-      <origin xyz="0 0 -1.3945002074128646e-06" rpy="0 0 0" />
+      <origin xyz="0 0 -1.448935609018459e-06" rpy="0 0 0" />
       <mass value="0.000996" />
       <inertia ixx="4.739583333333333e-10" ixy="0" ixz="0" iyy="4.739583333333333e-10" iyz="0" izz="2.8125000000000004e-10" />
     </inertial>
@@ -262,7 +262,7 @@
   <joint name="tip_joint" type="fixed">
     <parent link="link_4" />
     <child link="tip" />
-    <origin xyz="0 0 0.0142049172699737" rpy="0 0 0" />
+    <origin xyz="0 0 0.01419682645377457" rpy="0 0 0" />
   </joint>
   <link name="tip">
     <inertial>
@@ -279,35 +279,35 @@
     </visual>
   </link>
   <gazebo reference="joint_1_x">
-    <springStiffness>0.000482603276780557</springStiffness>
+    <springStiffness>0.0004662171189716999</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_1_y">
-    <springStiffness>0.000482603276780557</springStiffness>
+    <springStiffness>0.0004662171189716999</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_2_x">
-    <springStiffness>0.0005760235890719945</springStiffness>
+    <springStiffness>0.0006012462906460324</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_2_y">
-    <springStiffness>0.0005760235890719945</springStiffness>
+    <springStiffness>0.0006012462906460324</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_3_x">
-    <springStiffness>0.0003938935370391081</springStiffness>
+    <springStiffness>0.00039389352923355697</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_3_y">
-    <springStiffness>0.0003938935370391081</springStiffness>
+    <springStiffness>0.00039389352923355697</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_4_x">
-    <springStiffness>0.00032029543776749024</springStiffness>
+    <springStiffness>0.0003204291477573963</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_4_y">
-    <springStiffness>0.00032029543776749024</springStiffness>
+    <springStiffness>0.0003204291477573963</springStiffness>
     <springReference>0</springReference>
   </gazebo>
 </robot>
