@@ -305,8 +305,8 @@ def test_identify_writes_every_output_and_validate_reads_it(tmp_path):
     assert document["seed"] == 2 and document["settings"]["pso"]["particles"] == 8
     assert set(document["objective_2a"]) == {"coil1", "coil2", "tip"}
     layout = document["layout"]
-    assert layout["mode"] == "search" and layout["screened"][0]["layout"] == [2, 1, 1]
-    assert {tuple(row["layout"]) for row in layout["full"]} >= {(2, 1, 1)}
+    assert layout["mode"] == "search" and layout["screened"] == []  # all three in full
+    assert {tuple(row["layout"]) for row in layout["full"]} == {(2, 1, 1), (1, 2, 1), (1, 1, 2)}
     counts = layout["joints_per_interval"]
     assert topology == {"coil1": counts[0], "coil2": sum(counts[:2]), "tip": 4}
     chain = chain_from_urdf((out / "prbm.urdf").read_text())

@@ -227,7 +227,7 @@ def test_default_run_meets_the_acceptance(config):
         final = document["objective_2a"][stage.point]["final"]
         assert stage.objective == pytest.approx(final, rel=1e-4), stage.point
         assert stage.converged == len(stage.ipopt), stage.point
-        assert stage.valley == {"parameters": {}}, stage.point  # every parameter determined
+        assert stage.valley["parameters"] == {}, stage.point  # every parameter determined
     for name, row in ours.metrics().items():
         assert row["position_rms"] == pytest.approx(
             document["validation"][name]["position_rms"], rel=0.01

@@ -106,7 +106,7 @@ def test_a_flat_valley_is_reported_and_its_stage_still_converges(config):
     result = identify(dataclasses.replace(config, identify=spec))
     assert result.layout.layout == (3, 2, 3)
     first, tip = result.stages[0], result.stages[-1]
-    assert first.valley == {"parameters": {}}
+    assert first.valley["parameters"] == {}
     assert tip.converged == len(tip.ipopt)
     moved = tip.valley["parameters"]
     assert {"k_7", "k_8"} <= set(moved), moved

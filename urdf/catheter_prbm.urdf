@@ -19,28 +19,28 @@
   </joint>
   <link name="link_0">
     <inertial>
-      <origin xyz="0 0 0.002418551936896064" rpy="0 0 0" />
+      <origin xyz="0 0 0.0024185519368960713" rpy="0 0 0" />
       <mass value="2e-06" />
-      <inertia ixx="1.637964790642542e-12" ixy="0" ixz="0" iyy="1.637964790642542e-12" iyz="0" izz="1.7964294621376933e-13" />
+      <inertia ixx="1.6379647906425562e-12" ixy="0" ixz="0" iyy="1.6379647906425562e-12" iyz="0" izz="1.7964294621376989e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.002418551936896064" rpy="0 0 0" />
+      <origin xyz="0 0 0.0024185519368960713" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.004837103873792128" />
+        <cylinder radius="0.0005" length="0.0048371038737921425" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.002418551936896064" rpy="0 0 0" />
+      <origin xyz="0 0 0.0024185519368960713" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.0038371038737921278" />
+        <cylinder radius="0.0005" length="0.0038371038737921425" />
       </geometry>
     </collision>
   </link>
   <joint name="joint_1_x" type="revolute">
     <parent link="link_0" />
     <child link="gimbal_1_x" />
-    <origin xyz="0 0 0.004837103873792128" rpy="0 0 0" />
+    <origin xyz="0 0 0.0048371038737921425" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
     <dynamics damping="1e-05" />
@@ -62,28 +62,28 @@
   </joint>
   <link name="link_1">
     <inertial>
-      <origin xyz="0 0 0.007355435895641415" rpy="0 0 0" />
-      <mass value="2.4147633625514125e-06" />
-      <inertia ixx="4.382136450914029e-11" ixy="0" ixz="0" iyy="4.382136450914029e-11" iyz="0" izz="5.463402107772571e-13" />
+      <origin xyz="0 0 0.007355435895641435" rpy="0 0 0" />
+      <mass value="2.414763362551419e-06" />
+      <inertia ixx="4.382136450914064e-11" ixy="0" ixz="0" iyy="4.382136450914064e-11" iyz="0" izz="5.463402107772585e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.007355435895641415" rpy="0 0 0" />
+      <origin xyz="0 0 0.007355435895641435" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.01471087179128283" />
+        <cylinder radius="0.0005" length="0.01471087179128287" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.007355435895641415" rpy="0 0 0" />
+      <origin xyz="0 0 0.007355435895641435" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.01371087179128283" />
+        <cylinder radius="0.0005" length="0.013710871791282869" />
       </geometry>
     </collision>
   </link>
   <joint name="joint_2_x" type="revolute">
     <parent link="link_1" />
     <child link="gimbal_2_x" />
-    <origin xyz="0 0 0.01471087179128283" rpy="0 0 0" />
+    <origin xyz="0 0 0.01471087179128287" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
     <dynamics damping="1e-05" />
@@ -105,28 +105,28 @@
   </joint>
   <link name="link_2">
     <inertial>
-      <origin xyz="0 0 0.005185210360995561" rpy="0 0 0" />
-      <mass value="1.7022860622405292e-06" />
-      <inertia ixx="1.5448689453415607e-11" ixy="0" ixz="0" iyy="1.5448689453415607e-11" iyz="0" izz="3.8514222158191975e-13" />
+      <origin xyz="0 0 0.0051852103609955555" rpy="0 0 0" />
+      <mass value="1.7022860622405273e-06" />
+      <inertia ixx="1.5448689453415558e-11" ixy="0" ixz="0" iyy="1.5448689453415558e-11" iyz="0" izz="3.851422215819193e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.005185210360995561" rpy="0 0 0" />
+      <origin xyz="0 0 0.0051852103609955555" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.010370420721991121" />
+        <cylinder radius="0.0005" length="0.010370420721991111" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.005185210360995561" rpy="0 0 0" />
+      <origin xyz="0 0 0.0051852103609955555" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.00937042072199112" />
+        <cylinder radius="0.0005" length="0.00937042072199111" />
       </geometry>
     </collision>
   </link>
   <joint name="joint_3_x" type="revolute">
     <parent link="link_2" />
     <child link="gimbal_3_x" />
-    <origin xyz="0 0 0.010370420721991121" rpy="0 0 0" />
+    <origin xyz="0 0 0.010370420721991111" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
     <dynamics damping="1e-05" />
@@ -148,28 +148,28 @@
   </joint>
   <link name="link_3">
     <inertial>
-      <origin xyz="0 0 0.007942388579579672" rpy="0 0 0" />
-      <mass value="2.60745783461733e-06" />
-      <inertia ixx="5.512245072520642e-11" ixy="0" ixz="0" iyy="5.512245072520642e-11" iyz="0" izz="5.899373350821709e-13" />
+      <origin xyz="0 0 0.007942388579579598" rpy="0 0 0" />
+      <mass value="2.607457834617306e-06" />
+      <inertia ixx="5.512245072520488e-11" ixy="0" ixz="0" iyy="5.512245072520488e-11" iyz="0" izz="5.899373350821655e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.007942388579579672" rpy="0 0 0" />
+      <origin xyz="0 0 0.007942388579579598" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.015884777159159345" />
+        <cylinder radius="0.0005" length="0.015884777159159195" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.007942388579579672" rpy="0 0 0" />
+      <origin xyz="0 0 0.007942388579579598" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.014884777159159344" />
+        <cylinder radius="0.0005" length="0.014884777159159195" />
       </geometry>
     </collision>
   </link>
   <joint name="joint_4_x" type="revolute">
     <parent link="link_3" />
     <child link="gimbal_4_x" />
-    <origin xyz="0 0 0.015884777159159345" rpy="0 0 0" />
+    <origin xyz="0 0 0.015884777159159195" rpy="0 0 0" />
     <axis xyz="1.0 0 0" />
     <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000" velocity="1000" />
     <dynamics damping="1e-05" />
@@ -191,28 +191,28 @@
   </joint>
   <link name="link_4">
     <inertial>
-      <origin xyz="0 0 0.00709536589161445" rpy="0 0 0" />
-      <mass value="2.329383737379173e-06" />
-      <inertia ixx="3.9404338476021677e-11" ixy="0" ixz="0" iyy="3.9404338476021677e-11" iyz="0" izz="5.272493205820379e-13" />
+      <origin xyz="0 0 0.007095365891614502" rpy="0 0 0" />
+      <mass value="2.3293837373791903e-06" />
+      <inertia ixx="3.9404338476022556e-11" ixy="0" ixz="0" iyy="3.9404338476022556e-11" iyz="0" izz="5.272493205820418e-13" />
     </inertial>
     <visual>
-      <origin xyz="0 0 0.0070984132268872855" rpy="0 0 0" />
+      <origin xyz="0 0 0.007098413226887338" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.014196826453774571" />
+        <cylinder radius="0.0005" length="0.014196826453774677" />
       </geometry>
       <material name="tube" />
     </visual>
     <collision>
-      <origin xyz="0 0 0.0070984132268872855" rpy="0 0 0" />
+      <origin xyz="0 0 0.007098413226887338" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.0005" length="0.013196826453774572" />
+        <cylinder radius="0.0005" length="0.013196826453774676" />
       </geometry>
     </collision>
   </link>
   <joint name="coil1_joint" type="fixed">
     <parent link="link_2" />
     <child link="coil1" />
-    <origin xyz="0 0 0.0029520243349250436" rpy="0 0 0" />
+    <origin xyz="0 0 0.0029520243349249846" rpy="0 0 0" />
   </joint>
   <link name="coil1">
     <inertial>
@@ -237,7 +237,7 @@
   <joint name="coil2_joint" type="fixed">
     <parent link="link_3" />
     <child link="coil2" />
-    <origin xyz="0 0 0.007581603612933922" rpy="0 0 0" />
+    <origin xyz="0 0 0.007581603612933873" rpy="0 0 0" />
   </joint>
   <link name="coil2">
     <inertial>
@@ -262,7 +262,7 @@
   <joint name="tip_joint" type="fixed">
     <parent link="link_4" />
     <child link="tip" />
-    <origin xyz="0 0 0.01419682645377457" rpy="0 0 0" />
+    <origin xyz="0 0 0.01419682645377468" rpy="0 0 0" />
   </joint>
   <link name="tip">
     <inertial>
@@ -279,35 +279,35 @@
     </visual>
   </link>
   <gazebo reference="joint_1_x">
-    <springStiffness>0.0004662171189716999</springStiffness>
+    <springStiffness>0.00046621711897169816</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_1_y">
-    <springStiffness>0.0004662171189716999</springStiffness>
+    <springStiffness>0.00046621711897169816</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_2_x">
-    <springStiffness>0.0006012462906460324</springStiffness>
+    <springStiffness>0.0006012462906460354</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_2_y">
-    <springStiffness>0.0006012462906460324</springStiffness>
+    <springStiffness>0.0006012462906460354</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_3_x">
-    <springStiffness>0.00039389352923355697</springStiffness>
+    <springStiffness>0.00039389352923355626</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_3_y">
-    <springStiffness>0.00039389352923355697</springStiffness>
+    <springStiffness>0.00039389352923355626</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_4_x">
-    <springStiffness>0.0003204291477573963</springStiffness>
+    <springStiffness>0.000320429147757398</springStiffness>
     <springReference>0</springReference>
   </gazebo>
   <gazebo reference="joint_4_y">
-    <springStiffness>0.0003204291477573963</springStiffness>
+    <springStiffness>0.000320429147757398</springStiffness>
     <springReference>0</springReference>
   </gazebo>
 </robot>

@@ -6,6 +6,7 @@ import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -31,7 +32,14 @@ from .layout import (
 from .objective import ReferenceData, objective_2a, perturbed, rod_reference
 from .plan import Stage, initial_parameters, layout_mode, stages_for, topology_for
 from .pso import PsoOutcome, run_pso
-from .stage import FAILURE_PENALTY, REGULARISATION, VIOLATION_PENALTY, DataFit, StageProblem
+from .stage import (
+    FAILURE_PENALTY,
+    REGULARISATION,
+    VIOLATION_PENALTY,
+    DataFit,
+    Evaluation,
+    StageProblem,
+)
 
 Progress = Callable[[str], None]
 
@@ -51,11 +59,18 @@ class StageResult:
     pso_objective : float
         Exact (2a) of PSO's best.
     objective : float
-        Exact (2a) of the stage's result (after IPOPT, if it improved).
+        Exact (2a) of the stage's result.
+    origin : {"ipopt", "pso"}
+        Whether the result is an IPOPT result or, with none usable, PSO's best feasible
+        position.
+    regularisation : float or None
+        The anchor weight of the IPOPT run that gave the result (None: PSO's).
     ipopt : list of dict
         One entry per refined candidate: start and end objective, IPOPT's status
-        (``return_status``, ``converged``, ``iter_count``), and ``branch`` (the NLP's
-        equilibria are those of the loading path).
+        (``return_status``, ``converged``, ``iter_count``, the anchor weight
+        ``regularisation`` and the iterations of each attempt ``attempts``), and ``usable``
+        (``"usable"``, or why the result was set aside: ``"unstable"``, ``"infeasible"``,
+        ``"other branch"``).
     seconds : dict
         Wall time of ``pso`` and ``ipopt`` [s].
     scales : dict of str to float
@@ -63,7 +78,8 @@ class StageResult:
     valley : dict
         The flat-valley probe (:func:`probe_valley`) of the identified run's stages: the
         ``parameters`` it moved by more than :data:`DETERMINED` relative, each with the range
-        of its two values, and the stage ``objective`` at both; empty before the probe.
+        of its two values, the stage ``objective`` at both and the anchor ``weight``; or the
+        ``reason`` it has none; empty before the probe.
     """
 
     point: str
@@ -71,6 +87,8 @@ class StageResult:
     variables: dict[str, list[float]]
     pso_objective: float
     objective: float
+    origin: str = "ipopt"
+    regularisation: float | None = None
     ipopt: list[dict[str, object]] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
     scales: dict[str, float] = field(default_factory=dict)
@@ -432,34 +450,37 @@ class _Runner:
         pso_seconds = time.perf_counter() - clock
         best_eval = problem.evaluate(outcome.best_position[None])
         pso_cost = float(best_eval.objective[0])
+        # one scale for every candidate of the stage, so that their results compare in what
+        # IPOPT minimised (StageProblem.choice_value)
+        scale = problem.start_form(best_eval, ipopt)[1] if not best_eval.failed[0] else 0.0
+        scale = scale if np.isfinite(scale) and scale > 0.0 else 1.0
         clock = time.perf_counter()
         refinements: list[dict[str, object]] = []
-        refined: list[tuple[np.ndarray, float]] = []
+        refined: list[_Refined] = []
         for candidate in _distinct(outcome.personal_best, ipopt.candidates):
             evaluation = problem.evaluate(candidate[None])
             if evaluation.failed[0]:
                 continue
-            x, info = problem.refine(candidate, evaluation, ipopt)
+            x, info = problem.refine(candidate, evaluation, ipopt, scale=scale)
             check_interrupt()  # IPOPT swallows a Ctrl-C; raise it here
             after = problem.evaluate(x[None])
             nlp_angles = np.asarray(info.pop("angles"))
             exact = float(after.objective[0])
-            # the NLP's equilibria must be those of the loading path at its result
-            branch = bool(np.nanmax(np.abs(after.angles[0] - nlp_angles)) <= BRANCH_TOLERANCE)
-            usable = after.failed[0] == 0 and after.violation[0] <= FEASIBILITY and branch
-            refinements.append(
-                {"start": float(evaluation.objective[0]), "end": exact, **info, "branch": branch}
-            )
-            if usable:
-                refined.append((x, exact))
+            usable = _usable(after, nlp_angles)
+            refinements.append({"start": float(evaluation.objective[0]), "end": exact, **info})
+            refinements[-1]["usable"] = usable
+            if usable == "usable":
+                weight = float(cast(float, info["regularisation"]))
+                refined.append(_Refined(x, exact, weight, bool(info["converged"])))
         ipopt_seconds = time.perf_counter() - clock
-        best_x, best_cost = _choose(problem, refined, outcome, pso_cost)
-        if best_x is None:
+        pick = _choose(problem, refined, outcome, scale)
+        if pick is None:
             raise ConvergenceError(
                 f"identification stage {stage.point}: no parameters with stable equilibria "
                 "under every training load that meet the bounds and the topology",
                 {"pso_best": outcome.best_cost},
             )
+        best_x, best_cost = pick.variables, pick.objective
         converged = sum(bool(item["converged"]) for item in refinements)
         m = stage.joints
         say(
@@ -469,6 +490,8 @@ class _Runner:
         )
         result = StageResult(
             point=stage.point,
+            origin="pso" if pick.weight is None else "ipopt",
+            regularisation=pick.weight,
             cases=len(loads),
             variables={
                 "link_lengths": best_x[:m].tolist(),
@@ -721,7 +744,9 @@ def identify(
     parameters = run.parameters
     say("flat-valley probe of each stage (IPOPT with the anchor moved)")
     stage_results = [
-        dataclasses.replace(result, valley=probe_valley(problem, x, spec.ipopt))
+        dataclasses.replace(
+            result, valley=probe_valley(problem, x, spec.ipopt, result.regularisation)
+        )
         for result, problem, x in zip(run.stages, run.problems, run.solutions, strict=True)
     ]
     final_chain = PrbmChain.from_config(config, parameters, spatial=False, topology=topology)
@@ -802,15 +827,17 @@ TIE_TOLERANCE = 1e-9
 DETERMINED = 1e-5
 
 
-def probe_valley(problem: StageProblem, x: np.ndarray, spec: IpoptSpec) -> dict[str, object]:
+def probe_valley(
+    problem: StageProblem, x: np.ndarray, spec: IpoptSpec, weight: float | None
+) -> dict[str, object]:
     """Which of a stage's lengths and stiffnesses its objective leaves undetermined.
 
-    The stage's result ``x`` minimises (2a) plus the anchor term, which pulls towards the
-    evenly spaced chain of stiffness n. IPOPT is run again from ``x`` with the anchor at the
-    middle of the stage's box: in a flat valley of (2a) the minimum then slides along the
-    valley, elsewhere it stays put. Every parameter that moves by more than
-    :data:`DETERMINED` relative is listed with the range of its two values (a lower bound on
-    the valley's extent), with the exact objective at both ends.
+    The stage's result ``x`` minimises (2a) plus the anchor term of weight ``weight``, which
+    pulls towards the evenly spaced chain of stiffness n. IPOPT is run again from ``x`` with
+    the same weight and the anchor at the middle of the stage's box: in a flat valley of (2a)
+    the minimum then slides along the valley, elsewhere it stays put. Every parameter that
+    moves by more than :data:`DETERMINED` relative is listed with the range of its two values
+    (a lower bound on the valley's extent), with the exact objective at both ends.
 
     Parameters
     ----------
@@ -818,34 +845,37 @@ def probe_valley(problem: StageProblem, x: np.ndarray, spec: IpoptSpec) -> dict[
     x : ndarray, shape (dimension,)
         The stage's result.
     spec : IpoptSpec
+    weight : float or None
+        The anchor weight of the IPOPT run that gave ``x`` (None: ``x`` is PSO's).
 
     Returns
     -------
-    ``{"parameters": {name: [low, high]}, "objective": [f(x), f(probe)]}`` (names ``r_i``,
-    ``k_i`` for joint i, 1-based), or ``{"parameters": {}}`` when nothing moved, or ``{}`` if
-    the probe did not converge.
+    ``{"parameters": {name: [low, high]}, "objective": [f(x), f(probe)], "weight": w}``
+    (names ``r_i``, ``k_i`` for joint i, 1-based; ``parameters`` empty when nothing moved), or
+    ``{"reason": ...}`` when there is nothing to probe or the probe failed.
     """
+    if weight is None:
+        return {"reason": "the stage's result is PSO's (no usable IPOPT result)"}
     m = problem.m
     probe = 0.5 * (problem.lower + problem.upper)[: 2 * m]
     evaluation = problem.evaluate(x[None])
     if evaluation.failed[0]:
-        return {}
-    y, info = problem.refine(x, evaluation, spec, anchor=probe)
+        return {"reason": "no stable equilibrium at the stage's result"}
+    y, info = problem.refine(x, evaluation, spec, anchor=probe, weights=(weight,))
     check_interrupt()
     after = problem.evaluate(y[None])
-    branch = np.nanmax(np.abs(after.angles[0] - np.asarray(info["angles"]))) <= BRANCH_TOLERANCE
-    if not (info["converged"] and branch and after.failed[0] == 0):
-        return {}
+    usable = _usable(after, np.asarray(info["angles"]))
+    if not info["converged"] or usable != "usable":
+        why = "did not converge" if not info["converged"] else usable
+        return {"reason": f"the probe's IPOPT run {why}"}
     names = [f"r_{i + 1}" for i in range(m)] + [f"k_{i + 1}" for i in range(m)]
     moved = {
         name: [float(min(a, b)), float(max(a, b))]
         for name, a, b in zip(names, x[: 2 * m], y[: 2 * m], strict=True)
         if abs(b - a) > DETERMINED * abs(a)
     }
-    if not moved:
-        return {"parameters": {}}
-    objective = [float(evaluation.objective[0]), float(after.objective[0])]
-    return {"parameters": moved, "objective": objective}
+    objective = [float(evaluation.objective[0]), float(after.objective[0])] if moved else []
+    return {"parameters": moved, "objective": objective, "weight": weight}
 
 
 def pso_seed(seed: int, stage: int) -> int:
@@ -854,38 +884,62 @@ def pso_seed(seed: int, stage: int) -> int:
     return (seed + stage) % 2**32
 
 
+@dataclass(frozen=True)
+class _Refined:
+    """A stage result candidate: variables, exact objective, the anchor weight IPOPT used
+    (None for PSO's best) and whether IPOPT met its convergence test."""
+
+    variables: np.ndarray
+    objective: float
+    weight: float | None
+    converged: bool
+
+
+def _usable(after: Evaluation, nlp_angles: np.ndarray) -> str:
+    """Whether a refined result can be the stage's: ``"usable"``, or why not."""
+    if after.failed[0] or not np.all(np.isfinite(nlp_angles)):
+        return "unstable"
+    if after.violation[0] > FEASIBILITY:
+        return "infeasible"
+    # the NLP's equilibria must be those of the loading path at its result
+    if float(np.max(np.abs(after.angles[0] - nlp_angles))) > BRANCH_TOLERANCE:
+        return "other branch"
+    return "usable"
+
+
 def _choose(
-    problem: StageProblem,
-    refined: list[tuple[np.ndarray, float]],
-    outcome: PsoOutcome,
-    pso_cost: float,
-) -> tuple[np.ndarray | None, float]:
-    """The stage's result: of the usable IPOPT results, the least (2a) plus the anchor term
-    IPOPT minimised (:data:`~.stage.REGULARISATION`, on the scale of PSO's best), ties within
-    :data:`TIE_TOLERANCE` to the lexicographically smallest variables; without one, the best
-    PSO position that meets the bounds and the topology (None if there is none)."""
-    if refined:
-        scale = pso_cost if np.isfinite(pso_cost) else 1.0
+    problem: StageProblem, refined: list[_Refined], outcome: PsoOutcome, scale: float
+) -> _Refined | None:
+    """The stage's result, of the usable IPOPT results and PSO's best feasible position: the
+    least :meth:`~.stage.StageProblem.choice_value` (what IPOPT minimised, on the stage's one
+    scale; PSO's best with the first anchor weight), converged IPOPT results first; values
+    within :data:`TIE_TOLERANCE` are ties, to the lexicographically smallest variables (so the
+    choice does not rest on the last bits of either value). None without any candidate."""
+    candidates = [item for item in refined if item.converged]
+    if not candidates:
+        candidates = list(refined)
+        personal = outcome.personal_best
+        evaluation = problem.evaluate(personal)
+        usable = (evaluation.failed == 0) & (evaluation.violation <= FEASIBILITY)
+        if usable.any():
+            index = int(np.flatnonzero(usable)[np.argmin(evaluation.objective[usable])])
+            exact = float(evaluation.objective[index])
+            candidates.append(_Refined(personal[index], exact, None, False))
+    if not candidates:
+        return None
 
-        def value(item: tuple[np.ndarray, float]) -> float:
-            return item[1] + REGULARISATION * scale * problem.anchor_term(item[0])
+    def value(item: _Refined) -> float:
+        weight = REGULARISATION if item.weight is None else item.weight
+        return problem.choice_value(item.variables, item.objective, weight, scale)
 
-        values = [value(item) for item in refined]
-        least = min(values)
-        ties = [
-            item
-            for item, v in zip(refined, values, strict=True)
-            if v <= least + TIE_TOLERANCE * abs(least)
-        ]
-        x, cost = min(ties, key=lambda item: tuple(np.round(item[0], 9)))
-        return x, cost
-    personal = outcome.personal_best
-    evaluation = problem.evaluate(personal)
-    usable = (evaluation.failed == 0) & (evaluation.violation <= FEASIBILITY)
-    if not usable.any():
-        return None, float("inf")
-    index = int(np.flatnonzero(usable)[np.argmin(evaluation.objective[usable])])
-    return personal[index], float(evaluation.objective[index])
+    values = [value(item) for item in candidates]
+    least = min(values)
+    ties = [
+        item
+        for item, v in zip(candidates, values, strict=True)
+        if v <= least + TIE_TOLERANCE * abs(least)
+    ]
+    return min(ties, key=lambda item: tuple(np.round(item.variables, 9)))
 
 
 def _distinct(positions: np.ndarray, count: int, tolerance: float = 1e-6) -> list[np.ndarray]:

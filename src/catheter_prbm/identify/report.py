@@ -41,8 +41,9 @@ def _ipopt_status(item: dict[str, object]) -> str:
     """One IPOPT run's status for the report, in words, with its iteration count."""
     status = str(item.get("return_status"))
     count = item.get("iter_count", "?")
-    if item.get("branch") is False:
-        return f"left the loading branch ({count})"
+    usable = item.get("usable", "usable")
+    if usable != "usable":
+        return f"set aside, {usable} ({count})"
     weight = item.get("regularisation")
     if status == "Solve_Succeeded" and weight not in (None, REGULARISATION_STEPS[0]):
         return f"converged ({count}, anchor weight {weight:g})"
@@ -65,21 +66,21 @@ def _valley_lines(result: Identification) -> list[str]:
     ]
     for stage in result.stages:
         valley = stage.valley
-        moved = valley.get("parameters") if valley else None
-        if not valley:
-            lines.append(f"- {stage.point}: not probed (the probe did not converge)")
+        moved = valley.get("parameters")
+        weight = valley.get("weight")
+        anchor = f" (anchor weight {weight:g})" if isinstance(weight, float) else ""
+        if not isinstance(moved, dict):
+            lines.append(f"- {stage.point}: not probed, {valley.get('reason', 'no result')}")
         elif not moved:
-            lines.append(f"- {stage.point}: every parameter determined to 1e-5 relative")
+            lines.append(f"- {stage.point}: every parameter determined to 1e-5 relative{anchor}")
         else:
-            assert isinstance(moved, dict)
             ranges = ", ".join(
                 f"{name} {low:.5g} to {high:.5g}" for name, (low, high) in moved.items()
             )
-            objective = valley.get("objective", [float("nan")] * 2)
-            assert isinstance(objective, list)
+            objective = cast(list, valley.get("objective", [float("nan")] * 2))
             lines.append(
-                f"- {stage.point}: flat valley, {ranges} (objective {objective[0]:.8g} and "
-                f"{objective[1]:.8g})"
+                f"- {stage.point}: flat valley{anchor}, {ranges} (objective {objective[0]:.8g} "
+                f"and {objective[1]:.8g})"
             )
     return lines
 
@@ -345,6 +346,13 @@ def _layout_lines(result: Identification) -> list[str]:
             f"{value(choice.full.get(trial.layout))} | "
             f"{value(choice.selection.get(trial.layout))} |"
         )
+    screened = {trial.layout for trial in choice.trials}
+    for layout, objective in choice.full.items():  # run in full without screening
+        if layout not in screened:
+            lines.append(
+                f"| - | {', '.join(str(c) for c in layout)} | - | - | {value(objective)} | "
+                f"{value(choice.selection.get(layout))} |"
+            )
     lines += [
         "",
         f"Kept: of the full runs no worse than the apportioned layout's on {crit}, the least "

@@ -1,6 +1,7 @@
 """One subproblem of Algorithm 1: variables, bounds, constraints, the exact objective over a
-whole swarm (batched statics) and the smooth NLP for IPOPT (gradients through the
-equilibrium by implicit differentiation of the rootfinder)."""
+whole swarm (batched statics) and the smooth NLP for IPOPT (the epigraph form of the
+objective, with every case's equilibrium angles as variables under the equilibrium
+equations)."""
 
 from __future__ import annotations
 
@@ -54,13 +55,18 @@ REGULARISATION = REGULARISATION_STEPS[0]
 # - mu_init 1e-6: the start is a PSO candidate, near a minimum; the default 0.1 first drives
 #   the iterate far into the interior and costs 2-5 times the iterations;
 # - bound_relax_factor 0: the bounds and the topology hold exactly at the result, not to a
-#   relative 1e-8 (the chain's topology check allows 1e-12 L).
+#   relative 1e-8 (the chain's topology check allows 1e-12 L);
+# - bound_push and bound_frac 1e-10: the start stays where it is (the defaults, 1e-2, moved a
+#   compliance at its bound by 40 % and every epigraph variable to at least 0.01, away from
+#   the equilibria and errors it starts at; 2-5 % fewer iterations without that).
 IPOPT_OPTIONS: dict[str, object] = {
     "print_level": 0,
     "sb": "yes",
     "hessian_approximation": "exact",
     "mu_init": 1e-6,
     "bound_relax_factor": 0.0,
+    "bound_push": 1e-10,
+    "bound_frac": 1e-10,
 }
 
 
@@ -334,10 +340,15 @@ class StageProblem:
         with self._lock:
             solver = self._solvers.get(key)
             if solver is None:
-                solver = self._solvers[key] = self._build_local_solver(spec)
+                # the kernel first (it takes the statics' lock, which holds CASADI_LOCK inside
+                # it, never the other way round), then the graph under CASADI_LOCK: CasADi's
+                # symbolic core is not thread-safe
+                kernel = self.statics.kernel_for(self.loads)
+                with CASADI_LOCK:
+                    solver = self._solvers[key] = self._build_local_solver(spec, kernel)
         return solver
 
-    def _build_local_solver(self, spec: IpoptSpec) -> _LocalSolver:
+    def _build_local_solver(self, spec: IpoptSpec, kernel: Any) -> _LocalSolver:
         n, m = self.n, self.m
         final = self.stage.final
         dimension = self.dimension
@@ -368,7 +379,6 @@ class StageProblem:
         # rootfinder inside the NLP costs second derivatives by the implicit function theorem
         # (5-10 times the time per iteration). The angles start at the candidate's equilibria.
         theta = ca.SX.sym("theta", self.statics.n_dofs, self.count)
-        kernel = self.statics.kernel_for(self.loads)
         coordinates = ca.repmat(per_coordinate, 1, self.count)
         loads = ca.SX(ca.DM(self.loads.T))
         for i, part in enumerate(self.moment_parts):
@@ -447,8 +457,7 @@ class StageProblem:
             "ipopt.max_iter": spec.max_iterations,
             "ipopt.tol": spec.tolerance,
         }
-        with CASADI_LOCK:
-            solver = ca.nlpsol(f"stage_{self.stage.point}", "ipopt", nlp, options)
+        solver = ca.nlpsol("stage_refine", "ipopt", nlp, options)
         x_lower, x_upper = self.lower.copy(), self.upper.copy()
         x_lower[m : 2 * m], x_upper[m : 2 * m] = (
             1.0 / self.upper[m : 2 * m],
@@ -468,21 +477,39 @@ class StageProblem:
             size,
         )
 
-    def _start_form(self, evaluation: Evaluation, spec: IpoptSpec) -> tuple[np.ndarray, float]:
-        """Starting epigraph variables and objective value of a candidate's evaluation."""
+    def start_form(self, evaluation: Evaluation, spec: IpoptSpec) -> tuple[np.ndarray, float]:
+        """Starting epigraph variables (T,) and the smooth form's objective [unitless] at one
+        candidate's :meth:`evaluate` (M = 1): the epigraph variables just above its errors."""
         e_x, e_u = evaluation.position_error[0], evaluation.angle_error[0]
-        if self.fit is not None:
-            total = float(data_objective(e_x, e_u, self.fit.loss, self.fit.threshold) ** 2)
-            return np.zeros(0), total
+        if self.fit is not None or self.stage.norm == "l2":
+            return np.zeros(0), self.form_value(float(self._exact(e_x, e_u)))
         eps = spec.smoothing
-        if self.stage.norm == "l2":
-            alpha, beta = self.stage.alpha, self.stage.beta
-            return np.zeros(0), float(np.sum(alpha * e_x**2 + beta * (e_u / np.pi) ** 2))
         a = np.tile(self.stage.alpha, self.count)
         b = np.tile(self.stage.beta, self.count)
         errors = np.concatenate([np.hypot(e_x.reshape(-1)[a > 0], eps), e_u.reshape(-1)[b > 0]])
         weights = np.concatenate([a[a > 0], b[b > 0] / np.pi])
         return 1.1 * errors + 10.0 * eps, float(weights @ errors)
+
+    def _exact(self, e_x: np.ndarray, e_u: np.ndarray) -> float:
+        """The stage's exact objective of one parameter set's errors, without penalties."""
+        if self.fit is not None:
+            return float(data_objective(e_x, e_u, self.fit.loss, self.fit.threshold))
+        stage = self.stage
+        return float(objective_2a(e_x, e_u, stage.alpha, stage.beta, stage.norm))
+
+    def form_value(self, objective: float) -> float:
+        """The smooth form's objective for an exact stage objective [unitless]: (2a) itself
+        in the l1 norm, its square in l2 and for a data fit (the sum of squares, J^2)."""
+        if self.fit is not None or self.stage.norm == "l2":
+            return objective**2
+        return objective
+
+    def choice_value(
+        self, variables: np.ndarray, objective: float, weight: float, scale: float
+    ) -> float:
+        """What IPOPT minimised, at a result: the smooth form's objective for the exact
+        ``objective`` divided by ``scale`` plus ``weight`` times :meth:`anchor_term`."""
+        return self.form_value(objective) / scale + weight * self.anchor_term(variables)
 
     def refine(
         self,
@@ -490,6 +517,8 @@ class StageProblem:
         evaluation: Evaluation,
         spec: IpoptSpec,
         anchor: np.ndarray | None = None,
+        scale: float | None = None,
+        weights: tuple[float, ...] = REGULARISATION_STEPS,
     ) -> tuple[np.ndarray, dict[str, object]]:
         """IPOPT from ``start`` on the smooth form of the objective (:func:`smooth_form`; a data
         fit's :func:`smooth_data_objective`), under the bounds, the topology and, in the final
@@ -498,9 +527,9 @@ class StageProblem:
         The equilibrium angles of every case are variables of the NLP under the equilibrium
         equations, starting at the candidate's equilibria; the caller checks that the result's
         equilibria, solved afresh along the loading path, are the NLP's (the same branch). The
-        objective is divided by its value at ``start`` (order 1 for IPOPT's tolerances), with
-        the anchor term weighted by the first of :data:`REGULARISATION_STEPS` with which IPOPT
-        meets its convergence test (each attempt from ``start``).
+        objective is divided by ``scale`` (order 1 for IPOPT's tolerances), with the anchor
+        term weighted by the first of ``weights`` with which IPOPT meets its convergence test
+        ("Solve_Succeeded"; each attempt from ``start``).
 
         Parameters
         ----------
@@ -512,6 +541,12 @@ class StageProblem:
         anchor : ndarray, shape (2 m,), optional
             Where the anchor term pulls the lengths and stiffnesses (default :attr:`anchor`,
             the evenly spaced chain; another one probes for flat valleys).
+        scale : float, optional
+            What the smooth form's objective is divided by (default: its value at ``start``);
+            one scale for every candidate of a stage makes their results comparable
+            (:meth:`choice_value`).
+        weights : tuple of float
+            The anchor weights tried in turn (default :data:`REGULARISATION_STEPS`).
 
         Returns
         -------
@@ -521,7 +556,8 @@ class StageProblem:
         objective ``f``, and the NLP's equilibria ``angles`` (C, n_dofs) [rad].
         """
         local = self._local_solver(spec)
-        initial, value = self._start_form(evaluation, spec)
+        initial, value = self.start_form(evaluation, spec)
+        value = value if scale is None else scale
         pulled = self.anchor if anchor is None else np.asarray(anchor, dtype=float)
         n = self.n
         x0 = np.concatenate([start, [1.0 - start[:n].sum()]]) if self.stage.final else start.copy()
@@ -529,7 +565,7 @@ class StageProblem:
         angles = np.nan_to_num(evaluation.angles[0], nan=0.0)
         x0 = np.concatenate([x0, angles.reshape(-1), initial])
         attempts = []
-        for weight in REGULARISATION_STEPS:
+        for weight in weights:
             with CASADI_LOCK:  # IPOPT (MUMPS) and the virtual machine: one thread at a time
                 solution = local.solver(
                     x0=np.clip(x0, local.lower, local.upper),
