@@ -92,14 +92,13 @@ def test_smooth_form_has_the_minimum_of_2a(norm, planar):
     e_x, e_u = pose_errors(positions, tangents, reference, L)
     exact = float(objective_2a(e_x, e_u, alpha, beta, norm))
     px, pu = ca.SX.sym("x", 3, count * points), ca.SX.sym("u", 3, count * points)
-    form = smooth_form(px, pu, reference, alpha, beta, L, eps, norm, planar, (e_x, e_u))
+    form = smooth_form(px, pu, reference, alpha, beta, L, eps, norm, planar)
     function = ca.Function("form", [px, pu, form.bounds], [form.objective, form.constraints])
     values = [positions.reshape(-1, 3).T, tangents.reshape(-1, 3).T]
     if norm == "l2":
         assert form.bounds.numel() == 0
         value = float(function(*values, np.zeros(0))[0])
         assert value == pytest.approx(exact**2, rel=1e-9 if planar else 1e-6)
-        assert form.start_value == pytest.approx(exact**2, rel=1e-12)
         return
     size = form.bounds.numel()
     assert size == count * (np.count_nonzero(alpha) + np.count_nonzero(beta))
@@ -114,8 +113,6 @@ def test_smooth_form_has_the_minimum_of_2a(norm, planar):
     assert np.all(constraints <= (1e-12 if planar else 1.01 * eps))
     active = constraints[:n_x] if planar else constraints
     assert np.all(np.abs(active) <= (1e-12 if planar else 1.01 * eps))
-    assert form.start_value == pytest.approx(value, rel=1e-14)
-    assert np.all(form.initial > t)
     t_at = t
     # and a t below its error breaks its constraint
     lower = t_at.copy()

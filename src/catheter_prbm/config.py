@@ -496,8 +496,9 @@ class IpoptSpec:
         IPOPT ``tol`` [unitless], > 0.
     smoothing : float
         epsilon of the smooth form (:func:`~catheter_prbm.identify.objective.smooth_form`):
-        each position norm |e| becomes sqrt(|e|^2 + epsilon^2), and so does a spatial chain's
-        tangent chord [unitless], > 0.
+        in the l1 norm each position norm |e| becomes sqrt(|e|^2 + epsilon^2), and so does a
+        spatial chain's tangent chord; in a data fit the tangent chord and, under Huber's loss,
+        each position residual [unitless], > 0.
     """
 
     candidates: int = 3
@@ -623,8 +624,9 @@ class IdentifySpec:
         How the joints are laid out between reference points when ``topology`` is empty:
         ``apportioned`` in proportion to the intervals' lengths (2, 1, 1 joints per
         interval for the default catheter at n = 4, the paper's layout: topology 2, 3, 4),
-        ``search`` the layout of least final-stage (2a)
-        found by a local search from the apportioned one (:mod:`~catheter_prbm.identify.layout`),
+        ``search`` the layout of least final-stage (2a), of every layout when there are at most
+        four, else found by a local search from the apportioned one
+        (:mod:`~catheter_prbm.identify.layout`),
         ``auto`` (default) ``search`` at every n.
     positions : {"auto", "stage", "all"}
         Whose positions the default plan's subproblems weigh (when ``subproblems`` is empty):

@@ -11,8 +11,8 @@ then weighted and summed under a root, as the validation's RMS errors sum square
 :func:`objective_2a` evaluates either exactly as written. It is not differentiable where an
 error vanishes (a norm), and arccos has an infinite slope there, so the gradient-based stage
 solves :func:`smooth_form`, a smooth NLP with the same minimisers: in the ``l1`` norm an epigraph
-variable per norm under a smooth constraint, in the ``l2`` norm the root of the sum smoothed by
-eps (1e-9 by default, ``identify.ipopt.smoothing``).
+variable per norm under a smooth constraint (position cones smoothed by eps, 1e-9 by default,
+``identify.ipopt.smoothing``), in the ``l2`` norm the sum of squares under the root.
 """
 
 from __future__ import annotations
@@ -185,19 +185,13 @@ class SmoothForm:
         [unitless]
     bounds : casadi.SX, shape (T, 1)
         Epigraph variables t (T >= 0; none in the l2 norm) [unitless], each >= 0.
-    initial : ndarray, shape (T,)
-        Starting values of ``bounds``.
     constraints : casadi.SX, shape (G, 1)
         Smooth functions that must be <= 0 (G >= 0).
-    start_value : float
-        ``objective`` at the start (with ``bounds`` at the errors there) [unitless].
     """
 
     objective: ca.SX
     bounds: ca.SX
-    initial: np.ndarray
     constraints: ca.SX
-    start_value: float = 1.0
 
 
 def smooth_form(
@@ -210,7 +204,6 @@ def smooth_form(
     smoothing: float,
     norm: str = "l1",
     planar: bool = False,
-    start_errors: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> SmoothForm:
     """(2a) in ``norm`` as a smooth NLP with the same minimisers.
 
@@ -247,9 +240,6 @@ def smooth_form(
     norm : {"l1", "l2"}
     planar : bool
         The chain's and the reference's tangents lie in the xz-plane.
-    start_errors : (ndarray, ndarray), each of shape (C, n_points), optional
-        e_x [unitless] and e_u [rad] at the start: the epigraph variables start just above
-        them and ``start_value`` is the objective there (default: zero errors).
     """
     if norm not in NORMS:
         raise ValueError(f"norm = {norm!r}: expected one of {', '.join(NORMS)}")
@@ -266,16 +256,11 @@ def smooth_form(
         chord = ca.sqrt(ca.sum1((tangents - ref_u) ** 2) + eps2)
         angle = 2.0 * ca.asin(ca.fmin(chord / 2.0, 1.0))
     squared = ca.sum1(dx**2)
-    if start_errors is None:
-        e_x = e_u = np.zeros(len(a))
-    else:
-        e_x, e_u = (np.asarray(e, dtype=float).reshape(-1) for e in start_errors)
     if norm == "l2":
         # the root is monotonic: minimise the sum of squares itself, whose Hessian keeps the
         # cases apart (the root's couples every pair)
         total = ca.mtimes(squared, ca.DM(a)) + ca.mtimes(angle**2, ca.DM(b / np.pi**2))
-        value = float(np.sum(a * e_x**2 + b * (e_u / np.pi) ** 2))
-        return SmoothForm(total, ca.SX.sym("t", 0), np.zeros(0), ca.SX(0, 1), value)
+        return SmoothForm(total, ca.SX.sym("t", 0), ca.SX(0, 1))
     positional = np.flatnonzero(a > 0)
     angular = np.flatnonzero(b > 0)
     t = ca.SX.sym("t", len(positional) + len(angular))
@@ -289,7 +274,4 @@ def smooth_form(
     else:
         parts.append(angle[angular].T - t_u)
     weights = np.concatenate([a[positional], b[angular] / np.pi])
-    errors = np.concatenate([np.hypot(e_x[positional], smoothing), e_u[angular]])
-    initial = 1.1 * errors + 10.0 * smoothing
-    value = float(weights @ errors)
-    return SmoothForm(ca.dot(ca.DM(weights), t), t, initial, ca.vertcat(*parts), value)
+    return SmoothForm(ca.dot(ca.DM(weights), t), t, ca.vertcat(*parts))

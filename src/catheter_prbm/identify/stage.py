@@ -407,7 +407,7 @@ class StageProblem:
                 self.fit.threshold,
                 spec.smoothing,
             )
-            form = SmoothForm(objective, ca.SX.sym("t", 0), np.zeros(0), ca.SX(0, 1))
+            form = SmoothForm(objective, ca.SX.sym("t", 0), ca.SX(0, 1))
         else:
             form = smooth_form(
                 positions[:, columns],
@@ -479,7 +479,9 @@ class StageProblem:
 
     def start_form(self, evaluation: Evaluation, spec: IpoptSpec) -> tuple[np.ndarray, float]:
         """Starting epigraph variables (T,) and the smooth form's objective [unitless] at one
-        candidate's :meth:`evaluate` (M = 1): the epigraph variables just above its errors."""
+        candidate's :meth:`evaluate` (M = 1): the epigraph variables just above its errors,
+        in the order of :func:`smooth_form` (the weighted positions, then the weighted angles,
+        case-major)."""
         e_x, e_u = evaluation.position_error[0], evaluation.angle_error[0]
         if self.fit is not None or self.stage.norm == "l2":
             return np.zeros(0), self.form_value(float(self._exact(e_x, e_u)))
