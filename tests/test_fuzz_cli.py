@@ -7,16 +7,19 @@ of range, a missing or unknown key, bytes that are not UTF-8), never a valid var
 """
 
 import contextlib
+import decimal
 import io
 import json
 import random
 import re
 from importlib import resources
+from pathlib import Path
 
 import pytest
 
 from catheter_prbm.cli import main
 
+ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_TOML = resources.files("catheter_prbm").joinpath("data/default.toml").read_text()
 # (table, key, kind) of every setting in the default file, kind "number", "vector" or "int"
 SETTINGS = [
@@ -213,3 +216,101 @@ def test_bad_options(tmp_path, monkeypatch, argv):
     monkeypatch.chdir(tmp_path)
     assert_rejected(argv)
     assert not list(tmp_path.iterdir())  # nothing written
+
+
+# ----------------------------------------------------------------------------------------------
+# inputs that are valid but extreme, or valid files as other programs write them
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("index", range(40))
+def test_directions_of_any_magnitude_are_normalised(index):
+    """A direction is only a direction: any finite nonzero vector, from 5e-324 to 1.7e308 in
+    magnitude, gives the unit vector of its components (no overflow to zero, no underflow)."""
+    import numpy as np
+
+    from catheter_prbm.config import config_from_dict
+
+    rng = random.Random(index)
+    # components 0 or of magnitude 0.5 to 1 (at least one nonzero), times 1e-323 to 1e307, or
+    # the smallest subnormal or nearly the largest float
+    components = [rng.choice([0.0, rng.choice([-1, 1]) * rng.uniform(0.5, 1)]) for _ in range(3)]
+    components[rng.randrange(3)] = rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 1)
+    scale = 10.0 ** rng.uniform(-323, 307) if index % 4 else rng.choice([5e-324, 1.7e308])
+    scaled = [c * scale for c in components]
+    assert any(scaled) and all(np.isfinite(scaled))
+    text = tomllib_loads(DEFAULT_TOML)
+    text["field"]["direction"] = scaled
+    text["gravity"]["direction"] = [-c for c in scaled]
+    config = config_from_dict(text)
+    # the unit vector of the values as written, in exact decimal arithmetic
+    with decimal.localcontext() as context:
+        context.prec = 60
+        exact = [decimal.Decimal(v) for v in scaled]
+        norm = sum(v * v for v in exact).sqrt()
+        expected = np.array([float(v / norm) for v in exact])
+    np.testing.assert_allclose(config.magnetic_field.direction, expected, rtol=0, atol=4e-16)
+    np.testing.assert_allclose(config.gravity.direction, -expected, rtol=0, atol=4e-16)
+    assert all(str(v) != "-0.0" for v in config.magnetic_field.direction + config.gravity.direction)
+
+
+def tomllib_loads(text):
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    return tomllib.loads(text)
+
+
+@pytest.mark.parametrize("index", range(12))
+def test_byte_order_marks_and_blank_lines_are_accepted(tmp_path, index):
+    """A UTF-8 byte-order mark (a spreadsheet's "CSV UTF-8", some editors) and blank lines
+    before a measurement file's header are no content: the config and the measurements read
+    the same with them as without."""
+    from catheter_prbm.config import load_config
+    from catheter_prbm.measurements import read_measurements
+
+    rng = random.Random(index)
+    bom = "\ufeff" if index % 2 == 0 else ""
+    blank = "".join(rng.choice(["\n", "  \n", ",,\n", "\r\n"]) for _ in range(rng.randrange(4)))
+    plain_config, marked_config = tmp_path / "plain.toml", tmp_path / "marked.toml"
+    plain_config.write_text(DEFAULT_TOML)
+    marked_config.write_text(bom + DEFAULT_TOML)
+    assert load_config(marked_config) == load_config(plain_config)
+    config = load_config(plain_config)
+    source = ROOT / "docs" / "data" / "example_measurements.csv"
+    csv_text = source.read_text()
+    plain_csv, marked_csv = tmp_path / "plain.csv", tmp_path / "marked.csv"
+    plain_csv.write_text(csv_text)
+    marked_csv.write_text(bom + blank + csv_text, newline="")
+    marked, plain = (read_measurements(path, config) for path in (marked_csv, plain_csv))
+
+    def content(experiments):
+        return [
+            (e.name, e.loads, e.currents, [(m.kind, m.s, m.value, m.sigma) for m in e.measurements])
+            for e in experiments
+        ]
+
+    assert content(marked) == content(plain)
+    # rows are the file's: shifted by the blank lines before the header
+    shift = blank.count("\n")
+    rows = [[m.row for m in e.measurements] for e in plain]
+    assert [[m.row for m in e.measurements] for e in marked] == [
+        [row + shift for row in group] for group in rows
+    ]
+
+
+@pytest.mark.parametrize("index", range(10))
+def test_loads_beyond_floating_point_end_with_one_line(index):
+    """Finite loads so large that a solver leaves the range of floating point: exit 2 or 3
+    with one line on stderr, never a traceback."""
+    rng = random.Random(index)
+    value = f"{rng.uniform(1, 9):.3f}e{rng.randint(200, 308)}"
+    point = rng.choice(["tip", "coil1", "coil2", "0.03"])
+    option = rng.choice(["--force", "--moment"])
+    vector = [value, "0", "0"]
+    rng.shuffle(vector)
+    status, err = run(["deflect", option, point, *vector])
+    lines = err.strip().splitlines()
+    assert status in (2, 3), (vector, status, err)
+    assert len(lines) == 1 and "Traceback" not in err, (vector, err)

@@ -38,7 +38,7 @@ MAX_INPUT_BYTES = 16 * 2**20
 
 
 def read_text(path: str | Path, what: str) -> str:
-    """The UTF-8 text of a regular file.
+    """The UTF-8 text of a regular file (a leading byte-order mark removed).
 
     Parameters
     ----------
@@ -67,11 +67,13 @@ def read_text(path: str | Path, what: str) -> str:
     if len(data) > MAX_INPUT_BYTES:
         raise ConfigError(f"{label}: larger than {MAX_INPUT_BYTES} bytes")
     try:
-        return data.decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as error:
         raise ConfigError(
             f"{label}: not UTF-8 text (byte 0x{data[error.start]:02x} at offset {error.start})"
         ) from None
+    # a byte-order mark, as a spreadsheet's "CSV UTF-8" or an editor may write, is no content
+    return text.removeprefix("\ufeff")
 
 
 def parse_json(text: str, source: str) -> Any:

@@ -796,6 +796,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CatheterPrbmError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
+    except (OverflowError, FloatingPointError) as error:
+        # the last line of defence: inputs that pass every check and still leave the range
+        # of floating point somewhere in a solver
+        print(
+            f"{PROG}: solver failed: a value left the floating-point range ({error}); "
+            "check the magnitudes of the inputs",
+            file=sys.stderr,
+        )
+        return 3
     except BrokenPipeError:  # stdout closed early (`| head`): stop quietly, as cat does
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())

@@ -98,10 +98,14 @@ def _vector3(name: str, value: object, unit: str) -> tuple[float, float, float]:
 def _unit_vector(name: str, value: object) -> tuple[float, float, float]:
     """A nonzero 3-vector, normalised [unitless]."""
     x, y, z = _vector3(name, value, "unitless")
-    norm = math.sqrt(x * x + y * y + z * z)
-    if norm == 0.0:
+    # scaled by the largest component first: the squares of 1e200 overflow and those of
+    # 5e-324 underflow, and either made the direction zero
+    largest = max(abs(x), abs(y), abs(z))
+    if largest == 0.0:
         raise ConfigError(f"{name} = {list(value)!r}: expected a nonzero vector")  # type: ignore[call-overload]
-    return (x / norm, y / norm, z / norm)
+    x, y, z = x / largest, y / largest, z / largest
+    norm = math.sqrt(x * x + y * y + z * z)
+    return (x / norm + 0.0, y / norm + 0.0, z / norm + 0.0)  # + 0.0: no negative zeros
 
 
 def _table(name: str, value: object) -> dict[str, Any]:

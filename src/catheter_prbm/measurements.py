@@ -119,26 +119,29 @@ def read_measurements(path: str | Path, config: CatheterConfig) -> list[Experime
 
 def parse_measurements(text: str, config: CatheterConfig, source: str) -> list[Experiment]:
     """:func:`read_measurements` of the text of a file; ``source`` names it in errors."""
-    reader = csv.reader(io.StringIO(text))
+    reader = csv.reader(io.StringIO(text.removeprefix("\ufeff")))
+    row = 0
     try:
-        header = next(reader)
+        header: list[str] = []
+        while not any(field.strip() for field in header):  # blank lines before it skipped
+            header = next(reader)
+            row += 1
     except StopIteration:
         raise ConfigError(f"{source}: empty; expected a header {','.join(COLUMNS)}") from None
     except csv.Error as error:
-        raise ConfigError(f"{source}: row 1: {error}") from None
+        raise ConfigError(f"{source}: row {row + 1}: {error}") from None
     names = [name.strip() for name in header]
     missing = [name for name in COLUMNS if name not in names]
     unknown = [name for name in names if name not in COLUMNS]
     if missing or unknown or len(names) != len(set(names)):
         raise ConfigError(
-            f"{source}: row 1 (header) = {','.join(names)}: expected the columns "
+            f"{source}: row {row} (header) = {','.join(names)}: expected the columns "
             f"{','.join(COLUMNS)}"
             + (f" (missing {', '.join(missing)})" if missing else "")
             + (f" (unknown {', '.join(unknown)})" if unknown else "")
         )
     index = {name: names.index(name) for name in COLUMNS}
     groups: dict[str, _Group] = {}
-    row = 1
     try:
         for fields in reader:
             row += 1
