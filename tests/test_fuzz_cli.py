@@ -314,3 +314,40 @@ def test_loads_beyond_floating_point_end_with_one_line(index):
     lines = err.strip().splitlines()
     assert status in (2, 3), (vector, status, err)
     assert len(lines) == 1 and "Traceback" not in err, (vector, err)
+
+
+@pytest.mark.parametrize("index", range(8))
+def test_training_that_cannot_determine_the_parameters_is_refused_at_load(tmp_path, index):
+    """Training ranges whose every load is zero, or a subproblem with all weights zero, make
+    (2a) zero for any parameters: refused when the config is read, one line, exit 2."""
+    rng = random.Random(index)
+    if index % 2 == 0:
+        ranges = []
+        for count in range(rng.randint(1, 3)):
+            point = "coil1" if count == 0 else rng.choice(["coil1", "coil2", "tip"])
+            quantity = rng.choice(["force", "moment"])
+            axis = rng.choice(["x", "y", "z"])
+            ranges.append(
+                f'[[identify.training]]\nat = "{point}"\nquantity = "{quantity}"\n'
+                f'axis = "{axis}"\nstart = 0.0\nstop = 0.0\nincrement = 1e-3\n'
+            )
+        extra = "\n".join(ranges)
+        message = "every load at or before"
+    else:
+        points = ["coil1", "coil2", "tip"]
+        rows = []
+        for i, point in enumerate(points):
+            zero = i == len(points) - 1 or rng.random() < 0.5
+            weights = ", ".join("0.0" if zero else "1.0" for _ in range(i + 1))
+            rows.append(
+                f'[[identify.subproblem]]\npoint = "{point}"\nalpha = [{weights}]\n'
+                f"beta = [{weights}]\n"
+            )
+        extra = "\n".join(rows)
+        message = "expected a nonzero weight"
+    path = tmp_path / "catheter.toml"
+    path.write_text(DEFAULT_TOML + "\n" + extra)
+    status, err = run(["identify", "--config", path, "--out", tmp_path / "out"])
+    assert status == 2 and message in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists()

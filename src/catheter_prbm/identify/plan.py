@@ -292,11 +292,25 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
             raise ConfigError(
                 f"identify.subproblem {spec.point!r}: no training loads at or before it"
             )
+        if not any(spec.alpha) and not any(spec.beta):
+            raise ConfigError(
+                f"identify.subproblem {spec.point!r}: alpha = {list(spec.alpha)!r} and beta = "
+                f"{list(spec.beta)!r}: expected a nonzero weight (with none, (2a) is zero for "
+                "any parameters)"
+            )
         count = topology[spec.point]
         if count < done:
             raise ConfigError(
                 f"identify.subproblem {spec.point!r}: comes after a point with more joints "
                 "before it; list subproblems in arc-length order"
+            )
+        stage_combined = tuple(case for case in combined if max(load.s for load in case) <= s)
+        cases = [case for item in stage_ranges for case in item.loads(config)]
+        if not any(_loaded(case) for case in [*cases, *stage_combined]):
+            raise ConfigError(
+                f"identify.training: every load at or before {spec.point!r} is zero: expected "
+                "a nonzero load (without one the rod and every PRBM stay straight, and (2a) "
+                "cannot tell parameters apart)"
             )
         stages.append(
             Stage(
@@ -308,12 +322,17 @@ def stages_for(config: CatheterConfig, joints: int, topology: dict[str, int]) ->
                 new_joints=count - done,
                 final=spec.point == order[-1],
                 ranges=stage_ranges,
-                combined=tuple(case for case in combined if max(load.s for load in case) <= s),
+                combined=stage_combined,
                 norm=norm,
             )
         )
         done = count
     return stages
+
+
+def _loaded(case: LoadCase) -> bool:
+    """Whether any force or moment of a load case is nonzero."""
+    return any(any(load.force) or any(load.moment) for load in case)
 
 
 def check_plan(config: CatheterConfig) -> None:
