@@ -351,3 +351,27 @@ def test_training_that_cannot_determine_the_parameters_is_refused_at_load(tmp_pa
     assert status == 2 and message in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("index", range(8))
+def test_measurement_sigmas_too_small_to_weigh_are_refused(tmp_path, index):
+    """A sigma below 1e-12 (m or rad) is refused with its row, one line, exit 2, before any
+    work (a sigma of 1e-300 passed and overflowed in the report after the whole fit)."""
+    rng = random.Random(index)
+    sigma = rng.choice(
+        ["1e-300", "5e-324", "0", "-1e-3", "9.99e-13", f"{rng.uniform(1, 9):.2f}e-20"]
+    )
+    lines = (ROOT / "docs" / "data" / "example_measurements.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    column = header.index("sigma")
+    rows = [i for i, line in enumerate(lines) if i and line.split(",")[column].strip()]
+    target = rng.choice(rows)
+    fields = lines[target].split(",")
+    fields[column] = sigma
+    lines[target] = ",".join(fields)
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(lines) + "\n")
+    status, err = run(["identify", "--data", path, "--out", tmp_path / "out"])
+    assert status == 2 and f"row {target + 1}" in err and "sigma" in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists()

@@ -37,6 +37,11 @@ if TYPE_CHECKING:
     from .rod import RodModel
 
 COLUMNS = ("experiment", "type", "at", "x", "y", "z", "sigma")
+# The least sigma of a measurement [m or rad]: a picometre or picoradian, far below any
+# tracking, and large enough that a residual in sigmas (up to ~2 L / sigma) and its square
+# stay finite and the fit's objective of order 1 per measurement (a sigma of 1e-300 passed
+# a "> 0" check and overflowed in the report after the whole fit).
+MIN_SIGMA = 1e-12
 LOAD_TYPES = ("force", "moment", "current")
 MEASURED_TYPES = ("position", "tangent")
 # A measured tangent's length may differ from 1 by this much (rounding in a CSV export, e.g.
@@ -369,8 +374,12 @@ def _row(
         )
     group.seen.add((kind, s))
     sigma = _number(f"{where}: sigma", sigma_text, blank="a standard deviation > 0")
-    if not sigma > 0.0:
-        raise ConfigError(f"{where}: sigma = {sigma_text!r}: expected a standard deviation > 0")
+    unit = "m" if kind == "position" else "rad"
+    if not sigma >= MIN_SIGMA:
+        raise ConfigError(
+            f"{where}: sigma = {sigma_text!r}: expected a standard deviation of at least "
+            f"{MIN_SIGMA:g} {unit}"
+        )
     if kind == "tangent":
         length = math.sqrt(sum(c * c for c in vector))
         if abs(length - 1.0) > TANGENT_LENGTH_TOLERANCE:
