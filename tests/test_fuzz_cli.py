@@ -375,3 +375,25 @@ def test_measurement_sigmas_too_small_to_weigh_are_refused(tmp_path, index):
     assert status == 2 and f"row {target + 1}" in err and "sigma" in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("index", range(10))
+def test_malformed_scheduler_addresses_are_refused_at_once(tmp_path, index):
+    """`sweep --scheduler` with an address that cannot be one: exit 2 with one line naming it,
+    before any line about a cluster, any connection attempt or any output."""
+    rng = random.Random(index)
+    fixed = ["", "not an address", "xyz://127.0.0.1:8786", "tcp://host", "tcp://host:0"]
+    if index < len(fixed):
+        address = fixed[index]
+    else:
+        host = rng.choice(["127.0.0.1", "sched", "[::1]"])
+        port = rng.choice(["70000", "-1", "", "port", "8786x"])
+        address = f"{rng.choice(['tcp://', 'tls://', 'http://', ''])}{host}:{port}"
+    (tmp_path / "base.toml").write_text(DEFAULT_TOML)
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('base = "base.toml"\n\n[sweep]\nseeds = [0]\n')
+    status, err = run(["sweep", sweep, "--out", tmp_path / "out", "--scheduler", address])
+    # refused by its form ("expected an address"), not after a connection attempt
+    assert status == 2 and f"--scheduler {address!r}: expected an address" in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists()

@@ -685,14 +685,17 @@ def _identify(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     from ._io import check_output_directory
-    from .sweep import OUTPUTS, read_sweep, run_sweep
+    from .sweep import OUTPUTS, check_scheduler_address, read_sweep, run_sweep
 
     workers = _count("--workers", args.workers, 1, 1024)
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)  # before any line or work
     sweep = read_sweep(args.file)  # every design validated before anything runs
     check_output_directory(args.out, OUTPUTS)
     _stderr(
         f"sweep {args.file}: {len(sweep.designs)} designs over {', '.join(sweep.axes)} "
-        f"({sweep.mode}); " + (f"scheduler {args.scheduler}" if args.scheduler else "local cluster")
+        f"({sweep.mode}); "
+        + (f"scheduler {args.scheduler}" if args.scheduler is not None else "local cluster")
     )
     result = run_sweep(sweep, args.out, args.scheduler, workers)
     ours = [result.rows[d.id] for d in sweep.designs if d.id in result.rows]

@@ -34,6 +34,7 @@ import json
 import logging
 import math
 import os
+import re
 import socket
 import time
 from collections.abc import Callable
@@ -429,6 +430,8 @@ def run_sweep(
     clock = time.perf_counter()
     if scheduler is not None and workers is not None:
         raise ConfigError("--workers: for the local cluster only (a scheduler has its own workers)")
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
     # absolute: the workers write the designs' outputs, each from its own directory
     out = Path(out).absolute()
     results_path = out / "results.csv"
@@ -496,6 +499,23 @@ def run_sweep(
 
 # Seconds to reach a scheduler before giving up.
 CONNECT_TIMEOUT = 20.0
+# A scheduler address: [protocol://]host:port, host a name, an IPv4 address or [IPv6].
+_ADDRESS = re.compile(
+    r"(?:(?:tcp|tls|ws|wss|ucx)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)"
+    r":(?P<port>[0-9]{1,5})"
+)
+
+
+def check_scheduler_address(address: str) -> None:
+    """Raise ConfigError unless ``address`` reads as a Dask scheduler address
+    (``[tcp|tls|ws|wss|ucx://]host:port``, port 1-65535), before any connection is tried
+    (a malformed one otherwise stalls in Dask for tens of seconds)."""
+    match = _ADDRESS.fullmatch(address)
+    if match is None or not 1 <= int(match["port"]) <= 65535:
+        raise ConfigError(
+            f"--scheduler {address!r}: expected an address such as tcp://host:8786 "
+            "(protocol tcp, tls, ws, wss or ucx; a port 1-65535)"
+        )
 
 
 def _connect(address: str) -> Any:
