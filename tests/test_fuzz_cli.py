@@ -397,3 +397,36 @@ def test_malformed_scheduler_addresses_are_refused_at_once(tmp_path, index):
     assert status == 2 and f"--scheduler {address!r}: expected an address" in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("index", range(8))
+def test_empty_paths_other_formats_and_units_in_messages(tmp_path, index):
+    """An empty file or directory option is refused by name (it read as '.', or was ignored);
+    a JSON of another format is not read as parameters; identify.lateral_seed_force's error
+    names its unit, N."""
+    rng = random.Random(index)
+    commands = [
+        ["deflect", "--plot", ""],
+        ["deflect", "--config", ""],
+        ["export-urdf", "-o", ""],
+        ["export-mjcf", "--params", "", "-o", tmp_path / "x.xml"],
+        ["reach", "0.01", "0", "0.05", "--params", ""],
+        ["reach", "0.01", "0", "0.05", "--plot", ""],
+        ["identify", "--out", ""],
+        ["validate", "--params", ""],
+    ]
+    argv = commands[index]
+    status, err = run(argv)
+    assert status == 2 and "'': expected a file or directory name" in err, (argv, err)
+    assert len(err.strip().splitlines()) == 1
+    document = json.loads((ROOT / "urdf" / "catheter_prbm.params.json").read_text())
+    document["format"] = rng.choice(["catheter-prbm/deflect", "other/params", 3, None])
+    path = tmp_path / "params.json"
+    path.write_text(json.dumps(document))
+    assert_rejected(["validate", "--params", path])
+    config = tmp_path / "c.toml"
+    config.write_text(
+        DEFAULT_TOML + f"\n[identify]\nlateral_seed_force = {rng.choice(['-1e-3', 'nan'])}\n"
+    )
+    status, err = run(["identify", "--config", config])
+    assert status == 2 and "identify.lateral_seed_force" in err and "[N]" in err, err

@@ -780,6 +780,25 @@ def _table(model: str, entries: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+# Options that name a file or directory, by their attribute: an empty one is refused (as a
+# path, '' would mean the working directory, and a message would say '.').
+_PATH_OPTIONS = {
+    "params": "--params",
+    "config": "--config",
+    "output": "-o",
+    "out": "--out",
+    "data": "--data",
+    "plot": "--plot",
+    "file": "FILE",
+}
+
+
+def _check_paths(args: argparse.Namespace) -> None:
+    for attribute, option in _PATH_OPTIONS.items():
+        if getattr(args, attribute, None) == "":
+            raise ConfigError(f"{option} '': expected a file or directory name")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = get_argument_parser()
@@ -787,6 +806,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         # Failures are reported as one line (exit 3 for solvers); NumPy's RuntimeWarnings from
         # the non-finite trial states on the way would only print noise before it.
+        _check_paths(args)
         with interrupt_guard(), np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             return int(args.handler(args))

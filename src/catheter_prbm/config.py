@@ -937,9 +937,9 @@ def _identify_from_dict(data: dict[str, Any], points: dict[str, float]) -> Ident
     for key in ("joints", "seed", "layout", "positions", "angle_weight", "norm"):
         if key in data:
             kwargs[key] = data[key]
-    for key in ("bound_width", "lateral_seed_force"):
+    for key, quantity in (("bound_width", "unitless"), ("lateral_seed_force", "N")):
         if key in data:
-            kwargs[key] = _number(f"identify.{key}", data[key], "unitless")
+            kwargs[key] = _number(f"identify.{key}", data[key], quantity)
     if "link_length_bounds" in data:
         kwargs["link_length_bounds"] = _pair(
             "identify.link_length_bounds", data["link_length_bounds"], "unitless"

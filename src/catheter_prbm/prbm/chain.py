@@ -528,11 +528,18 @@ def params_from_dict(data: object, source: str = "params") -> tuple[PrbmParamete
     """Parameters and topology (possibly empty) from ``params.json`` content.
 
     Only ``n_joints``, ``link_lengths`` and ``stiffness`` are required; ``topology`` is optional;
+    ``format``, if present, must be ``catheter-prbm/params`` (another format's JSON is refused);
     the ``physical`` block and anything else are informational and not read.
     """
     if not isinstance(data, dict):
         raise ConfigError(
             f"{source}: expected a JSON object with n_joints, link_lengths, stiffness"
+        )
+    kind = data.get("format", PARAMS_FORMAT)
+    if kind != PARAMS_FORMAT:
+        raise ConfigError(
+            f"{source}: format = {kind!r}: expected {PARAMS_FORMAT!r} (a params.json of "
+            "identify or export; another tool's JSON is not read as parameters)"
         )
     version = data.get("format_version", 1)
     if isinstance(version, bool) or not isinstance(version, int) or version < 1:
