@@ -1,4 +1,4 @@
-"""Compile kernels in a background process while the command starts its work (issue 12).
+"""Compile kernels in a background process while the command starts its work.
 
 A first run compiles the PRBM statics' C (seconds per chain) and the rod's kernels: their C
 in ~0.4 s, or, without a C compiler, their numba version (10-25 s on the 2-core machine, one

@@ -99,7 +99,7 @@ def _unit_vector(name: str, value: object) -> tuple[float, float, float]:
     """A nonzero 3-vector, normalised [unitless]."""
     x, y, z = _vector3(name, value, "unitless")
     # scaled by the largest component first: the squares of 1e200 overflow and those of
-    # 5e-324 underflow, and either made the direction zero
+    # 5e-324 underflow, and either would make the direction zero
     largest = max(abs(x), abs(y), abs(z))
     if largest == 0.0:
         raise ConfigError(f"{name} = {list(value)!r}: expected a nonzero vector")  # type: ignore[call-overload]

@@ -1,4 +1,4 @@
-"""Measured experiments: the CSV file that ``identify --data`` (issue 13) will read.
+"""Measured experiments: the CSV file that ``identify --data`` reads.
 
 One row per quantity, in long form (``docs/configuration.md``, "Measurement files")::
 
@@ -39,8 +39,7 @@ if TYPE_CHECKING:
 COLUMNS = ("experiment", "type", "at", "x", "y", "z", "sigma")
 # The least sigma of a measurement [m or rad]: a picometre or picoradian, far below any
 # tracking, and large enough that a residual in sigmas (up to ~2 L / sigma) and its square
-# stay finite and the fit's objective of order 1 per measurement (a sigma of 1e-300 passed
-# a "> 0" check and overflowed in the report after the whole fit).
+# stay finite (with 1e-300 the report's sums overflow).
 MIN_SIGMA = 1e-12
 LOAD_TYPES = ("force", "moment", "current")
 MEASURED_TYPES = ("position", "tangent")

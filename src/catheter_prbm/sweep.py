@@ -1,4 +1,4 @@
-"""Design sweeps on Dask (``catheter-prbm sweep``, issue 14): many identifications, each one
+"""Design sweeps on Dask (``catheter-prbm sweep``): many identifications, each one
 task, on a local cluster or a real one.
 
 A sweep file (TOML) names a base configuration and the axes of the design grid::

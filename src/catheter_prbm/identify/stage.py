@@ -50,8 +50,8 @@ REGULARISATION_STEPS = (1e-6, 1e-4, 1e-2)
 REGULARISATION = REGULARISATION_STEPS[0]
 
 # IPOPT settings of the local stage beside identify.ipopt's tolerance and iteration limit.
-# - exact Hessians: on the epigraph form a stage converges in ~20 iterations (L-BFGS: 30-400,
-#   and on the earlier smoothed sum of norms it never met its test in 150);
+# - exact Hessians: on the epigraph form a stage converges in ~20 iterations (L-BFGS: 30-400;
+#   on the smoothed sum of norms, with either Hessian, IPOPT does not meet its test in 150);
 # - mu_init 1e-6: the start is a PSO candidate, near a minimum; the default 0.1 first drives
 #   the iterate far into the interior and costs 2-5 times the iterations;
 # - bound_relax_factor 0: the bounds and the topology hold exactly at the result, not to a
@@ -360,8 +360,8 @@ class StageProblem:
         # The stiffnesses enter as compliances c = 1 / k: a joint's angle under a moment is
         # linear in c, and a nearly rigid joint (k -> infinity, where (2a) stops depending on
         # where the joint sits) is c -> 0, a regular point rather than one at infinity. In k
-        # the objective's curvature carries factors 1 / k^4; IPOPT crawled there for hundreds
-        # of iterations (the 3, 2, 3 layout at n = 8, a distal joint at k ~ 20).
+        # the objective's curvature carries factors 1 / k^4, and IPOPT needs hundreds of
+        # iterations there (the 3, 2, 3 layout at n = 8, a distal joint at k ~ 20).
         c_entries = [x[m + j] if j < m else ca.SX(1.0 / self.base[n + 1 + j]) for j in range(n)]
         r = ca.vertcat(*r_entries)
         compliance = ca.vertcat(*c_entries)

@@ -25,7 +25,7 @@ from .objective import ReferenceData, pose_errors, rod_reference
 from .plan import turned, validation_ranges
 
 # Table V of the seed paper: RMS and max errors; positions printed in mm, read here as fractions
-# of L (the reading: 2.65e-3 "mm" RMS is 2.65e-3 L), angles in rad.
+# of L (read so: 2.65e-3 "mm" RMS is 2.65e-3 L), angles in rad.
 PAPER_TABLE_V = {
     "coil1": {
         "position_rms": 2.65e-3,

@@ -1,6 +1,6 @@
 """The PRBM equilibrium loop in C: the direct Newton solve, its acceptance and the load
 continuation of :class:`~catheter_prbm.prbm.statics.PrbmStatics`, case by case, compiled into the
-same library as the CasADi ``equilibrium`` function it calls (issue 12).
+same library as the CasADi ``equilibrium`` function it calls.
 
 In Python, a batch advanced all its continued cases together, one padded compiled map per
 round, with NumPy bookkeeping between rounds; a single continued case paid that per round. Here

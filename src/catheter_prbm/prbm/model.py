@@ -49,7 +49,7 @@ class PrbmSolution:
     A solution made by :meth:`PrbmModel.solve` from the compiled driver keeps the driver's
     output array and builds each attribute from it when first read (views of it, or small
     objects), so a caller who reads the angles alone does not pay for the poses' views, the
-    stability and the diagnostics (issue 12). Each is built whole before it is stored, so a
+    stability and the diagnostics. Each is built whole before it is stored, so a
     solution read from several threads at once gives every thread the same values.
     """
 

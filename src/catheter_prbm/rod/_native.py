@@ -1,7 +1,7 @@
 """The rod's kernels compiled from C (``_native.c``), with the numba kernels' signatures.
 
 A first run used to spend ~15 s on one core compiling the rod's numba kernels before its first
-solve (issue 12). The same kernels in C compile in ~0.4 s, once per machine, into the cache the
+solve. The same kernels in C compile in ~0.4 s, once per machine, into the cache the
 PRBM statics use (:func:`catheter_prbm.prbm._compile.cache_directory`, keyed by the code, the
 compiler, its flags and the CPU; written whole, one compiler per library across processes).
 They follow the numba kernels' operation order under strict IEEE flags (no fused
