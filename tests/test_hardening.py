@@ -65,6 +65,34 @@ def test_interrupted_identify_leaves_out_as_it_was(tmp_path, signum, status):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]
 
 
+@pytest.mark.parametrize("delay", [0.05, 0.1, 0.15, 0.2, 0.3, 0.45, 0.6])
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_at_startup_ends_with_one_line(tmp_path, delay, signum):
+    """A Ctrl-C or SIGTERM at any moment of a command's start (the imports of NumPy, CasADi and
+    Pinocchio take a few tenths of a second): Ctrl-C exits 130 with one line, SIGTERM 143
+    quietly, never a traceback; or the command ends normally if it was done first."""
+    process = subprocess.Popen(
+        [*COMMAND.split(), "deflect", "--force", "tip", "0.001", "0", "0", "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(delay)
+    process.send_signal(signum)
+    _, stderr = process.communicate(timeout=120)
+    assert "Traceback" not in stderr, (delay, stderr)
+    if process.returncode == 0:  # done before the signal
+        return
+    if signum == signal.SIGINT:
+        assert process.returncode == 130, (delay, process.returncode, stderr)
+        assert stderr.strip().splitlines() == [
+            "catheter-prbm: interrupted; outputs left as they were"
+        ], (delay, stderr)
+    else:  # quietly, as the CLI ends on SIGTERM (or by the signal's default action)
+        assert process.returncode in (143, -signal.SIGTERM), (delay, process.returncode)
+        assert not stderr.strip(), (delay, stderr)
+
+
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
 def test_export_urdf_refuses_special_files_and_writes_through_links(tmp_path):
     fifo = tmp_path / "pipe"
