@@ -21,7 +21,12 @@ from catheter_prbm.identify import identify
 from catheter_prbm.sweep import pareto_front, parse_sweep, read_sweep, run_sweep
 
 # A small budget: the sweep's mechanics, not the identification's accuracy, are under test.
+# A small budget, and the apportioned layout alone (the sweep's mechanics, not the layout
+# search, are under test here): each design identifies in a second or two.
 SMALL_BUDGET = """
+[identify]
+layout = "apportioned"
+
 [identify.pso]
 particles = 16
 iterations = 20
