@@ -616,6 +616,7 @@ def _identify(args: argparse.Namespace) -> int:
     from ._io import check_output_directory
     from .identify import identify
     from .identify.report import OUTPUTS, write_outputs
+    from .identify.report import searched as layout_summary
     from .identify.validate import validate_with_baseline
     from .rod import RodModel
 
@@ -650,11 +651,7 @@ def _identify(args: argparse.Namespace) -> int:
         f"(seed {result.seed})"
     )
     choice = result.layout
-    searched = ""
-    if choice.mode == "search" and choice.trials:
-        searched = f", {len(choice.trials)} screened, {len(choice.full)} run in full"
-    elif choice.mode == "search":
-        searched = f", every layout run in full: {len(choice.full)}"
+    searched = f", {layout_summary(choice)}" if choice.mode == "search" else ""
     print(
         "joints per interval between reference points: "
         + ", ".join(str(c) for c in choice.layout)

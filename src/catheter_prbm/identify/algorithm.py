@@ -60,11 +60,9 @@ class StageResult:
         Exact (2a) of PSO's best.
     objective : float
         Exact (2a) of the stage's result.
-    origin : {"ipopt", "pso"}
-        Whether the result is an IPOPT result or, with none usable, PSO's best feasible
-        position.
     regularisation : float or None
-        The anchor weight of the IPOPT run that gave the result (None: PSO's).
+        The anchor weight of the IPOPT run that gave the result; None when no IPOPT result was
+        usable and the result is PSO's best feasible position.
     ipopt : list of dict
         One entry per refined candidate: start and end objective, IPOPT's status
         (``return_status``, ``converged``, ``iter_count``, the anchor weight
@@ -87,7 +85,6 @@ class StageResult:
     variables: dict[str, list[float]]
     pso_objective: float
     objective: float
-    origin: str = "ipopt"
     regularisation: float | None = None
     ipopt: list[dict[str, object]] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
@@ -223,14 +220,22 @@ class _Run:
 
     topology: dict[str, int]
     stages: list[StageResult]
-    variables: np.ndarray
-    problem: StageProblem
-    problems: list[StageProblem] = field(default_factory=list)
-    solutions: list[np.ndarray] = field(default_factory=list)
+    problems: list[StageProblem]
+    solutions: list[np.ndarray]  # each stage's variables
 
     @property
     def objective(self) -> float:
         return self.stages[-1].objective
+
+    @property
+    def problem(self) -> StageProblem:
+        """The final stage's problem."""
+        return self.problems[-1]
+
+    @property
+    def variables(self) -> np.ndarray:
+        """The final stage's variables."""
+        return self.solutions[-1]
 
     @property
     def parameters(self) -> PrbmParameters:
@@ -329,7 +334,6 @@ class _Runner:
         previous: np.ndarray | None = None
         previous_joints = 0
         scales: dict[str, float] = {}
-        last: np.ndarray | None = None
         results: list[StageResult] = []
         problems: list[StageProblem] = []
         solutions: list[np.ndarray] = []
@@ -359,10 +363,10 @@ class _Runner:
             results.append(result)
             problems.append(problem)
             solutions.append(best_x)
-            last, previous, previous_joints = best_x, best_x[: 2 * stage.joints], stage.joints
+            previous, previous_joints = best_x[: 2 * stage.joints], stage.joints
             scales = {**scales, **result.scales}
-        assert last is not None and problem is not None
-        return _Run(topology, results, last, problem, problems, solutions)
+        assert problems, "a plan has at least one stage"
+        return _Run(topology, results, problems, solutions)
 
     def _data_cases(self, stages: list[Stage], arc_lengths: list[float]) -> list[DataCase]:
         """The measured cases, and with the model the rod reference's as cases too."""
@@ -490,7 +494,6 @@ class _Runner:
         )
         result = StageResult(
             point=stage.point,
-            origin="pso" if pick.weight is None else "ipopt",
             regularisation=pick.weight,
             cases=len(loads),
             variables={

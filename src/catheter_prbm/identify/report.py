@@ -30,8 +30,9 @@ from .validate import (
 )
 
 
-def _searched(choice: LayoutChoice) -> str:
-    """How many layouts the search screened and ran in full, in words."""
+def searched(choice: LayoutChoice) -> str:
+    """How many layouts a layout search screened and ran in full, in words (the report's and
+    the CLI's summary)."""
     if not choice.trials:
         return f"every layout run in full: {len(choice.full)}"
     return f"{len(choice.trials)} layouts screened, {len(choice.full)} run in full"
@@ -328,7 +329,7 @@ def _layout_lines(result: Identification) -> list[str]:
         return [f"Joints per interval between reference points: {joined} ({rule[choice.mode]})."]
     lines = [
         f"Joints per interval between reference points: {joined}, chosen by the layout search "
-        f"({_searched(choice)}, {choice.seconds:.1f} s with the full runs, "
+        f"({searched(choice)}, {choice.seconds:.1f} s with the full runs, "
         "`docs/identification.md`):",
         "",
         f"| step | joints per interval | screening {crit} | screening, selection {sel} | "

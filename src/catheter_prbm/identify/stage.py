@@ -305,10 +305,7 @@ class StageProblem:
         failed_mask = ~result.converged.reshape(shape)
         e_x = np.where(failed_mask[..., None], 0.0, e_x)
         e_u = np.where(failed_mask[..., None], 0.0, e_u)
-        if fit is not None:
-            objective = data_objective(e_x, e_u, fit.loss, fit.threshold)
-        else:
-            objective = objective_2a(e_x, e_u, self.stage.alpha, self.stage.beta, self.stage.norm)
+        objective = self._objective(e_x, e_u)
         failed = failed_mask.sum(axis=1)
         violation = self.violation(variables)
         objective = objective + FAILURE_PENALTY * failed + VIOLATION_PENALTY * violation
@@ -484,7 +481,7 @@ class StageProblem:
         case-major)."""
         e_x, e_u = evaluation.position_error[0], evaluation.angle_error[0]
         if self.fit is not None or self.stage.norm == "l2":
-            return np.zeros(0), self.form_value(float(self._exact(e_x, e_u)))
+            return np.zeros(0), self.form_value(float(self._objective(e_x, e_u)))
         eps = spec.smoothing
         a = np.tile(self.stage.alpha, self.count)
         b = np.tile(self.stage.beta, self.count)
@@ -492,12 +489,13 @@ class StageProblem:
         weights = np.concatenate([a[a > 0], b[b > 0] / np.pi])
         return 1.1 * errors + 10.0 * eps, float(weights @ errors)
 
-    def _exact(self, e_x: np.ndarray, e_u: np.ndarray) -> float:
-        """The stage's exact objective of one parameter set's errors, without penalties."""
+    def _objective(self, e_x: np.ndarray, e_u: np.ndarray) -> np.ndarray:
+        """The stage's exact objective, without penalties, of errors (..., C, n_stage_points):
+        (2a) in the stage's norm, or a data fit's J; shape (...)."""
         if self.fit is not None:
-            return float(data_objective(e_x, e_u, self.fit.loss, self.fit.threshold))
+            return data_objective(e_x, e_u, self.fit.loss, self.fit.threshold)
         stage = self.stage
-        return float(objective_2a(e_x, e_u, stage.alpha, stage.beta, stage.norm))
+        return objective_2a(e_x, e_u, stage.alpha, stage.beta, stage.norm)
 
     def form_value(self, objective: float) -> float:
         """The smooth form's objective for an exact stage objective [unitless]: (2a) itself

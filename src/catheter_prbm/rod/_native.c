@@ -3,7 +3,7 @@
  * the two give the same bits where the numba kernels use no library routine (shooting, Newton,
  * the state between nodes). Compiled once per machine with the PRBM statics' compiler and
  * flags (strict IEEE: no -ffast-math, no fused multiply-adds), in a few seconds, where numba
- * takes ~15 s to compile the single-shooting kernels on a first run (issue 12).
+ * takes ~15 s to compile the single-shooting kernels on a first run.
  *
  * Arrays are C-contiguous float64 (int64 for indices), passed as pointers with their sizes.
  * Tangent matrices T are (18, ld) with nd <= ld columns in use. No global state: every call
