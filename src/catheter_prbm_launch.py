@@ -24,17 +24,23 @@ def _stop(signum: int, frame: FrameType | None) -> None:
 
 
 def main() -> int:
-    """Install :func:`_stop` for SIGINT and SIGTERM (unless they are ignored), import the CLI,
-    restore the handlers and run it; returns the exit status."""
-    previous = {}
+    """Install :func:`_stop` for SIGINT and SIGTERM (unless they are ignored), import the CLI
+    and run it; returns the exit status. :func:`_stop` stays in place until the CLI installs its
+    own handlers (after parsing the options) and is back once they are removed, so that no
+    moment of the command is without one; once the command has returned, both signals are
+    ignored."""
     for number in (signal.SIGINT, signal.SIGTERM):
         if signal.getsignal(number) is not signal.SIG_IGN:  # ignored (a background job): kept
-            previous[number] = signal.signal(number, _stop)
+            signal.signal(number, _stop)
     from catheter_prbm.cli import main as run
 
-    for number, handler in previous.items():
-        signal.signal(number, handler)
-    return run()
+    status = run()
+    # The command has ended and its outputs are whole: a signal now has nothing left to stop,
+    # and the interpreter's shutdown would restore the default actions (a death by SIGINT
+    # instead of the command's status); ignored handlers are left in place by the shutdown.
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, signal.SIG_IGN)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

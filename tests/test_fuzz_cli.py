@@ -300,20 +300,125 @@ def test_byte_order_marks_and_blank_lines_are_accepted(tmp_path, index):
     ]
 
 
-@pytest.mark.parametrize("index", range(10))
-def test_loads_beyond_floating_point_end_with_one_line(index):
-    """Finite loads so large that a solver leaves the range of floating point: exit 2 or 3
-    with one line on stderr, never a traceback."""
+@pytest.mark.parametrize("index", range(16))
+def test_loads_beyond_the_representable_range_are_refused_by_name(index):
+    """Finite loads whose load number (L^2 |f| / (E I), L |m| / (E I)) exceeds 1e150, the
+    largest the solvers represent, given to the rod or the PRBM: exit 2 with one line naming
+    the load and the limit, never a traceback or a solver's failure."""
     rng = random.Random(index)
-    value = f"{rng.uniform(1, 9):.3f}e{rng.randint(200, 308)}"
+    # the default tube: L^2 / (E I) = 611 1/N, L / (E I) = 10 1/(N m); 1e150 / 611 = 1.6e147
+    value = f"{rng.uniform(1, 9):.3f}e{rng.randint(149, 308)}"
     point = rng.choice(["tip", "coil1", "coil2", "0.03"])
     option = rng.choice(["--force", "--moment"])
-    vector = [value, "0", "0"]
+    vector = [value, rng.choice(["0", "1e-3", value]), "0"]
     rng.shuffle(vector)
-    status, err = run(["deflect", option, point, *vector])
+    model = rng.choice([[], ["--model", "prbm", "--spatial", "--torsion"]])
+    status, err = run(["deflect", *model, option, point, *vector])
     lines = err.strip().splitlines()
-    assert status in (2, 3), (vector, status, err)
+    assert status == 2, (vector, status, err)
     assert len(lines) == 1 and "Traceback" not in err, (vector, err)
+    assert "the load number" in err and "at most 1e+150" in err, err
+
+
+# (table, key, value) of settings whose derived quantities leave the representable range
+OUT_OF_RANGE = [
+    ("tube", "youngs_modulus", "1e-300"),
+    ("tube", "youngs_modulus", "1e-140"),
+    ("tube", "youngs_modulus", "1e300"),
+    ("tube", "length", "1e308"),
+    ("tube", "length", "1e100"),
+    ("tube", "outer_radius", "1e308"),
+    ("tube", "outer_radius", "1e80"),
+    ("tube", "inner_radius", "0.0"),  # with a tiny outer radius (below)
+    ("tube", "density", "1e308"),
+    ("gravity", "magnitude", "1e308"),
+    ("gravity", "magnitude", "1e160"),
+    ("field", "magnitude", "1e308"),
+    ("field", "magnitude", "1e155"),
+    ("coils.coil1", "mass", "1e200"),
+    ("coils.coil2", "max_current", "1e200"),
+]
+
+
+@pytest.mark.parametrize("index", range(24))
+def test_settings_beyond_the_representable_range_are_refused_by_name(tmp_path, index):
+    """A setting whose derived quantities (A, I, E I, the rod's scales, the weights' and the
+    coils' load numbers) leave [1e-150, 1e150]: refused when the config is read, exit 2 with
+    one line naming the setting and the range; the same for a training range."""
+    rng = random.Random(index)
+    if index < len(OUT_OF_RANGE):
+        table, key, value = OUT_OF_RANGE[index]
+        text = replace_setting(DEFAULT_TOML, table, key, value)
+        if key == "inner_radius":
+            text = replace_setting(text, "tube", "outer_radius", "1e-40")
+        named = f"{table}.{key}" if key != "inner_radius" else "tube.outer_radius"
+    else:
+        quantity = rng.choice(["force", "moment"])
+        value = f"{rng.uniform(1, 9):.2f}e{rng.randint(152, 300)}"
+        start, stop = rng.choice([("0.0", value), (value, "0.0"), (f"-{value}", "0.0")])
+        range_ = rng.choice(["training", "validation"])
+        text = DEFAULT_TOML + (
+            f'\n[[identify.{range_}]]\nat = "{rng.choice(["coil1", "coil2", "tip"])}"\n'
+            f'quantity = "{quantity}"\naxis = "{rng.choice("xyz")}"\n'
+            f"start = {start}\nstop = {stop}\nincrement = {value}\n"
+        )
+        named = f"identify.{range_}[0]."
+    path = tmp_path / "catheter.toml"
+    path.write_text(text)
+    command = rng.choice([["deflect"], ["identify", "--out", tmp_path / "out"]])
+    status, err = run([*command, "--config", path])
+    assert status == 2, (index, status, err)
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert named in err and "1e+150" in err and "the range the solvers represent" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("index", range(8))
+def test_a_catheter_scaled_within_the_range_deflects_alike(tmp_path, index):
+    """Within the representable range the answer is right: E scaled by 10^a, every force by
+    10^a / 10^(2b) and the length (and coil positions) by 10^b leave the load numbers, so the
+    shape, alike: the tip moves to 10^b times the default's tip, to 1e-9 of L (the shooting's
+    tolerance is 1e-11 on scaled residuals)."""
+    rng = random.Random(index)
+    a, b = rng.randint(-120, 120), rng.randint(-25, 25)
+    while abs(a + 4 * b) > 130 or abs(a + 2 * b) > 130:  # E I and the coils' weight numbers
+        a, b = rng.randint(-120, 120), rng.randint(-25, 25)
+    text = DEFAULT_TOML
+    scaled = {
+        ("tube", "youngs_modulus"): 350e6 * 10.0**a,
+        ("tube", "length"): 60e-3 * 10.0**b,
+        ("tube", "inner_radius"): 0.45e-3 * 10.0**b,
+        ("tube", "outer_radius"): 0.50e-3 * 10.0**b,
+        ("coils.coil1", "position"): 22.5e-3 * 10.0**b,
+        ("coils.coil2", "position"): 37.5e-3 * 10.0**b,
+    }
+    for (table, key), value in scaled.items():
+        text = replace_setting(text, table, key, repr(value))
+    path = tmp_path / "scaled.toml"
+    path.write_text(text)
+    # E I scales by 10^(a + 4b), L^2 by 10^(2b): forces by 10^(a + 2b), moments by 10^(a + 3b)
+    force = [
+        f * 10.0 ** (a + 2 * b) for f in (rng.uniform(-8e-3, 8e-3), rng.uniform(-8e-3, 8e-3), 0.0)
+    ]
+    moment = [m * 10.0 ** (a + 3 * b) for m in (0.0, rng.uniform(-3e-5, 3e-5), 0.0)]
+    point = rng.choice(["tip", "coil2"])
+
+    def tip(config, f, m):
+        out, err = io.StringIO(), io.StringIO()
+        argv = ["deflect", "--json", "--force", point, *map(repr, f), "--moment", "coil1"]
+        argv += [*map(repr, m), *(["--config", str(config)] if config else [])]
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            status = main(argv)
+        assert status == 0, err.getvalue()
+        points = json.loads(out.getvalue())["points"]
+        return next(p["position"] for p in points if p["name"] == "tip")
+
+    reference = tip(
+        None, [f / 10.0 ** (a + 2 * b) for f in force], [m / 10.0 ** (a + 3 * b) for m in moment]
+    )
+    got = tip(path, force, moment)
+    for g, r in zip(got, reference, strict=True):
+        assert abs(g / 10.0**b - r) <= 1e-9 * 60e-3, (a, b, got, reference)
 
 
 @pytest.mark.parametrize("index", range(8))
@@ -373,6 +478,31 @@ def test_measurement_sigmas_too_small_to_weigh_are_refused(tmp_path, index):
     path.write_text("\n".join(lines) + "\n")
     status, err = run(["identify", "--data", path, "--out", tmp_path / "out"])
     assert status == 2 and f"row {target + 1}" in err and "sigma" in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("index", range(8))
+def test_measured_currents_beyond_the_limit_and_huge_loads_are_refused(tmp_path, index):
+    """A measurement file's coil current beyond its set's max_current (which the catheter's own
+    solve refuses), or a load beyond the representable load numbers: refused with its row, one
+    line, exit 2, before any work."""
+    rng = random.Random(index)
+    limit = 0.3  # coils.coil1.max_current of the default catheter
+    if index % 2 == 0:
+        value = rng.choice([limit * (1 + 1e-9), 0.31, 1.0, 1e200]) * rng.choice([1, -1])
+        row = f"9,current,coil1,{rng.choice(['0', repr(value)])},{value!r},0,"
+        message = "beyond the limit coils.coil1.max_current"
+    else:
+        value = f"{rng.uniform(1, 9):.2f}e{rng.randint(152, 300)}"
+        row = f"9,{rng.choice(['force', 'moment'])},{rng.choice(['tip', 'coil2'])},{value},0,0,"
+        message = "the load number"
+    lines = (ROOT / "docs" / "data" / "example_measurements.csv").read_text().splitlines()
+    lines += [row, "9,position,tip,0.01,0,0.05,1e-4"]
+    path = tmp_path / "data.csv"
+    path.write_text("\n".join(lines) + "\n")
+    status, err = run(["identify", "--data", path, "--out", tmp_path / "out"])
+    assert status == 2 and f"row {len(lines) - 1}" in err and message in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "out").exists()
 

@@ -11,7 +11,13 @@ import time
 
 import pytest
 
-COMMAND = shutil.which("catheter-prbm") or sys.executable + " -m catheter_prbm.cli"
+# the installed command, next to this interpreter first (a venv that is not activated), or its
+# entry point module
+COMMAND = (
+    shutil.which("catheter-prbm", path=os.path.dirname(sys.executable))
+    or shutil.which("catheter-prbm")
+    or sys.executable + " -m catheter_prbm_launch"
+)
 
 
 def cli(*args, timeout=300, **kwargs):
@@ -65,7 +71,7 @@ def test_interrupted_identify_leaves_out_as_it_was(tmp_path, signum, status):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["result"]
 
 
-@pytest.mark.parametrize("delay", [0.05, 0.1, 0.15, 0.2, 0.3, 0.45, 0.6])
+@pytest.mark.parametrize("delay", [round(0.05 * k, 2) for k in range(1, 15)])
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_at_startup_ends_with_one_line(tmp_path, delay, signum):
     """A Ctrl-C or SIGTERM at any moment of a command's start (the imports of NumPy, CasADi and

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -242,3 +243,34 @@ def test_an_interrupted_sweep_resumes_and_a_failing_design_is_recorded(tmp_path,
 def test_the_base_may_be_the_embedded_catheter(tmp_path):
     sweep = parse_sweep("[sweep]\njoints = [4]\n", "s.toml", tmp_path)
     assert sweep.designs[0].config == load_config(None)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.3, 1.6])
+def test_a_ctrl_c_while_the_local_cluster_starts_ends_with_one_line(tmp_path, base, delay):
+    """SIGINT at moments of the local cluster's start (about a second after the first line):
+    exit 130 with the interrupted line last, no traceback (Dask's exit hook could not close
+    workers that were interrupted half started), and no results file."""
+    path = write_sweep(tmp_path, "seeds = [0, 1]\n")
+    out = tmp_path / "out"
+    command = shutil.which("catheter-prbm", path=os.path.dirname(sys.executable))
+    process = subprocess.Popen(
+        [command or "catheter-prbm", "sweep", str(path), "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert process.stderr is not None
+    first = process.stderr.readline()
+    assert "local cluster" in first, first
+    time.sleep(delay)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    stderr = first + stderr
+    lines = [line for line in stderr.replace("\r", "\n").splitlines() if "design/s" not in line]
+    assert "Traceback" not in stderr, (delay, stderr)
+    if process.returncode == 0:  # done before the signal (a fast machine)
+        return
+    assert process.returncode == 130, (delay, process.returncode, stderr)
+    assert [line for line in lines if line.strip()][-1] == (
+        "catheter-prbm: interrupted; outputs left as they were"
+    ), (delay, stderr)

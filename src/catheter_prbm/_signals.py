@@ -70,6 +70,37 @@ def interrupt_guard() -> Iterator[None]:
         _interrupted.clear()
 
 
+@contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM while the block runs, then raise the first that arrived as
+    :func:`interrupt_guard` would (KeyboardInterrupt, SystemExit(143)); for a block that an
+    interrupt would leave half done with no handle to undo it, such as a local Dask cluster's
+    start (about a second). A signal that is ignored stays ignored; outside the main thread a
+    no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+
+    def hold(signum: int, frame: FrameType | None) -> None:
+        received.append(signum)
+
+    previous = {}
+    for number in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(number) is not signal.SIG_IGN:
+            previous[number] = signal.signal(number, hold)
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+    if received:
+        if previous.get(received[0]) is _on_signal and not _interrupted.is_set():
+            _received[:] = [received[0]]
+            _interrupted.set()
+        _raise(received[0])
+
+
 def guarded(function: Callable[P, T]) -> Callable[P, T]:
     """Run ``function`` inside :func:`interrupt_guard`."""
 

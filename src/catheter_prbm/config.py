@@ -60,6 +60,12 @@ MAX_ITERATIONS = 100_000  # any iteration or step count (rod Newton and continua
 MAX_PARTICLES = 10_000  # PSO swarm size
 MAX_LOAD_CASES = 100_000  # load cases in the training or the validation set
 MAX_SEED = 2**32 - 1  # NumPy's legacy generator, which pyswarms draws from, takes < 2^32
+# The magnitudes the solvers represent: every derived scale of the tube (A, I, E I, ..., the
+# rod's scales L^2 / (E I) and L / (E I)) lies within [1 / MAX_MAGNITUDE, MAX_MAGNITUDE], and so
+# does every load number (L^2 |f| / (E I), L |m| / (E I), :mod:`catheter_prbm.loads`): their
+# squares, which norms and Newton steps form, are then finite, normal doubles (1e300 < 1.8e308,
+# 1e-300 > 2.2e-308).
+MAX_MAGNITUDE = 1e150
 # Joint layouts of the identification (IdentifySpec.layout).
 LAYOUTS = ("auto", "apportioned", "search")
 # Whose positions the default plan weighs (IdentifySpec.positions).
@@ -80,6 +86,34 @@ def _integer(name: str, value: object, minimum: int, maximum: int | None = None)
         )
         raise ConfigError(f"{name} = {shown}: expected {expected}")
     return value
+
+
+def _derived(
+    sources: tuple[tuple[str, object], ...],
+    label: str,
+    compute: Any,
+    unit: str,
+    may_vanish: bool = False,
+) -> None:
+    """Refuse inputs whose derived quantity ``label`` = ``compute()`` [``unit``] leaves the
+    magnitudes the solvers represent (:data:`MAX_MAGNITUDE`; with ``may_vanish``, a load number
+    that may be as small as zero, only the upper bound); the error names the inputs."""
+    try:
+        value = float(compute())
+    except (OverflowError, ZeroDivisionError):
+        value = math.inf
+    lower = 0.0 if may_vanish else 1.0 / MAX_MAGNITUDE
+    if not lower <= abs(value) <= MAX_MAGNITUDE:
+        named = ", ".join(f"{name} = {source!r}" for name, source in sources)
+        expected = (
+            f"at most {MAX_MAGNITUDE:g}"
+            if may_vanish
+            else f"a magnitude within [{lower:g}, {MAX_MAGNITUDE:g}]"
+        )
+        raise ConfigError(
+            f"{named}: {label} = {value:.3g} [{unit}]; expected {expected}, the range the "
+            "solvers represent"
+        )
 
 
 def _boolean(name: str, value: object) -> bool:
@@ -182,6 +216,38 @@ class TubeSpec:
             _positive("tube.shear_coefficient", self.shear_coefficient, "unitless")
         _positive("tube.density", self.density, "kg/m^3")
         _non_negative("tube.joint_damping", self.joint_damping, "N m s/rad")
+        self._check_derived()
+
+    def _check_derived(self) -> None:
+        """Every derived section property and scale within the magnitudes the solvers represent
+        (:data:`MAX_MAGNITUDE`), each failure naming the inputs it comes from."""
+        radii = (("tube.outer_radius", self.outer_radius), ("tube.inner_radius", self.inner_radius))
+        material = (("tube.youngs_modulus", self.youngs_modulus), *radii)
+        shear = (*material, ("tube.poissons_ratio", self.poissons_ratio))
+        scale = (("tube.length", self.length), *material)
+        mass = (("tube.density", self.density), ("tube.length", self.length), *radii)
+        _derived(radii, "the cross-section area A", lambda: self.area, "m^2")
+        _derived(radii, "the second moment of area I", lambda: self.second_moment, "m^4")
+        _derived(material, "the bending stiffness E I", lambda: self.bending_stiffness, "N m^2")
+        _derived(material, "the axial stiffness E A", lambda: self.axial_stiffness, "N")
+        _derived(shear, "the torsional stiffness G J", lambda: self.torsional_stiffness, "N m^2")
+        _derived(shear, "the shear stiffness kappa G A", lambda: self.shear_stiffness, "N")
+        _derived(
+            scale,
+            "the force scale L^2 / (E I)",
+            lambda: self.length**2 / self.bending_stiffness,
+            "1/N",
+        )
+        _derived(
+            scale,
+            "the moment scale L / (E I)",
+            lambda: self.length / self.bending_stiffness,
+            "1/(N m)",
+        )
+        _derived(scale, "the Euler load pi^2 E I / (4 L^2)", lambda: self.euler_load, "N")
+        _derived(
+            mass, "the tube's mass rho A L", lambda: self.density * self.area * self.length, "kg"
+        )
 
     @property
     def area(self) -> float:
@@ -783,6 +849,63 @@ class CatheterConfig:
                     f"coils.{second.name}.position = {second.position!r}: the same as "
                     f"coils.{first.name}.position; expected distinct coil positions [m]"
                 )
+        self._check_load_numbers()
+
+    def _check_load_numbers(self) -> None:
+        """The loads the configuration itself defines (the weights under gravity, the training
+        and validation ranges, each coil's largest magnetic torque) within the load numbers the
+        solvers represent (:data:`MAX_MAGNITUDE`), each failure naming the inputs it comes
+        from."""
+        tube, length = self.tube, self.tube.length
+        ei = tube.bending_stiffness
+        # the weights whether or not gravity is enabled: it can be switched on per call
+        g = ("gravity.magnitude", self.gravity.magnitude)
+        for coil in self.coils:
+            _derived(
+                (g, (f"coils.{coil.name}.mass", coil.mass)),
+                f"the load number L^2 m g / (E I) of {coil.name}'s weight",
+                lambda coil=coil: length * length * coil.mass * self.gravity.magnitude / ei,
+                "unitless",
+                may_vanish=True,
+            )
+        _derived(
+            (g, ("tube.density", tube.density)),
+            "the load number L^3 rho A g / (E I) of the tube's weight",
+            lambda: length**3 * tube.density * tube.area * self.gravity.magnitude / ei,
+            "unitless",
+            may_vanish=True,
+        )
+        for key in ("training", "validation"):
+            for i, spec in enumerate(getattr(self.identify, key)):
+                scale, formula = (
+                    (length * length, "L^2 |f| / (E I)")
+                    if spec.quantity == "force"
+                    else (length, "L |m| / (E I)")
+                )
+                for end in ("start", "stop"):
+                    value = getattr(spec, end)
+                    _derived(
+                        ((f"identify.{key}[{i}].{end}", value),),
+                        f"the load number {formula}",
+                        lambda value=value, scale=scale: scale * abs(value) / ei,
+                        "unitless",
+                        may_vanish=True,
+                    )
+        b = ("field.magnitude", self.magnetic_field.magnitude)
+        for coil in self.coils:
+            _derived(
+                (b, (f"coils.{coil.name}.max_current", coil.max_current)),
+                f"the load number L |N A| I_max |B| / (E I) of {coil.name}'s largest torque",
+                lambda coil=coil: (
+                    length
+                    * math.hypot(*coil.moment_per_ampere)
+                    * coil.max_current
+                    * self.magnetic_field.magnitude
+                    / ei
+                ),
+                "unitless",
+                may_vanish=True,
+            )
 
     @property
     def length(self) -> float:

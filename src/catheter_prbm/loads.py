@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import CatheterConfig
+from .config import MAX_MAGNITUDE, CatheterConfig
 from .errors import ConfigError
 
 FRAMES = ("world", "body")
@@ -170,6 +170,72 @@ class DipoleLoad:
 
 LoadCase = tuple[PointLoad, ...]
 AnyLoad = PointLoad | DipoleLoad
+
+
+def check_load_number(load: AnyLoad, length: float, bending_stiffness: float) -> None:
+    """Refuse a load too large for the solvers to represent: a force whose load number
+    L^2 |f| / (E I), a moment whose L |m| / (E I), or a dipole whose L |m| |B| / (E I) exceeds
+    :data:`~catheter_prbm.config.MAX_MAGNITUDE`. The norms are taken without overflow
+    (``math.hypot``); a number that overflows is infinite and so refused.
+
+    Parameters
+    ----------
+    load : PointLoad or DipoleLoad
+        The load.
+    length : float
+        Tube length L [m].
+    bending_stiffness : float
+        E I [N m^2].
+    """
+    if isinstance(load, DipoleLoad):
+        numbers = [
+            (
+                "dipole",
+                load.dipole,
+                "A m^2",
+                "L |m| |B| / (E I)",
+                length * math.hypot(*load.dipole) * math.hypot(*load.field) / bending_stiffness,
+            )
+        ]
+    else:
+        numbers = [
+            (
+                "force",
+                load.force,
+                "N",
+                "L^2 |f| / (E I)",
+                length * length * math.hypot(*load.force) / bending_stiffness,
+            ),
+            (
+                "moment",
+                load.moment,
+                "N m",
+                "L |m| / (E I)",
+                length * math.hypot(*load.moment) / bending_stiffness,
+            ),
+        ]
+    for kind, vector, unit, formula, number in numbers:
+        if not number <= MAX_MAGNITUDE:
+            where = f"{load.name} (s = {load.s:g} m)" if load.name else f"s = {load.s:g} m"
+            raise ConfigError(
+                f"{kind} at {where} = {list(vector)!r} [{unit}]: the load number {formula} = "
+                f"{number:.3g}; expected at most {MAX_MAGNITUDE:g}, the range the solvers "
+                "represent"
+            )
+
+
+def check_distributed_number(
+    force: np.ndarray, length: float, bending_stiffness: float, name: str = "distributed force"
+) -> None:
+    """Refuse a distributed force [N/m], shape (3,), whose load number L^3 |f| / (E I) exceeds
+    :data:`~catheter_prbm.config.MAX_MAGNITUDE` (see :func:`check_load_number`)."""
+    x, y, z = (float(c) for c in np.asarray(force, dtype=float).reshape(3))
+    number = length * length * length * math.hypot(x, y, z) / bending_stiffness
+    if not number <= MAX_MAGNITUDE:
+        raise ConfigError(
+            f"{name} = {[x, y, z]!r} [N/m]: the load number L^3 |f| / (E I) = {number:.3g}; "
+            f"expected at most {MAX_MAGNITUDE:g}, the range the solvers represent"
+        )
 
 
 def tube_weight(config: CatheterConfig, force_enabled: bool = False) -> np.ndarray:

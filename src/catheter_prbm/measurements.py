@@ -31,7 +31,7 @@ import numpy as np
 from ._io import read_text, write_text_atomic
 from .config import CatheterConfig
 from .errors import ConfigError
-from .loads import PointLoad
+from .loads import PointLoad, check_load_number
 
 if TYPE_CHECKING:
     from .rod import RodModel
@@ -353,12 +353,21 @@ def _row(
                     f"{where}: a second current row for {at!r} in experiment {name!r}; "
                     "expected one per coil set"
                 )
+            limit = config.coil(at).max_current
+            for axis, value in zip("xyz", vector, strict=True):
+                # the tolerance of the catheter's own check: a limit written as a sum reads back
+                if abs(value) > limit * (1.0 + 1e-12):
+                    raise ConfigError(
+                        f"{where}: current {axis} = {values[axis]!r} at {at!r}: beyond the limit "
+                        f"coils.{at}.max_current = {limit:g} A; expected |current| <= {limit:g} A"
+                    )
             group.currents[at] = vector
             return
         zero = (0.0, 0.0, 0.0)
         force, moment = (vector, zero) if kind == "force" else (zero, vector)
         try:
             load = PointLoad.at(config, at, force, moment)
+            check_load_number(load, config.length, config.tube.bending_stiffness)
         except ConfigError as error:
             raise ConfigError(f"{where}: {error}") from None
         group.loads.append(load)

@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from ._io import parse_toml, read_text, write_text_atomic
+from ._signals import deferred_signals
 from .config import CatheterConfig, config_from_dict
 from .errors import CatheterPrbmError, ConfigError
 
@@ -451,22 +452,24 @@ def run_sweep(
     failed: list[str] = []
     if todo:
         count = workers or min(len(todo), os.cpu_count() or 1)
-        cluster = None
-        if scheduler is None:
-            with dask.config.set(QUIET_WORKERS):
-                cluster = LocalCluster(
-                    n_workers=count,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=None,
-                    silence_logs=logging.ERROR,
-                )
-            client = Client(cluster, set_as_default=False)
-        else:
-            client = _connect(scheduler)
-        (out / "designs").mkdir(parents=True, exist_ok=True)
+        cluster = client = None
         bar = tqdm(total=len(sweep.designs), initial=skipped, unit="design", disable=not progress)
         try:
+            if scheduler is None:
+                # a Ctrl-C inside LocalCluster's start leaves workers that neither we (no handle
+                # yet) nor Dask's exit hook can close: held until the cluster is up, then raised
+                with deferred_signals(), dask.config.set(QUIET_WORKERS):
+                    cluster = LocalCluster(
+                        n_workers=count,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                    )
+                    client = Client(cluster, set_as_default=False)
+            else:
+                client = _connect(scheduler)
+            (out / "designs").mkdir(parents=True, exist_ok=True)
             submitted = {
                 client.submit(
                     run_design, design, str(out), pure=False, key=f"design-{design.id}"
@@ -488,7 +491,8 @@ def run_sweep(
                     on_result(row)
         finally:
             bar.close()
-            client.close()
+            if client is not None:
+                client.close()
             if cluster is not None:
                 cluster.close()
     out.mkdir(parents=True, exist_ok=True)

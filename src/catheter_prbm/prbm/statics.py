@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ConfigError, ConvergenceError
-from ..loads import AnyLoad, DipoleLoad
+from ..loads import AnyLoad, DipoleLoad, check_load_number
 from ._compile import CASADI_LOCK, ThreadBuffers, compile_buffers
 from ._driver import CONVERGED, DEFER, Driver, driver_source
 from .casadi_view import ChainKinematics
@@ -1152,6 +1152,7 @@ def fill_loads(chain: PrbmChain, loads: Sequence[AnyLoad], array: np.ndarray) ->
     fields: set[tuple[float, float, float]] = set()
     for load in loads:
         index = chain.point_index(load.s)
+        check_load_number(load, chain.length, chain.bending_stiffness)
         if isinstance(load, DipoleLoad):
             if not chain.spatial:
                 raise ConfigError(

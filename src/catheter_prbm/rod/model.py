@@ -21,7 +21,16 @@ import numpy as np
 
 from ..config import MAX_ROD_STEPS, CatheterConfig
 from ..errors import ConfigError, ConvergenceError
-from ..loads import AnyLoad, DipoleLoad, PointLoad, gravity_loads, merge_loads, tube_weight
+from ..loads import (
+    AnyLoad,
+    DipoleLoad,
+    PointLoad,
+    check_distributed_number,
+    check_load_number,
+    gravity_loads,
+    merge_loads,
+    tube_weight,
+)
 from . import _native
 
 _NEWTON_STATUS = {
@@ -301,6 +310,10 @@ class RodModel:
     # ------------------------------------------------------------------------------------------
 
     def _layout(self, loads: Sequence[AnyLoad], distributed: np.ndarray | None = None) -> _Layout:
+        for load in loads:
+            check_load_number(load, self.length, self.bending_stiffness)
+        if distributed is not None:
+            check_distributed_number(distributed, self.length, self.bending_stiffness)
         merged = merge_loads([load for load in loads if isinstance(load, PointLoad)])
         dipoles = [load for load in loads if isinstance(load, DipoleLoad)]
         fields = {load.field for load in dipoles}
