@@ -88,12 +88,12 @@ def deferred_signals() -> Iterator[None]:
     previous = {}
     for number in (signal.SIGINT, signal.SIGTERM):
         if signal.getsignal(number) is not signal.SIG_IGN:
-            previous[number] = signal.signal(number, hold)
+            previous[int(number)] = signal.signal(number, hold)
     try:
         yield
     finally:
-        for number, handler in previous.items():
-            signal.signal(number, handler)
+        for key, handler in previous.items():
+            signal.signal(key, handler)
     if received:
         if previous.get(received[0]) is _on_signal and not _interrupted.is_set():
             _received[:] = [received[0]]
