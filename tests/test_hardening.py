@@ -1,6 +1,7 @@
 """Hardening (issue 10): interrupts, output paths, unreadable inputs, limits, bad API arguments,
 remote branches. Every user error ends in one stderr line, exit status 2, no traceback."""
 
+import json
 import os
 import re
 import shutil
@@ -9,6 +10,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 # the installed command, next to this interpreter first (a venv that is not activated), or its
@@ -371,6 +373,28 @@ def test_corrupt_compile_cache_is_rebuilt(tmp_path):
     assert third.stdout == first.stdout
 
 
+def test_a_cache_entry_swapped_with_its_checksum_is_rebuilt(tmp_path):
+    """Another entry's library copied over one, its checksum file too (which the SHA-256 alone
+    accepts): the entry lacks the cache key of its name, so it is rebuilt, not loaded."""
+    cache = tmp_path / "cache"
+    env = {**os.environ, "CATHETER_PRBM_CACHE": str(cache)}
+    args = ["deflect", "--model", "prbm", "--force", "tip", "2e-3", "0", "0", "--json"]
+    first = cli(*args, env=env)
+    assert first.returncode == 0, first.stderr
+    libraries = sorted(cache.glob("*.so"), key=lambda p: p.stat().st_size)
+    assert len(libraries) >= 2, libraries
+    victim, other = libraries[-1], libraries[0]  # the largest entry gets a small one's bytes
+    original = victim.read_bytes()
+    assert victim.stem.rpartition("_")[2].encode() in original  # its key is in it
+    victim.write_bytes(other.read_bytes())
+    victim.with_suffix(".sha256").write_text(other.with_suffix(".sha256").read_text())
+    again = cli(*args, env=env)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout == first.stdout
+    assert victim.read_bytes() != other.read_bytes()  # rebuilt
+    assert victim.stem.rpartition("_")[2].encode() in victim.read_bytes()
+
+
 def test_malformed_urdf_raises_config_errors_only():
     """Random mutations of a valid URDF (attributes deleted or garbled, elements removed or
     renamed): chain_from_urdf raises ConfigError, never another exception."""
@@ -522,3 +546,24 @@ def test_validate_takes_the_paper_parameters_by_name_and_survives_a_closed_pipe(
         timeout=300,
     )
     assert shell.returncode == 0 and "Traceback" not in shell.stderr, shell.stderr
+
+
+def test_an_unusable_cache_warns_once_naming_what_runs_instead(tmp_path):
+    """A cache path that cannot be a directory: the rod says it runs on its numba kernels, the
+    PRBM that it runs in CasADi's virtual machine (one warning each), and both answer as with a
+    working cache."""
+    (tmp_path / "file").write_text("")
+    broken = {**os.environ, "CATHETER_PRBM_CACHE": str(tmp_path / "file" / "cache")}
+    working = {**os.environ, "CATHETER_PRBM_CACHE": str(tmp_path / "cache")}
+    for model, fallback in (("rod", "numba kernels"), ("prbm", "CasADi's virtual machine")):
+        args = ["deflect", "--model", model, "--force", "tip", "2e-3", "0", "0", "--json"]
+        result = cli(*args, env=broken)
+        assert result.returncode == 0, result.stderr
+        warnings = [line for line in result.stderr.splitlines() if "failed" in line]
+        assert len(warnings) == 1 and fallback in warnings[0], result.stderr
+        reference = cli(*args, env=working)
+        for got, want in zip(
+            json.loads(result.stdout)["points"], json.loads(reference.stdout)["points"], strict=True
+        ):  # the same equilibrium (to the solvers' tolerances, not to the last bit)
+            error = np.abs(np.subtract(got["position"], want["position"])).max()
+            assert error < 1e-12, (model, got, want)

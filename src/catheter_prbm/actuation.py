@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from ._signals import check_interrupt
-from .config import CatheterConfig, default_config
+from .config import MAX_MAGNITUDE, CatheterConfig, default_config
 from .errors import ConfigError, ConvergenceError
 from .loads import AnyLoad, DipoleLoad, PointLoad, coil_dipoles, gravity_loads
 from .prbm import PrbmModel, PrbmParameters
@@ -699,15 +699,25 @@ class Catheter:
         if self.model != "prbm":
             raise ConfigError("currents_for: uses the PRBM; create Catheter(model='prbm')")
         target = _real_vector("target_tip_position", target_tip_position, "m")
+        distance = math.hypot(*target.tolist()) / self.config.length  # no overflow
+        if not distance <= MAX_MAGNITUDE:
+            # the tip error |target - tip|^2 / L^2 would overflow; any target beyond L from the
+            # base is out of reach, and the closest tip is the answer
+            raise ConfigError(
+                f"target_tip_position = {target.tolist()!r} [m]: |target| / L = {distance:.3g}; "
+                f"expected at most {MAX_MAGNITUDE:g}, the range the solvers represent"
+            )
         if target_direction is None:
             direction, weight = np.array([0.0, 0.0, 1.0]), 0.0
         else:
             direction = _real_vector("target_direction", target_direction, "unitless")
-            norm = float(np.linalg.norm(direction))
-            if not (math.isfinite(norm) and norm > 0):
+            largest = float(np.abs(direction).max())  # scaled first: the squares may overflow
+            if largest == 0.0:
                 raise ConfigError(
                     f"target_direction = {target_direction!r}: expected a nonzero 3-vector"
                 )
+            direction = direction / largest
+            norm = float(np.linalg.norm(direction))
             if (
                 isinstance(direction_weight, bool)
                 or not isinstance(direction_weight, (int, float, np.floating, np.integer))

@@ -75,7 +75,12 @@ def _cpu_signature() -> str:
 # Compiled libraries kept in the cache (least recently used removed first): one per chain
 # structure, load layout and set of point positions, ~50-500 kB each.
 MAX_CACHE_ENTRIES = 200
-_warned = False
+# The fallbacks already announced (one warning each per process): the statics' and NLPs'
+# (CasADi's virtual machine) and the rod's (its numba kernels).
+_warned: set[str] = set()
+_warned_lock = threading.Lock()
+# What runs instead when a library cannot be compiled (the ``fallback`` of _cached_library).
+VIRTUAL_MACHINE = "running in CasADi's virtual machine"
 # Held around every CasADi virtual-machine evaluation and IPOPT solve (see the module).
 CASADI_LOCK = threading.RLock()
 # The libraries loaded through ctypes, by path (loaded once, kept for the process).
@@ -101,27 +106,53 @@ def _compiler() -> str | None:
     return None
 
 
-def _warn_once(message: str) -> None:
-    global _warned
-    if not _warned:
-        logger.warning(message)
-        _warned = True
+def _warn_once(message: str, fallback: str = VIRTUAL_MACHINE) -> None:
+    """Log ``message`` unless a warning about the same ``fallback`` was logged already."""
+    with _warned_lock:
+        if fallback in _warned:
+            return
+        _warned.add(fallback)
+    logger.warning(message)
 
 
 def _digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+# Every cached library carries its own cache key as a string constant (``_key_marker``): an
+# entry whose file and sidecar were both replaced by another entry's, which the SHA-256 alone
+# accepts, lacks its name's key and is rebuilt.
+_KEY_SYMBOL = "catheter_prbm_cache_key"
+
+
+def _key_marker(key: str) -> bytes:
+    """The bytes that a library compiled for cache key ``key`` contains."""
+    return f"{_KEY_SYMBOL}={key};".encode()
+
+
+def _keyed_source(source: Path, key: str) -> Path:
+    """A copy of ``source`` (next to it) that also defines the key's string constant."""
+    keyed = source.with_name(f"{source.stem}_{key}{source.suffix}")
+    marker = _key_marker(key).decode()
+    keyed.write_text(
+        source.read_text() + f'\n__attribute__((used)) const char {_KEY_SYMBOL}[] = "{marker}";\n'
+    )
+    return keyed
+
+
 def _valid_entry(library: Path) -> bool:
     """A cached library is used only if it is a regular file whose SHA-256 matches the sidecar
-    written with it (a truncated, overwritten or replaced entry is rebuilt)."""
+    written with it and that carries the cache key of its name (a truncated, overwritten or
+    replaced entry is rebuilt, even one replaced together with its sidecar)."""
     sidecar = library.with_suffix(".sha256")
+    key = library.stem.rpartition("_")[2]
     try:
+        if not (library.is_file() and not library.is_symlink() and sidecar.is_file()):
+            return False
+        content = library.read_bytes()
         return (
-            library.is_file()
-            and not library.is_symlink()
-            and sidecar.is_file()
-            and sidecar.read_text().strip() == _digest(library)
+            sidecar.read_text().strip() == hashlib.sha256(content).hexdigest()
+            and _key_marker(key) in content
         )
     except (OSError, UnicodeDecodeError):
         return False
@@ -139,9 +170,15 @@ def _evict(directory: Path) -> None:
             stale.unlink(missing_ok=True)
 
 
-def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]) -> Path | None:
+def _cached_library(
+    name: str,
+    source: Path,
+    compiler: str,
+    flags: Sequence[str],
+    fallback: str = VIRTUAL_MACHINE,
+) -> Path | None:
     """The shared library built from ``source`` (generated C), from the cache or compiled into
-    it; None (after one warning) if compilation fails.
+    it; None (after one warning, naming ``fallback``, what runs instead) if compilation fails.
 
     The cache key hashes the CasADi version, the compiler, the flags and the code, so a changed
     function never loads a stale library. The library is compiled in the scratch directory and
@@ -166,12 +203,12 @@ def _cached_library(name: str, source: Path, compiler: str, flags: Sequence[str]
         with _busy(), _compile_lock(directory / f".{library.name}.lock"):
             if _valid_entry(library):  # another process compiled it while this one waited
                 return library
-            _build(library, source, compiler, flags, directory)
+            _build(library, _keyed_source(source, key), compiler, flags, directory)
     except (OSError, subprocess.CalledProcessError) as error:
         detail = getattr(error, "stderr", "") or str(error)
         _warn_once(
-            f"compiling {name} with {compiler} failed ({detail.strip()[:200]}); running in "
-            "CasADi's virtual machine"
+            f"compiling {name} with {compiler} failed ({detail.strip()[:200]}); {fallback}",
+            fallback,
         )
         return None
     return library

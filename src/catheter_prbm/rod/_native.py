@@ -56,6 +56,8 @@ _ROD_FLAGS: tuple[str, ...] = ("-O1", _STRICT, "-fPIC", "-shared")
 
 _lock = threading.Lock()
 _state: dict[str, Any] = {}
+# What the rod runs on when its library cannot be built (the compile warning says so).
+_FALLBACK = "the rod runs on its numba kernels (the same equilibria, slower to start)"
 
 
 def _load() -> ctypes.CDLL | None:
@@ -70,10 +72,10 @@ def _load() -> ctypes.CDLL | None:
         flags = _ROD_FLAGS
         if os.environ.get("CATHETER_PRBM_CFLAGS"):
             flags = (*_compile._flags(), _STRICT)
-        path = _compile._cached_library("rod_kernels", source, compiler, flags)
+        path = _compile._cached_library("rod_kernels", source, compiler, flags, _FALLBACK)
         portable = (*_compile._PORTABLE_FLAGS, _STRICT)
         if path is None and flags != portable:
-            path = _compile._cached_library("rod_kernels", source, compiler, portable)
+            path = _compile._cached_library("rod_kernels", source, compiler, portable, _FALLBACK)
     if path is None:
         return None
     library = _compile.load_library(path)
