@@ -560,3 +560,26 @@ def test_empty_paths_other_formats_and_units_in_messages(tmp_path, index):
     )
     status, err = run(["identify", "--config", config])
     assert status == 2 and "identify.lateral_seed_force" in err and "[N]" in err, err
+
+
+@pytest.mark.parametrize("index", range(8))
+def test_reach_targets_and_directions_of_any_finite_magnitude(index):
+    """A reach target beyond 1e150 L from the base is refused naming the target (its squared
+    error overflowed into NaN currents, which were blamed); a direction of any magnitude is
+    scaled before its norm, so 1e200 and 1e-300 give the direction they point in."""
+    rng = random.Random(index)
+    value = f"{rng.uniform(1, 9):.2f}e{rng.randint(149, 308)}"
+    target = [value, rng.choice(["0", value]), "0.05"]
+    rng.shuffle(target)
+    status, err = run(["reach", *target])
+    assert status == 2 and "target_tip_position" in err and "1e+150" in err, (target, err)
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    scale = rng.choice(["1e200", "1e-300", "1e300", "5e-320"])
+    out = io.StringIO()
+    argv = ["reach", "0.01", "0", "0.05", "--json", "--direction"]
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        assert main([*argv, scale, "0", scale]) == 0
+    reference = io.StringIO()
+    with contextlib.redirect_stdout(reference), contextlib.redirect_stderr(io.StringIO()):
+        assert main([*argv, "1", "0", "1"]) == 0
+    assert json.loads(out.getvalue())["currents"] == json.loads(reference.getvalue())["currents"]
