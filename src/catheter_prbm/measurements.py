@@ -389,7 +389,7 @@ def _row(
             f"{MIN_SIGMA:g} {unit}"
         )
     if kind == "tangent":
-        length = math.sqrt(sum(c * c for c in vector))
+        length = math.hypot(*vector)  # no overflow: a huge tangent reads as its length
         if abs(length - 1.0) > TANGENT_LENGTH_TOLERANCE:
             raise ConfigError(
                 f"{where}: tangent ({', '.join(values[a] for a in 'xyz')}) has length "
