@@ -10,6 +10,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 # caches are warm after the first tests and every CLI call would start one for nothing
 # (test_first_run.py runs the warm-up itself).
 os.environ.setdefault("CATHETER_PRBM_WARMUP", "0")
+# MuJoCo's off-screen rendering without a display: EGL (Mesa's, installed by .ci/run).
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 from catheter_prbm import RodModel, default_config
 

@@ -47,18 +47,13 @@ def _rest(compiled, loads, start=None, max_steps=200_000):
 
 
 def _rotation_vectors(compiled, data, chain):
-    """Each PRBM joint's rotation vector from the ball joints' quaternions (and twist
-    hinges), shape (n_joints, 3)."""
+    """Each PRBM joint's rotation vector from the ball joints' quaternions, shape
+    (n_joints, 3)."""
     result = np.zeros((chain.n_joints, 3))
     for j in range(chain.n_joints):
         ball = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j + 1}")
         address = compiled.jnt_qposadr[ball]
         quat = data.qpos[address : address + 4].copy()
-        twist = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, f"joint_{j + 1}_twist")
-        if twist >= 0:
-            angle = data.qpos[compiled.jnt_qposadr[twist]]
-            turn = np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
-            mujoco.mju_mulQuat(quat, quat.copy(), turn)
         mujoco.mju_quat2Vel(result[j], quat, 1.0)
     return result
 
@@ -141,28 +136,31 @@ def test_mjcf_without_the_tube_weight_compensates_it(gravity_config):
     assert np.abs(ours.angles - coils_only).max() > 1e-4
 
 
-def test_mjcf_twist_hinge_gives_the_torsion_stiffness(config):
-    """With torsion, a twist hinge in series with each ball makes the twist stiffness
+def test_mjcf_with_the_drive_gives_the_torsion_stiffness(config):
+    """With torsion, MuJoCo's ball plus the drive's twist correction make the twist stiffness
     k G J / L: an axial tip moment twists the tip as the statics do."""
+    from catheter_prbm.mujoco import CoilDrive
+
     model = PrbmModel(config, spatial=True, torsion=True)
     moment = (0.0, 0.0, 2e-5)
     ours = model.solve([PointLoad.at(config, "tip", moment=moment)])
     compiled = mujoco.MjModel.from_xml_string(chain_mjcf(model.chain, config))
-    data = _rest(compiled, [("tip", (0.0, 0.0, 0.0), moment)])
-    tip = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_SITE, "tip")
+    data = mujoco.MjData(compiled)
+    CoilDrive(compiled).rest(data, point_loads=[("tip", (0.0, 0.0, 0.0), moment)])
     np.testing.assert_allclose(
-        data.site_xmat[tip].reshape(3, 3), ours.rotation("tip"), atol=ANGLE_TOLERANCE
+        data.site("tip").xmat.reshape(3, 3), ours.rotation("tip"), atol=ANGLE_TOLERANCE
     )
 
 
 def test_mjcf_rotation_vector_with_torsion_under_combined_loads(config):
-    """Ball plus twist hinge matches the joint energy to second order in the twist: under
-    combined 3D loads at 30 % of Table IV's extremes the tip agrees to 1e-5 m (measured 3e-6
-    m, docs/prbm.md)."""
+    """Under combined 3D loads at 30 % of Table IV's extremes the driven MJCF rests at the
+    rotation-vector statics with torsion (the drive's correction is exact, not second order)."""
+    from catheter_prbm.mujoco import CoilDrive
+
     model = PrbmModel(config, spatial=True, torsion=True)
     rng = np.random.default_rng(1)
     compiled = mujoco.MjModel.from_xml_string(chain_mjcf(model.chain, config))
-    tip = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_SITE, "tip")
+    drive = CoilDrive(compiled)
     for _ in range(3):
         loads = [
             ("coil1", (0.0, 0.0, 0.0), (*(0.3 * rng.uniform(-3.5e-4, 3.5e-4, 2)), 0.0)),
@@ -174,5 +172,6 @@ def test_mjcf_rotation_vector_with_torsion_under_combined_loads(config):
             ),
         ]
         ours = model.solve([PointLoad.at(config, name, force=f, moment=m) for name, f, m in loads])
-        data = _rest(compiled, loads)
-        assert np.linalg.norm(data.site_xpos[tip] - ours.position("tip")) < 1e-5
+        data = mujoco.MjData(compiled)
+        drive.rest(data, point_loads=loads)
+        assert np.linalg.norm(data.site("tip").xpos - ours.position("tip")) < 1e-8

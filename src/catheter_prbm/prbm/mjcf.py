@@ -1,44 +1,56 @@
-"""MJCF (MuJoCo) export of a PRBM chain: joints with the identified springs, masses, geometry.
+"""MJCF (MuJoCo) export of a PRBM chain: joints with the identified springs, masses, geometry,
+and what :mod:`catheter_prbm.mujoco` needs to actuate it.
 
 The chain's links are bodies, nested from ``link_0`` (welded to the world: it has no joint) to
 ``link_n``; body ``link_j`` sits at the end of link ``j - 1`` and carries PRBM joint ``j``:
 
-- planar chains: one hinge about y per joint (``joint_j_y``);
+- planar chains: one hinge about y per joint (``joint_j_y``, as in the URDF);
 - gimbal chains: hinges about x, then y (then z with torsion) in one body, which MuJoCo
-  composes in order, ``R_x R_y (R_z)``: the gimbal joint exactly (``joint_j_x``, ...);
-- rotation-vector chains: one ball joint per joint (``joint_j``), whose spring is
-  ``-k theta`` in the rotation vector theta of the joint's quaternion: the model's bending
-  energy ``1/2 k |theta|^2`` exactly, but with the same stiffness about the tube axis. With
-  torsion joints, a twist hinge (``joint_j_twist``, in a child body ``link_j`` of the ball's
-  body ``link_j_bend``: MuJoCo allows no joint after a ball in one body) in series with the
-  ball gives the twist stiffness ``k G J / E I`` exactly in pure twist (hinge stiffness
-  ``1 / (1 / k_t - 1 / k)``); combined bending and twist match to second order. Without
-  torsion joints the model cannot twist while the ball can (stiffness k). Loads in a plane
-  through the axis make no twist, and there the export is exact; docs/prbm.md gives the
-  measured effect otherwise.
+  composes in order, ``R_x R_y (R_z)``: the gimbal joint exactly, under the URDF's names
+  (``joint_j_x``, ``joint_j_y``, ``joint_j_z``);
+- rotation-vector chains: one ball joint per joint (``joint_j``; the URDF, which has no ball
+  joint, writes its revolutes ``joint_j_x``, ``joint_j_y`` (, ``joint_j_z``) instead). MuJoCo's
+  ball spring is ``-k theta`` in the rotation vector theta of the joint's quaternion: the
+  isotropic energy ``1/2 k |theta|^2`` exactly, which is the model's bending energy, but with
+  the bending stiffness also about the tube axis. The model's twist stiffness differs: ``k G J
+  / E I`` with torsion joints, and none at all without them (the joint cannot twist).
+  :class:`catheter_prbm.mujoco.CoilDrive` adds the difference exactly, ``-(k_t - k) theta_z
+  J_l(theta)^-1 e_z`` (the generalized force of ``1/2 (k_t - k) theta_z^2``, J_l the left
+  Jacobian of SO(3)); for a chain without torsion joints ``k_t`` is the lock stiffness
+  :data:`TWIST_LOCK` times k, a twist stiff enough that the tip moves less than 1e-8 m
+  (measured in docs/prbm.md). MuJoCo without that module simulates the isotropic ball: exact
+  under loads in a plane through the tube axis, which make no twist.
 
 Stiffness of each joint coordinate: the chain's physical values ``k_j E I / L`` (bending) and
 ``k_j G J / L`` (twist) [N m/rad]; damping: ``tube.joint_damping`` [N m s/rad] for every one.
 
 Masses: each link is the hollow tube over its length, ``tube.density`` times the wall's area
 (explicit inertia of a hollow cylinder, centre at mid-length), and each coil a solid cylinder
-of the coil's mass at its point. Under gravity the statics carry the coil weights and, with
-``gravity.tube`` (the default), each link's weight at its midpoint, as MuJoCo does. With
-``gravity.tube = false`` (the paper's loads) the link bodies get ``gravcomp="1"``: MuJoCo then
-cancels the tube's weight, and its rest state is again the model's. The massless-in-effect
-marker bodies of the ball chain (``link_j_bend``) always have ``gravcomp="1"``. Gravity
-(``<option gravity>``) is ``[gravity]``'s vector when enabled, else zero.
+of the coil's mass at its point (body ``<coil>_coil``, oriented as its link: the coil frame).
+Under gravity the statics carry the coil weights and, with ``gravity.tube`` (the default), each
+link's weight at its midpoint, as MuJoCo does. With ``gravity.tube = false`` (the paper's
+loads) the link bodies get ``gravcomp="1"``: MuJoCo then cancels the tube's weight, and its
+rest state is again the model's. Gravity (``<option gravity>``) is ``[gravity]``'s vector when
+enabled, else zero.
+
+World frame (:mod:`catheter_prbm.prbm.frames`): ``frame="package"`` keeps the package's (tube
+along +z); ``frame="z-up"`` turns ``link_0`` so that the configured gravity points along -z,
+and gravity and the field with it.
 
 Geometry: a cylinder per link (the tube's outer radius) and a wider, shorter cylinder per coil,
 coloured, with collisions off (``contype="0" conaffinity="0"``: adjacent PRBM links overlap at
-their joints). Sites: one per reference point (``coil1``, ``coil2``, ``tip``, ...), at its arc
-length; apply point loads there. A ``<custom><text name="catheter_prbm">`` element records the
-joint model, the parameters and this package's version.
+their joints); a light, and an off-screen buffer of 1280 x 960 for rendering. Sites: one per
+reference point (``coil1``, ``coil2``, ``tip``, ...), at its arc length, a fifth of the tube's
+radius, in the hidden geom group 3; apply point loads there. A ``<custom><text
+name="catheter_prbm">`` element holds JSON: the joint model, the parameters, each MJCF joint's
+bend and twist stiffness, the coils (moment per ampere, current limit), the field, the world
+frame and this package's version (:func:`metadata`).
 """
 
 from __future__ import annotations
 
 import json
+from typing import Any
 from xml.etree import ElementTree as ET
 
 import numpy as np
@@ -46,17 +58,28 @@ import numpy as np
 from .. import __version__
 from ..config import CatheterConfig
 from .chain import PrbmChain
+from .frames import quaternion, world_from_package
 from .urdf import COIL_LENGTH, COIL_RADIUS_FACTOR
 
+METADATA_NAME = "catheter_prbm"
+METADATA_VERSION = 2
+# Twist stiffness of a rotation-vector joint without torsion, as a multiple of its bending
+# stiffness [unitless]: stiff enough that the twist it allows moves the tip by less than
+# 1e-8 m under the validation loads (docs/prbm.md), soft enough for a stable explicit step.
+TWIST_LOCK = 1e4
 _TUBE_RGBA = "0.2 0.45 0.8 1"
 _COIL_RGBA = "0.85 0.55 0.15 1"
-_BEND_MASS = 1e-9  # [kg]
-_BEND_INERTIA = 1e-15  # [kg m^2]
+_SITE_RGBA = "0.8 0.1 0.1 1"
+_SITE_GROUP = "3"  # hidden by default in MuJoCo's viewer (groups 0-2 are shown)
+_SITE_RADIUS_FACTOR = 0.2
+TIMESTEP = 1e-3  # [s]: MuJoCo's default is 2e-3; the stiff short links prefer smaller steps
 # Added inertia of every joint coordinate [kg m^2]: the thin tube's own inertia about its axis
-# (~1e-13) leaves twist nearly massless, which MuJoCo's solver rejects; like the masses, it
-# shapes only the approach to rest.
-_ARMATURE = 1e-10
-_TIMESTEP = 1e-3  # [s]: MuJoCo's default is 2e-3; the stiff short links prefer smaller steps
+# (~1e-13) leaves twist nearly massless, which MuJoCo's solver rejects, and the stiffest
+# spring (a locked twist) is explicit in MuJoCo's step: an armature of at least the stiffness
+# times the step squared keeps omega dt <= 1. Like the masses, it shapes only the approach to
+# rest, not the rest state.
+_MIN_ARMATURE = 1e-10
+_OFFSCREEN = ("1280", "960")
 
 
 def _number(value: float) -> str:
@@ -74,41 +97,57 @@ def _hollow_inertia(mass: float, outer: float, inner: float, length: float) -> l
     return [lateral, lateral, 0.5 * mass * radial]
 
 
-def chain_mjcf(chain: PrbmChain, config: CatheterConfig, model_name: str = "catheter_prbm") -> str:
-    """The MJCF text of ``chain`` with the masses, damping and gravity of ``config``.
+def joint_springs(chain: PrbmChain) -> list[dict[str, Any]]:
+    """Each MJCF joint's name and stiffness [N m/rad], in MuJoCo's order.
 
-    Parameters
-    ----------
-    chain : PrbmChain
-        The chain (planar, gimbal or rotation-vector; with or without torsion).
-    config : CatheterConfig
-        The catheter: tube radii, density and joint damping, coil masses, gravity.
-    model_name : str
-        The ``<mujoco model>`` name.
-
-    Returns
-    -------
-    str
-        An MJCF document (UTF-8 text, no XML declaration).
+    Hinges (planar and gimbal chains): ``{"name", "type": "hinge", "stiffness"}``. Balls
+    (rotation-vector chains): ``{"name", "type": "ball", "stiffness"}`` (bending, MuJoCo's own
+    spring) and ``"twist_stiffness"``: the model's twist stiffness ``k G J / E I`` with torsion
+    joints, else the lock :data:`TWIST_LOCK` k.
     """
-    tube = config.tube
-    lengths = chain.physical_link_lengths()
-    starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
     stiffness = chain.physical_stiffness()
-    coils = {coil.name for coil in config.coils}
-    root = ET.Element("mujoco", model=model_name)
-    ET.SubElement(root, "compiler", angle="radian", autolimits="true")
-    gravity = (
-        np.asarray(config.gravity.direction, dtype=float) * config.gravity.magnitude
-        if config.gravity.enabled
-        else np.zeros(3)
+    width = chain.joint_model.n_coordinates
+    springs: list[dict[str, Any]] = []
+    for j in range(1, chain.n_joints + 1):
+        values = stiffness[(j - 1) * width : j * width]
+        if chain.joint_model.kind != "rotation-vector":
+            for component, value in zip(chain.joint_model.coordinates, values, strict=True):
+                springs.append(
+                    {"name": f"joint_{j}_{'xyz'[component]}", "type": "hinge", "stiffness": value}
+                )
+            continue
+        bend = float(values[0])
+        twist = float(values[2]) if chain.torsion else TWIST_LOCK * bend
+        springs.append(
+            {"name": f"joint_{j}", "type": "ball", "stiffness": bend, "twist_stiffness": twist}
+        )
+    for spring in springs:
+        spring["stiffness"] = float(spring["stiffness"])
+    return springs
+
+
+def _armature(chain: PrbmChain) -> float:
+    stiffest = max(
+        max(spring["stiffness"], spring.get("twist_stiffness", 0.0))
+        for spring in joint_springs(chain)
     )
-    ET.SubElement(
-        root, "option", gravity=_vector(gravity), timestep=_number(_TIMESTEP), integrator="implicit"
-    )
-    custom = ET.SubElement(root, "custom")
-    metadata = {
+    return max(_MIN_ARMATURE, stiffest * TIMESTEP**2)
+
+
+def metadata(chain: PrbmChain, config: CatheterConfig, frame: str = "package") -> dict[str, Any]:
+    """The JSON the MJCF carries in ``<custom><text name="catheter_prbm">``.
+
+    Keys: ``generator``, ``version`` (of this layout), ``joint_type``, ``torsion``,
+    ``link_lengths`` and ``stiffness`` (normalised parameters), ``length`` [m],
+    ``bending_stiffness`` and ``torsional_stiffness`` [N m^2], ``joints`` (:func:`joint_springs`),
+    ``coils`` (each ``name``, ``body``, ``moment_per_ampere`` [A m^2 / A] of its x, y, z coils in
+    the coil frame, ``max_current`` [A]), ``field`` (B in the world frame [T]), ``frame`` and
+    ``world_from_package`` (the rotation (3, 3) as nested lists).
+    """
+    rotation = world_from_package(config, frame)
+    return {
         "generator": f"catheter-prbm {__version__}",
+        "version": METADATA_VERSION,
         "joint_type": chain.joint_model.kind,
         "torsion": bool(chain.torsion),
         "link_lengths": list(chain.parameters.link_lengths),
@@ -116,27 +155,96 @@ def chain_mjcf(chain: PrbmChain, config: CatheterConfig, model_name: str = "cath
         "length": chain.length,
         "bending_stiffness": chain.bending_stiffness,
         "torsional_stiffness": chain.torsional_stiffness,
+        "joints": joint_springs(chain),
+        "coils": [
+            {
+                "name": coil.name,
+                "body": f"{coil.name}_coil",
+                "moment_per_ampere": list(coil.moment_per_ampere),
+                "max_current": coil.max_current,
+            }
+            for coil in config.coils
+        ],
+        "field": list(rotation @ np.asarray(config.magnetic_field.vector, dtype=float)),
+        "frame": frame,
+        "world_from_package": rotation.tolist(),
     }
-    ET.SubElement(custom, "text", name="catheter_prbm", data=json.dumps(metadata))
+
+
+def chain_mjcf(
+    chain: PrbmChain,
+    config: CatheterConfig,
+    model_name: str = "catheter_prbm",
+    frame: str = "package",
+) -> str:
+    """The MJCF text of ``chain`` with the masses, damping and gravity of ``config``.
+
+    Parameters
+    ----------
+    chain : PrbmChain
+        The chain (planar, gimbal or rotation-vector; with or without torsion).
+    config : CatheterConfig
+        The catheter: tube radii, density and joint damping, coils, field, gravity.
+    model_name : str
+        The ``<mujoco model>`` name.
+    frame : {"package", "z-up"}
+        The world frame (see the module).
+
+    Returns
+    -------
+    str
+        An MJCF document (UTF-8 text, no XML declaration).
+    """
+    tube = config.tube
+    rotation = world_from_package(config, frame)
+    lengths = chain.physical_link_lengths()
+    starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+    stiffness = chain.physical_stiffness()
+    coils = {coil.name for coil in config.coils}
+    root = ET.Element("mujoco", model=model_name)
+    ET.SubElement(root, "compiler", angle="radian", autolimits="true")
+    gravity = (
+        rotation @ np.asarray(config.gravity.direction, dtype=float) * config.gravity.magnitude
+        if config.gravity.enabled
+        else np.zeros(3)
+    )
+    ET.SubElement(
+        root, "option", gravity=_vector(gravity), timestep=_number(TIMESTEP), integrator="implicit"
+    )
+    visual = ET.SubElement(root, "visual")
+    ET.SubElement(visual, "global", offwidth=_OFFSCREEN[0], offheight=_OFFSCREEN[1])
+    custom = ET.SubElement(root, "custom")
+    ET.SubElement(
+        custom, "text", name=METADATA_NAME, data=json.dumps(metadata(chain, config, frame))
+    )
     asset = ET.SubElement(root, "asset")
     ET.SubElement(asset, "material", name="tube", rgba=_TUBE_RGBA)
     ET.SubElement(asset, "material", name="coil", rgba=_COIL_RGBA)
     parent = ET.SubElement(root, "worldbody")
+    # a light above the tube, whichever way the world frame turns it
+    ET.SubElement(
+        parent,
+        "light",
+        name="light",
+        pos=_vector(rotation @ np.array([0.0, 0.0, 0.5 * chain.length]) + [0.0, 0.0, chain.length]),
+        dir="0 0 -1",
+        directional="true",
+    )
     width = chain.joint_model.n_coordinates
     # the tube's weight: MuJoCo's, unless the statics leave it out (gravity.tube false)
     gravcomp = "0" if config.gravity.tube else "1"
+    site_size = _number(_SITE_RADIUS_FACTOR * tube.outer_radius)
     for j in range(chain.n_joints + 1):
-        body = ET.SubElement(
-            parent,
-            "body",
-            name=f"link_{j}",
-            pos=_vector([0.0, 0.0, lengths[j - 1] if j else 0.0]),
-            gravcomp=gravcomp,
-        )
+        attributes = {
+            "name": f"link_{j}",
+            "pos": _vector([0.0, 0.0, lengths[j - 1] if j else 0.0]),
+            "gravcomp": gravcomp,
+        }
+        if j == 0 and frame != "package":
+            attributes["quat"] = _vector(quaternion(rotation))
+        body = ET.SubElement(parent, "body", attrib=attributes)
         if j:
-            body = _joints(
-                body, chain, j, stiffness[(j - 1) * width : j * width], tube.joint_damping
-            )
+            _joints(body, chain, j, stiffness[(j - 1) * width : j * width], tube.joint_damping)
         length = float(lengths[j])
         mass = tube.density * tube.area * length
         ET.SubElement(
@@ -164,7 +272,15 @@ def chain_mjcf(chain: PrbmChain, config: CatheterConfig, model_name: str = "cath
             if point.joints_before != j:
                 continue
             offset = float(point.s - starts[j])
-            ET.SubElement(body, "site", name=point.name, pos=_vector([0.0, 0.0, offset]))
+            ET.SubElement(
+                body,
+                "site",
+                name=point.name,
+                pos=_vector([0.0, 0.0, offset]),
+                size=site_size,
+                group=_SITE_GROUP,
+                rgba=_SITE_RGBA,
+            )
             if point.name in coils:
                 _coil(body, point.name, offset, point.mass, tube.outer_radius)
         parent = body
@@ -173,7 +289,13 @@ def chain_mjcf(chain: PrbmChain, config: CatheterConfig, model_name: str = "cath
 
 
 def _joint(
-    body: ET.Element, name: str, kind: str, stiffness: float, damping: float, axis: str = ""
+    body: ET.Element,
+    name: str,
+    kind: str,
+    stiffness: float,
+    damping: float,
+    armature: float,
+    axis: str = "",
 ) -> None:
     attributes = {"name": name, "type": kind}
     if axis:
@@ -181,54 +303,23 @@ def _joint(
     attributes |= {
         "stiffness": _number(stiffness),
         "damping": _number(damping),
-        "armature": _number(_ARMATURE),
+        "armature": _number(armature),
     }
     ET.SubElement(body, "joint", attrib=attributes)
 
 
 def _joints(
     body: ET.Element, chain: PrbmChain, j: int, stiffness: np.ndarray, damping: float
-) -> ET.Element:
-    """Add joint ``j``'s MJCF joints to ``body``; returns the body that carries the link (a
-    child of ``body`` when the twist hinge needs one: MuJoCo allows no joint after a ball in
-    the same body)."""
+) -> None:
+    """Add joint ``j``'s MJCF joints to ``body``."""
     model = chain.joint_model
+    armature = _armature(chain)
     if model.kind != "rotation-vector":
         for component, value in zip(model.coordinates, stiffness, strict=True):
             axis = _vector([1.0 if i == component else 0.0 for i in range(3)])
-            _joint(body, f"joint_{j}_{'xyz'[component]}", "hinge", value, damping, axis)
-        return body
-    bend = float(stiffness[0])
-    _joint(body, f"joint_{j}", "ball", bend, damping)
-    if not chain.torsion:
-        return body  # no twist in the model: the ball's twist (stiffness k) is extra
-    twist = _series_twist(bend, bend * chain.torsional_stiffness / chain.bending_stiffness)
-    if twist is None:
-        return body
-    body.set("name", f"link_{j}_bend")
-    # MuJoCo needs mass on every moving body; this one is a point of the link's joint (weight
-    # cancelled by gravcomp, so only the dynamics of the approach to rest see it).
-    gravcomp = body.get("gravcomp", "1")
-    body.set("gravcomp", "1")
-    ET.SubElement(
-        body,
-        "inertial",
-        pos="0 0 0",
-        mass=_number(_BEND_MASS),
-        diaginertia=_vector([_BEND_INERTIA] * 3),
-    )
-    child = ET.SubElement(body, "body", name=f"link_{j}", pos="0 0 0", gravcomp=gravcomp)
-    _joint(child, f"joint_{j}_twist", "hinge", twist, damping, "0 0 1")
-    return child
-
-
-def _series_twist(bend: float, twist: float) -> float | None:
-    """Stiffness of the twist hinge in series with a ball of stiffness ``bend`` that gives the
-    joint the twist stiffness ``twist`` [N m/rad]: ``1 / (1 / twist - 1 / bend)``; None when
-    the ball alone is already as compliant (``twist >= bend``, G J >= E I)."""
-    if twist >= bend:
-        return None
-    return 1.0 / (1.0 / twist - 1.0 / bend)
+            _joint(body, f"joint_{j}_{'xyz'[component]}", "hinge", value, damping, armature, axis)
+        return
+    _joint(body, f"joint_{j}", "ball", float(stiffness[0]), damping, armature)
 
 
 def _coil(body: ET.Element, name: str, offset: float, mass: float, tube_radius: float) -> None:

@@ -1,0 +1,403 @@
+"""Coil actuation and the exact joint model of an exported MJCF, in MuJoCo.
+
+``catheter-prbm export-mjcf`` (or :func:`catheter_prbm.prbm.mjcf.chain_mjcf`) writes the PRBM
+as an MJCF whose ``<custom><text name="catheter_prbm">`` records the coils, the field and each
+joint's springs. :class:`CoilDrive` reads that record from a compiled ``mujoco.MjModel`` and
+supplies, as generalized forces [N m] on MuJoCo's degrees of freedom, what MuJoCo's own
+elements do not express:
+
+- **coil torques**: each coil set's magnetic moment ``m = N A I`` (per coil axis, in the coil
+  frame; ``N A`` from the configuration) turned by the coil body's orientation in MuJoCo,
+  ``tau = (R m) x B`` with B the world field, applied to the coil body (``mj_applyFT``);
+- **the twist of rotation-vector joints**: MuJoCo's ball spring ``-k theta`` is the model's
+  bending energy and an isotropic twist stiffness k; the model's twist stiffness is ``k_t``
+  (``k G J / E I`` with torsion joints; a lock of 1e4 k without them), so the drive adds the
+  generalized force of ``1/2 (k_t - k) theta_z^2``: ``-(k_t - k) theta_z J_l(theta)^-1 e_z``,
+  theta the ball's rotation vector, J_l the left Jacobian of SO(3) (the transpose of the right
+  Jacobian that maps theta's rate to the local angular velocity, MuJoCo's ball velocity).
+
+With both, the MJCF rests at the package's statics (``Catheter.solve`` of the same chain) to
+the rest tolerance (tested to 1e-8 m in any bending plane, with gravity in a z-up world).
+
+Use it in a rollout (:meth:`CoilDrive.step`, :meth:`CoilDrive.rest`) or, for code that calls
+``mj_step`` itself (``mujoco.viewer``), through MuJoCo's passive-force callback
+(:meth:`CoilDrive.installed`)::
+
+    import mujoco
+    from catheter_prbm.mujoco import CoilDrive
+
+    model = mujoco.MjModel.from_xml_path("catheter.xml")
+    data = mujoco.MjData(model)
+    drive = CoilDrive(model)
+    drive.step(data, {"coil1": (0.0, 0.0, 0.3)}, nstep=2000)   # 2 s at 0.3 A
+    print(data.site("tip").xpos)
+
+Thread safety: a CoilDrive holds no per-call state; one may serve several MjData in several
+threads. The passive callback is MuJoCo's, one per process: :meth:`CoilDrive.installed` chains
+any callback already set and restores it on exit.
+
+Requires the ``mujoco`` package (``pip install "catheter-prbm[mujoco]"``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError, ConvergenceError
+from .prbm.mjcf import METADATA_NAME, METADATA_VERSION
+
+try:
+    import mujoco as _mujoco  # type: ignore[import-untyped]
+except ImportError as error:  # pragma: no cover - exercised only without mujoco
+    raise ImportError(
+        "catheter_prbm.mujoco needs the mujoco package: pip install 'catheter-prbm[mujoco]'"
+    ) from error
+
+CurrentsLike = Mapping[str, Sequence[float] | np.ndarray] | Sequence[float] | np.ndarray | None
+Schedule = CurrentsLike | Callable[[float], CurrentsLike]
+
+# Below this |theta|^2 [rad^2] the ratios b and c of J_l take their Taylor series (error below
+# 1e-17 there): (1 - cos t) / t^2 and (t - sin t) / t^3 lose all digits to cancellation near 0.
+_SERIES_BELOW = 1e-4
+
+
+class CoilDrive:
+    """The coils and exact joint springs of an exported catheter MJCF, for one MjModel.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+        Compiled from an MJCF written by this package (format version 2 or later).
+
+    Raises
+    ------
+    ConfigError
+        The model carries no (or an older) ``catheter_prbm`` record, or the record names a
+        body or joint the model does not have.
+    """
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        meta = _metadata(model)
+        self.metadata: dict[str, Any] = meta
+        self.coils: tuple[str, ...] = tuple(coil["name"] for coil in meta["coils"])
+        self._bodies = np.array(
+            [_id(model, _mujoco.mjtObj.mjOBJ_BODY, coil["body"]) for coil in meta["coils"]],
+            dtype=int,
+        )
+        self._moments = np.array(
+            [coil["moment_per_ampere"] for coil in meta["coils"]], dtype=float
+        ).reshape(-1, 3)
+        self._limits = np.repeat([float(coil["max_current"]) for coil in meta["coils"]], 3)
+        self.field = np.array(meta["field"], dtype=float)
+        self.field.setflags(write=False)
+        self.world_from_package = np.array(meta["world_from_package"], dtype=float)
+        self.world_from_package.setflags(write=False)
+        qpos, dofs, extra = [], [], []
+        for spring in meta["joints"]:
+            joint = _id(model, _mujoco.mjtObj.mjOBJ_JOINT, spring["name"])
+            if spring["type"] != "ball":
+                continue
+            difference = float(spring["twist_stiffness"]) - float(spring["stiffness"])
+            if difference != 0.0:
+                qpos.append(int(model.jnt_qposadr[joint]))
+                dofs.append(int(model.jnt_dofadr[joint]))
+                extra.append(difference)
+        self._ball_qpos = np.array(qpos, dtype=int)
+        self._ball_dofs = np.array(dofs, dtype=int)
+        self._twist_extra = np.array(extra, dtype=float)
+
+    # ------------------------------------------------------------------------------------------
+
+    def current_vector(self, currents: CurrentsLike) -> np.ndarray:
+        """Currents as one vector (x, y, z of each coil set in the record's order) [A].
+
+        Parameters
+        ----------
+        currents : mapping of coil set name to 3 floats, or array (3 n_coils,), or None
+            [A]; unnamed sets (and None) carry none.
+
+        Raises
+        ------
+        ConfigError
+            Unknown coil set, not 3 finite real numbers, or beyond the set's ``max_current``.
+        """
+        n = 3 * len(self.coils)
+        vector = np.zeros(n)
+        if currents is None:
+            return vector
+        if isinstance(currents, Mapping):
+            for name, values in currents.items():
+                if name not in self.coils:
+                    raise ConfigError(
+                        f"currents: unknown coil set {name!r}; expected one of "
+                        f"{', '.join(self.coils)}"
+                    )
+                triple = _reals(values)
+                if triple is None or triple.size != 3:
+                    raise ConfigError(
+                        f"currents[{name!r}] = {values!r}: expected 3 real numbers (x, y, z) [A]"
+                    )
+                c = self.coils.index(name)
+                vector[3 * c : 3 * c + 3] = triple.reshape(3)
+        else:
+            flat = _reals(currents)
+            if flat is None or flat.shape != (n,):
+                raise ConfigError(
+                    f"currents = {currents!r}: expected a mapping of coil set to 3 currents or "
+                    f"{n} real numbers (x, y, z of each coil set in order) [A]"
+                )
+            vector[:] = flat
+        bad = ~np.isfinite(vector) | (np.abs(vector) > self._limits * (1 + 1e-12))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            label = f"currents[{self.coils[i // 3]!r}][{'xyz'[i % 3]}] = {float(vector[i])!r}"
+            if not math.isfinite(vector[i]):
+                raise ConfigError(f"{label}: expected a finite current [A]")
+            raise ConfigError(f"{label}: beyond the limit {self._limits[i]:g} A of the coil set")
+        return vector
+
+    def coil_torques(self, data: Any, currents: CurrentsLike) -> np.ndarray:
+        """World torques ``(R m) x B`` on the coil bodies, shape (n_coils, 3) [N m], at the
+        orientations in ``data`` (kinematics must be current: after ``mj_step1``,
+        ``mj_forward`` or ``mj_kinematics``)."""
+        vector = self.current_vector(currents)
+        moments = self._moments * vector.reshape(-1, 3)  # coil frame [A m^2]
+        rotations = data.xmat[self._bodies].reshape(-1, 3, 3)
+        world = np.einsum("cij,cj->ci", rotations, moments)
+        return np.cross(world, self.field)
+
+    def twist_forces(self, data: Any) -> np.ndarray:
+        """The generalized forces that make the ball joints' twist the model's, shape (nv,)
+        [N m]: ``-(k_t - k) theta_z J_l(theta)^-1 e_z`` on each ball's three dofs."""
+        out = np.zeros(self.model.nv)
+        if self._ball_qpos.size == 0:
+            return out
+        index = self._ball_qpos[:, None] + np.arange(4)
+        quats = np.asarray(data.qpos)[index]
+        quats = quats / np.linalg.norm(quats, axis=1, keepdims=True)
+        quats = np.where(quats[:, :1] < 0.0, -quats, quats)  # the short way round
+        sine = np.linalg.norm(quats[:, 1:], axis=1)
+        angle = 2.0 * np.arctan2(sine, quats[:, 0])
+        scale = np.where(sine > 0.0, angle / np.where(sine > 0.0, sine, 1.0), 2.0)
+        theta = quats[:, 1:] * scale[:, None]
+        forces = -(self._twist_extra * theta[:, 2])[:, None] * _inverse_left_jacobian_ez(theta)
+        out[self._ball_dofs[:, None] + np.arange(3)] = forces
+        return out
+
+    def forces(
+        self,
+        data: Any,
+        currents: CurrentsLike = None,
+        point_loads: Sequence[tuple[str, Sequence[float], Sequence[float]]] = (),
+    ) -> np.ndarray:
+        """Generalized forces, shape (nv,) [N m], at the state in ``data`` (kinematics current):
+        the coil torques of ``currents``, the twist correction and any ``point_loads``.
+
+        Parameters
+        ----------
+        data : mujoco.MjData
+        currents : see :meth:`current_vector`
+        point_loads : sequence of (site name, force (3,) [N], moment (3,) [N m])
+            World-fixed loads at the model's sites (``coil1``, ``coil2``, ``tip``), world frame.
+        """
+        model = self.model
+        out = self.twist_forces(data)
+        zero = np.zeros(3)
+        for body, torque in zip(self._bodies, self.coil_torques(data, currents), strict=True):
+            if torque.any():
+                _mujoco.mj_applyFT(model, data, zero, torque, data.xpos[body].copy(), body, out)
+        for name, force, moment in point_loads:
+            site = _id(model, _mujoco.mjtObj.mjOBJ_SITE, name)
+            _mujoco.mj_applyFT(
+                model,
+                data,
+                np.asarray(force, dtype=float),
+                np.asarray(moment, dtype=float),
+                data.site_xpos[site].copy(),
+                int(model.site_bodyid[site]),
+                out,
+            )
+        return out
+
+    def step(
+        self,
+        data: Any,
+        currents: Schedule = None,
+        nstep: int = 1,
+        point_loads: Sequence[tuple[str, Sequence[float], Sequence[float]]] = (),
+    ) -> None:
+        """Advance ``data`` by ``nstep`` MuJoCo steps under the coils' torques.
+
+        Parameters
+        ----------
+        data : mujoco.MjData
+        currents : currents (see :meth:`current_vector`) or a callable of the simulation time
+            [s] returning them (a current schedule, evaluated at every step)
+        nstep : int
+            Steps of ``model.opt.timestep``.
+        point_loads : see :meth:`forces`
+
+        What the caller put in ``data.qfrc_applied`` stays applied (and is left as it was).
+        """
+        schedule = currents if callable(currents) else None
+        for _ in range(int(nstep)):
+            _mujoco.mj_step1(self.model, data)
+            now = schedule(float(data.time)) if schedule is not None else currents
+            extra = self.forces(data, now, point_loads)  # type: ignore[arg-type]
+            data.qfrc_applied[:] += extra
+            try:
+                _mujoco.mj_step2(self.model, data)
+            finally:
+                data.qfrc_applied[:] -= extra
+
+    def rest(
+        self,
+        data: Any,
+        currents: CurrentsLike = None,
+        point_loads: Sequence[tuple[str, Sequence[float], Sequence[float]]] = (),
+        velocity_tolerance: float = 1e-12,
+        max_steps: int = 500_000,
+    ) -> int:
+        """Step until every joint rate is below ``velocity_tolerance`` [rad/s] (after at
+        least 100 steps); returns the steps taken.
+
+        Raises
+        ------
+        ConvergenceError
+            Not at rest after ``max_steps``, or the state became non-finite.
+        """
+        chunk = 100
+        warnings = int(data.warning[_mujoco.mjtWarning.mjWARN_BADQACC].number)
+        for done in range(0, int(max_steps), chunk):
+            self.step(data, currents, chunk, point_loads)
+            velocity = np.abs(np.asarray(data.qvel))
+            unstable = int(data.warning[_mujoco.mjtWarning.mjWARN_BADQACC].number) > warnings
+            if unstable or not np.isfinite(velocity).all() or not np.isfinite(data.qpos).all():
+                raise ConvergenceError(
+                    "MuJoCo's simulation became unstable (non-finite accelerations)",
+                    {"steps": done + chunk, "time": float(data.time)},
+                )
+            if velocity.max(initial=0.0) < velocity_tolerance:
+                return done + chunk
+        raise ConvergenceError(
+            "MuJoCo did not come to rest",
+            {"steps": int(max_steps), "max_joint_rate": float(velocity.max(initial=0.0))},
+        )
+
+    @contextlib.contextmanager
+    def installed(self, currents: Schedule = None) -> Iterator[PassiveDrive]:
+        """Apply the drive inside every ``mj_step`` / ``mj_forward`` of this model (MuJoCo's
+        passive-force callback), e.g. for ``mujoco.viewer``; yields a :class:`PassiveDrive`
+        whose ``currents`` may be changed while it runs. Other models go to any callback that
+        was set before, which is restored on exit."""
+        handle = PassiveDrive(self, currents)
+        previous = _mujoco.get_mjcb_passive()
+        model = self.model
+
+        def passive(m: Any, d: Any) -> None:
+            if m is model:
+                d.qfrc_passive[:] += handle.forces(d)
+            elif previous is not None:
+                previous(m, d)
+
+        _mujoco.set_mjcb_passive(passive)
+        try:
+            yield handle
+        finally:
+            _mujoco.set_mjcb_passive(previous)
+
+
+class PassiveDrive:
+    """The currents a :meth:`CoilDrive.installed` callback applies; set :attr:`currents`
+    (validated, thread-safe) while the simulation runs."""
+
+    def __init__(self, drive: CoilDrive, currents: Schedule) -> None:
+        self._drive = drive
+        self._lock = threading.Lock()
+        self._currents: Schedule = None
+        self.currents = currents
+
+    @property
+    def currents(self) -> Schedule:
+        """The applied currents (see :meth:`CoilDrive.current_vector`) or schedule."""
+        return self._currents
+
+    @currents.setter
+    def currents(self, value: Schedule) -> None:
+        if not callable(value):
+            value = self._drive.current_vector(value)
+        with self._lock:
+            self._currents = value
+
+    def forces(self, data: Any) -> np.ndarray:
+        """The drive's generalized forces at ``data`` [N m], shape (nv,)."""
+        with self._lock:
+            currents = self._currents
+        if callable(currents):
+            currents = currents(float(data.time))
+        return self._drive.forces(data, currents)
+
+
+def _inverse_left_jacobian_ez(theta: np.ndarray) -> np.ndarray:
+    """``J_l(theta)^-1 e_z`` for each row of ``theta`` (n, 3), shape (n, 3).
+
+    ``J_l^-1 = I - 1/2 theta^ + e theta^2`` with ``e = (1 - t sin t / (2 (1 - cos t))) / t^2``
+    (its series ``1/12 + t^2/720 + t^4/30240`` below :data:`_SERIES_BELOW`, where the closed
+    form cancels), ``t = |theta|``; ``theta^ e_z = theta x e_z`` and ``theta^2 e_z = theta_z
+    theta - t^2 e_z``.
+    """
+    s = np.einsum("ij,ij->i", theta, theta)
+    small = s < _SERIES_BELOW
+    t = np.sqrt(np.where(small, 1.0, s))
+    closed = (1.0 - t * np.sin(t) / (2.0 * (1.0 - np.cos(t)))) / np.where(small, 1.0, s)
+    e = np.where(small, 1.0 / 12.0 + s / 720.0 + s * s / 30240.0, closed)
+    cross = np.stack([theta[:, 1], -theta[:, 0], np.zeros(len(theta))], axis=1)  # theta x e_z
+    result = -0.5 * cross + (e * theta[:, 2])[:, None] * theta
+    result[:, 2] += 1.0 - e * s
+    return result
+
+
+def _reals(value: object) -> np.ndarray | None:
+    if isinstance(value, (str, bytes)):
+        return None
+    raw = np.asarray(value)
+    return raw.astype(float) if raw.dtype.kind in "fiu" else None
+
+
+def _id(model: Any, kind: Any, name: str) -> int:
+    index = int(_mujoco.mj_name2id(model, kind, name))
+    if index < 0:
+        raise ConfigError(
+            f"the catheter_prbm record names {name!r}, which the MuJoCo model does not have"
+        )
+    return index
+
+
+def _metadata(model: Any) -> dict[str, Any]:
+    """The JSON of the model's ``<custom><text name="catheter_prbm">``."""
+    index = int(_mujoco.mj_name2id(model, _mujoco.mjtObj.mjOBJ_TEXT, METADATA_NAME))
+    if index < 0:
+        raise ConfigError(
+            "model: no <custom><text name='catheter_prbm'>; expected an MJCF written by "
+            "catheter-prbm export-mjcf"
+        )
+    start, size = int(model.text_adr[index]), int(model.text_size[index])
+    raw = bytes(model.text_data[start : start + size]).split(b"\0", 1)[0]
+    try:
+        meta = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ConfigError(f"model: the catheter_prbm record is not JSON ({error})") from None
+    if not isinstance(meta, dict) or int(meta.get("version", 1)) < METADATA_VERSION:
+        raise ConfigError(
+            "model: the catheter_prbm record predates coil actuation; export the MJCF again "
+            "with this version of catheter-prbm"
+        )
+    return meta
