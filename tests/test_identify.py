@@ -298,7 +298,8 @@ def test_committed_default_urdf_is_the_identified_chain(config):
 
     parameters, topology = load_params(ROOT / "urdf" / "catheter_prbm.params.json")
     chain = PrbmChain.from_config(config, parameters, spatial=True, topology=topology)
-    assert (ROOT / "urdf" / "catheter_prbm.urdf").read_text() == urdf_from_chain(chain, config)
+    written = urdf_from_chain(chain, config, frame="z-up")
+    assert (ROOT / "urdf" / "catheter_prbm.urdf").read_text() == written
     document = json.loads((ROOT / "urdf" / "catheter_prbm.params.json").read_text())
     assert document["source"] == "catheter-prbm identify" and document["seed"] == 0
 

@@ -41,8 +41,10 @@ GRAVITY_TIP_TOLERANCE = 1e-8
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
+    """The export in the package's frame (tube along +z), where the tools' loads and gravity
+    are set in that frame."""
     path = tmp_path_factory.mktemp("urdf") / "catheter.urdf"
-    run("export-urdf", "-o", str(path))
+    run("export-urdf", "--frame", "package", "-o", str(path))
     return path
 
 
@@ -70,15 +72,17 @@ def _springs(path):
     return {
         element.attrib["reference"]: float(element.find("springStiffness").text)
         for element in root.findall("gazebo")
+        if element.find("springStiffness") is not None  # not the preserveFixedJoint ones
     }
 
 
-def _newton(residual, q0):
-    """Newton with a central-difference Jacobian on a tool's static residual."""
+def _newton(residual, q0, tolerance=1e-13):
+    """Newton with a central-difference Jacobian on a tool's static residual, to |r| <
+    ``tolerance`` [N m]."""
     q = np.array(q0, dtype=float)
     for _ in range(50):
         r = residual(q)
-        if np.abs(r).max() < 1e-13:
+        if np.abs(r).max() < tolerance:
             return q
         h = 1e-7
         jacobian = np.column_stack(
@@ -429,9 +433,9 @@ def _sdformat(path, tmp_path):
 
 
 def test_sdformat_conversion_keeps_every_link_and_spring(exported, tmp_path):
-    """sdformat 12 drops a link of 1e-6 kg or less and everything after it (the empty model of
-    the issue); every moving link now weighs more, and the reference points are lumped into
-    their links (fixed joints), their masses with them."""
+    """sdformat 12 drops a link of 1e-6 kg or less and everything after it; every moving link
+    weighs more, and the reference points (kept by preserveFixedJoint, each above the cut-off)
+    stay links on fixed joints: Gazebo's coil1, coil2 and tip frames."""
     sdf = ET.parse(_sdformat(exported, tmp_path)).getroot()
     urdf = ET.parse(exported).getroot()
     model = sdf.find("model")
@@ -441,7 +445,17 @@ def test_sdformat_conversion_keeps_every_link_and_spring(exported, tmp_path):
         if joint.attrib["type"] == "revolute"
     }
     links = {link.attrib["name"] for link in model.findall("link")}
-    assert links == moving | {"link_0"}
+    assert links == moving | {"link_0", "coil1", "coil2", "tip"}
+    fixed = {
+        joint.attrib["name"]: joint.find("child").text
+        for joint in model.findall("joint")
+        if joint.attrib["type"] == "fixed"
+    }
+    assert {fixed[f"{name}_joint"] for name in ("coil1", "coil2", "tip")} == {
+        "coil1",
+        "coil2",
+        "tip",
+    }
     springs = _springs(exported)
     converted = {
         joint.attrib["name"]: float(joint.find("axis/dynamics/spring_stiffness").text)
@@ -456,8 +470,8 @@ def test_sdformat_conversion_keeps_every_link_and_spring(exported, tmp_path):
 def test_drake_rests_the_sdformat_conversion_at_the_statics(exported, tmp_path):
     """The converted SDF in Drake, which reads its springs (spring_stiffness) itself: under
     gravity and a tip force, Newton on Drake's generalized forces (gravity, springs, the force
-    through its Jacobian) comes to the statics' tip (the tip frame is lumped into link_n; its
-    offset is the URDF's tip_joint)."""
+    through its Jacobian) comes to the statics' tip, at the offset of the URDF's tip_joint on
+    link_n and at the SDF's own tip frame."""
     pytest.importorskip("pydrake")
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import MultibodyPlant
@@ -501,3 +515,301 @@ def test_drake_rests_the_sdformat_conversion_at_the_statics(exported, tmp_path):
     configure(angles)
     tip = plant.CalcPointsPositions(context, last, offset, world).ravel()
     assert np.linalg.norm(tip - solution.position("tip")) < GRAVITY_TIP_TOLERANCE
+    own = plant.GetFrameByName("tip").CalcPoseInWorld(context).translation()
+    assert np.linalg.norm(own - solution.position("tip")) < GRAVITY_TIP_TOLERANCE
+
+
+# --------------------------------------------------------------------------------------------
+# The default export: a z-up world (gravity along -z, each tool's default), under tip forces and
+# coil currents turned about the tube axis. The tools simulate the gimbal chain (what the file
+# and export-urdf say); each rests where the package's gimbal statics put it.
+# --------------------------------------------------------------------------------------------
+
+TURNS = [0.0, 45.0, 77.0]
+# PyBullet returns link poses rounded to single precision (positions ~3e-9 m here, orientations
+# ~6e-8, which also turn the coil torques): measured 1.6e-8 m at 77 deg; the other tools 1e-8 m.
+PYBULLET_TIP_TOLERANCE = 5e-8
+
+
+@pytest.fixture(scope="module")
+def exported_z_up(tmp_path_factory):
+    path = tmp_path_factory.mktemp("urdf_z_up") / "catheter.urdf"
+    result = run("export-urdf", "-o", str(path))
+    assert "gimbal chain" in result.stderr and "z-up" in result.stdout
+    return path
+
+
+@pytest.fixture(scope="module")
+def gimbal_catheter():
+    import dataclasses
+
+    from catheter_prbm import default_config
+    from catheter_prbm.actuation import Catheter
+
+    config = default_config()
+    config = dataclasses.replace(config, gravity=dataclasses.replace(config.gravity, enabled=True))
+    return Catheter(config, torsion=False, joint_type="gimbal")
+
+
+def _turned_case(catheter, degrees):
+    """World (z-up) loads, the statics' tip in that world, and the coils' moments per frame:
+    a tip force and currents turned by ``degrees`` about the tube axis."""
+    from catheter_prbm.prbm.frames import world_from_package
+
+    config = catheter.config
+    a = np.radians(degrees)
+    turn = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])
+    force = turn @ np.array([3e-3, 0.0, -1e-3])
+    currents = {
+        "coil1": np.r_[turn[:2, :2] @ [0.2, 0.1], 0.3],
+        "coil2": np.r_[turn[:2, :2] @ [-0.1, 0.2], 0.0],
+    }
+    state = catheter.solve(currents, loads=[PointLoad.at(config, "tip", force=force)])
+    rotation = world_from_package(config, "z-up")
+    moments = {
+        coil.name: np.asarray(coil.moment_per_ampere) * currents[coil.name] for coil in config.coils
+    }
+    field = rotation @ np.asarray(config.magnetic_field.vector)
+    return {
+        "force": rotation @ force,
+        "moments": moments,  # coil frame [A m^2]
+        "field": field,  # world [T]
+        "tip": rotation @ state.tip_position,
+        "angles": state.angles,
+        "gravity": np.array([0.0, 0.0, -config.gravity.magnitude]),
+    }
+
+
+@pytest.mark.parametrize("degrees", TURNS)
+def test_pinocchio_rests_the_z_up_export_at_the_gimbal_statics(
+    exported_z_up, gimbal_catheter, degrees
+):
+    import pinocchio as pin
+
+    case = _turned_case(gimbal_catheter, degrees)
+    robot = pin.buildModelFromUrdf(str(exported_z_up))
+    np.testing.assert_allclose(robot.gravity.linear, case["gravity"])  # its default
+    data = robot.createData()
+    names = gimbal_catheter.prbm.chain.dof_names()
+    index = [robot.joints[robot.getJointId(name)].idx_q for name in names]
+    springs = _springs(exported_z_up)
+    stiffness = np.array([springs[name] for name in names])
+    frames = {name: robot.getFrameId(name) for name in ("tip", "coil1", "coil2")}
+    world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def configuration(q):
+        full = np.zeros(robot.nq)
+        full[index] = q
+        return full
+
+    def residual(q):
+        full = configuration(q)
+        pin.computeJointJacobians(robot, data, full)
+        pin.framesForwardKinematics(robot, data, full)
+        generalized = -pin.computeGeneralizedGravity(robot, data, full)
+        tip = pin.getFrameJacobian(robot, data, frames["tip"], world)
+        generalized += tip[:3].T @ case["force"]
+        for coil, moment in case["moments"].items():
+            rotation = data.oMf[frames[coil]].rotation
+            torque = np.cross(rotation @ moment, case["field"])
+            jacobian = pin.getFrameJacobian(robot, data, frames[coil], world)
+            generalized += jacobian[3:].T @ torque
+        return stiffness * q - generalized[index]
+
+    angles = _newton(residual, case["angles"] + 0.01)
+    pin.framesForwardKinematics(robot, data, configuration(angles))
+    assert np.linalg.norm(data.oMf[frames["tip"]].translation - case["tip"]) < 1e-8
+
+
+@pytest.mark.parametrize("degrees", TURNS)
+def test_mujoco_rests_the_z_up_export_at_the_gimbal_statics(
+    exported_z_up, gimbal_catheter, degrees
+):
+    """MuJoCo's URDF import, run to rest with its own gravity (default -z), the file's springs
+    (MuJoCo reads none from URDF) and the coil torques from its bodies' orientations."""
+    mujoco = pytest.importorskip("mujoco")
+    case = _turned_case(gimbal_catheter, degrees)
+    spec = mujoco.MjSpec.from_file(str(exported_z_up))
+    spec.compiler.fusestatic = False
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICIT
+    springs = _springs(exported_z_up)
+    for joint in spec.joints:
+        joint.stiffness = [springs[joint.name], 0.0, 0.0]
+        joint.armature = 1e-8
+    compiled = spec.compile()
+    np.testing.assert_allclose(compiled.opt.gravity, case["gravity"])
+    data = mujoco.MjData(compiled)
+    tip = compiled.body("tip").id
+    coils = {name: compiled.body(name).id for name in case["moments"]}
+    for step in range(400_000):
+        mujoco.mj_step1(compiled, data)
+        data.qfrc_applied[:] = 0.0
+        mujoco.mj_applyFT(
+            compiled,
+            data,
+            case["force"],
+            np.zeros(3),
+            data.xpos[tip].copy(),
+            tip,
+            data.qfrc_applied,
+        )
+        for name, body in coils.items():
+            torque = np.cross(data.xmat[body].reshape(3, 3) @ case["moments"][name], case["field"])
+            mujoco.mj_applyFT(
+                compiled,
+                data,
+                np.zeros(3),
+                torque,
+                data.xpos[body].copy(),
+                body,
+                data.qfrc_applied,
+            )
+        mujoco.mj_step2(compiled, data)
+        if step > 100 and np.abs(data.qvel).max() < 1e-12:
+            break
+    else:
+        raise AssertionError("MuJoCo did not come to rest")
+    assert np.linalg.norm(data.xpos[tip] - case["tip"]) < 1e-8
+
+
+@pytest.mark.parametrize("degrees", TURNS)
+def test_pybullet_rests_the_z_up_export_at_the_gimbal_statics(
+    exported_z_up, gimbal_catheter, degrees
+):
+    pybullet = pytest.importorskip("pybullet")
+    case = _turned_case(gimbal_catheter, degrees)
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        body = pybullet.loadURDF(
+            str(exported_z_up),
+            useFixedBase=True,
+            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=client,
+        )
+        pybullet.setGravity(*case["gravity"], physicsClientId=client)
+        info = [
+            pybullet.getJointInfo(body, i, physicsClientId=client)
+            for i in range(pybullet.getNumJoints(body, physicsClientId=client))
+        ]
+        movable = [i for i, joint in enumerate(info) if joint[2] != pybullet.JOINT_FIXED]
+        index = {joint[1].decode(): i for i, joint in enumerate(info)}
+        links = {joint[12].decode(): i for i, joint in enumerate(info)}
+        names = gimbal_catheter.prbm.chain.dof_names()
+        columns = [movable.index(index[name]) for name in names]
+        springs = _springs(exported_z_up)
+        stiffness = np.array([springs[name] for name in names])
+
+        def positions(q):
+            full = [0.0] * len(movable)
+            for column, angle in zip(columns, q, strict=True):
+                full[column] = float(angle)
+            return full
+
+        def jacobians(link, q):
+            zero = [0.0] * len(movable)
+            linear, angular = pybullet.calculateJacobian(
+                body, link, [0.0, 0.0, 0.0], positions(q), zero, zero, physicsClientId=client
+            )
+            return np.asarray(linear)[:, columns], np.asarray(angular)[:, columns]
+
+        def residual(q):
+            for i, angle in zip(movable, positions(q), strict=True):
+                pybullet.resetJointState(body, i, angle, physicsClientId=client)
+            zero = [0.0] * len(movable)
+            gravity = np.asarray(
+                pybullet.calculateInverseDynamics(
+                    body, positions(q), zero, zero, physicsClientId=client
+                )
+            )[columns]
+            generalized = -gravity + jacobians(links["tip"], q)[0].T @ case["force"]
+            for coil, moment in case["moments"].items():
+                state = pybullet.getLinkState(
+                    body, links[coil], computeForwardKinematics=True, physicsClientId=client
+                )
+                rotation = np.asarray(pybullet.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+                torque = np.cross(rotation @ moment, case["field"])
+                generalized += jacobians(links[coil], q)[1].T @ torque
+            return stiffness * q - generalized
+
+        # PyBullet's inverse dynamics and Jacobians leave a floor of ~3e-12 N m in the balance
+        # (1e-10 N m moves the tip by ~1e-9 m at these stiffnesses)
+        angles = _newton(residual, case["angles"] + 0.01, tolerance=1e-10)
+        residual(angles)
+        state = pybullet.getLinkState(
+            body, links["tip"], computeForwardKinematics=True, physicsClientId=client
+        )
+        assert np.linalg.norm(np.asarray(state[4]) - case["tip"]) < PYBULLET_TIP_TOLERANCE
+    finally:
+        pybullet.disconnect(client)
+
+
+@pytest.mark.parametrize("degrees", TURNS)
+def test_drake_rests_the_z_up_export_at_the_gimbal_statics(exported_z_up, gimbal_catheter, degrees):
+    pytest.importorskip("pydrake")
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    case = _turned_case(gimbal_catheter, degrees)
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(exported_z_up))
+    plant.Finalize()
+    np.testing.assert_allclose(plant.gravity_field().gravity_vector(), case["gravity"])
+    context = plant.CreateDefaultContext()
+    names = gimbal_catheter.prbm.chain.dof_names()
+    addresses = [plant.GetJointByName(name).position_start() for name in names]
+    springs = _springs(exported_z_up)
+    stiffness = np.array([springs[name] for name in names])
+    world = plant.world_frame()
+    configure = _drake_setter(plant, context, addresses)
+
+    def residual(q):
+        configure(q)
+        generalized = plant.CalcGravityGeneralizedForces(context).copy()
+        tip = plant.CalcJacobianTranslationalVelocity(
+            context,
+            JacobianWrtVariable.kQDot,
+            plant.GetFrameByName("tip"),
+            np.zeros(3),
+            world,
+            world,
+        )
+        generalized += tip.T @ case["force"]
+        for coil, moment in case["moments"].items():
+            frame = plant.GetFrameByName(coil)
+            rotation = frame.CalcPoseInWorld(context).rotation().matrix()
+            torque = np.cross(rotation @ moment, case["field"])
+            spatial = plant.CalcJacobianSpatialVelocity(
+                context, JacobianWrtVariable.kQDot, frame, np.zeros(3), world, world
+            )
+            generalized += spatial[:3].T @ torque
+        return stiffness * q - generalized[addresses]
+
+    angles = _newton(residual, case["angles"] + 0.01)
+    configure(angles)
+    tip = plant.GetFrameByName("tip").CalcPoseInWorld(context).translation()
+    assert np.linalg.norm(tip - case["tip"]) < 1e-8
+
+
+def test_gazebo_conversion_of_the_z_up_export_keeps_named_frames(exported_z_up, tmp_path):
+    """``ign sdf -p`` of the default export: the coil and tip frames are links of their own,
+    where the model puts them in the z-up world (Drake reads the SDF: straight pose)."""
+    pytest.importorskip("pydrake")
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from catheter_prbm import default_config
+    from catheter_prbm.prbm.frames import world_from_package
+
+    config = default_config()
+    sdf = _sdformat(exported_z_up, tmp_path)
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(sdf))
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    rotation = world_from_package(config, "z-up")
+    arc = {coil.name: coil.position for coil in config.coils} | {"tip": config.tube.length}
+    for name, s in arc.items():
+        pose = plant.GetBodyByName(name).EvalPoseInWorld(context)
+        np.testing.assert_allclose(pose.translation(), rotation @ [0.0, 0.0, s], atol=1e-15)
+        np.testing.assert_allclose(pose.rotation().matrix(), rotation, atol=1e-15)

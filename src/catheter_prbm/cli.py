@@ -36,6 +36,11 @@ PARAMS_HELP = (
 )
 
 
+FRAMES_CHOICES = ("z-up", "package")
+FRAME_HELP = (
+    "world frame: z-up (default; the base turned so that the configured gravity points along "
+    "-z, as MuJoCo, Gazebo and Drake expect) or package (the tube along +z)"
+)
 JOINT_TYPE_HELP = (
     "spatial joint model: rotation-vector (axisymmetric, default) or gimbal (revolutes x, y "
     "[, z] in sequence; the earlier model)"
@@ -165,7 +170,10 @@ def get_argument_parser() -> argparse.ArgumentParser:
     export.add_argument(
         "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
     )
-    export.add_argument("-o", "--output", metavar="FILE", required=True, help="URDF file to write")
+    export.add_argument("--frame", choices=FRAMES_CHOICES, default="z-up", help=FRAME_HELP)
+    export.add_argument(
+        "-o", "--output", metavar="FILE", required=True, help="URDF file to write (- for stdout)"
+    )
     export.set_defaults(handler=_export_urdf)
 
     mjcf = commands.add_parser(
@@ -185,7 +193,10 @@ def get_argument_parser() -> argparse.ArgumentParser:
     mjcf.add_argument(
         "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
     )
-    mjcf.add_argument("-o", "--output", metavar="FILE", required=True, help="MJCF file to write")
+    mjcf.add_argument("--frame", choices=FRAMES_CHOICES, default="z-up", help=FRAME_HELP)
+    mjcf.add_argument(
+        "-o", "--output", metavar="FILE", required=True, help="MJCF file to write (- for stdout)"
+    )
     mjcf.set_defaults(handler=_export_mjcf)
 
     reach = commands.add_parser(
@@ -534,24 +545,54 @@ def _export_chain(args: argparse.Namespace) -> tuple[CatheterConfig, Any]:
     return config, chain
 
 
+def _write_export(path: str, text: str, summary: str) -> None:
+    """An export's text to ``path`` (whole or not at all), or to stdout for ``-``; the summary
+    line goes to stdout after a file, to stderr after the document itself."""
+    from .prbm import write_text_atomic
+
+    if path == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        _stderr(summary)
+        return
+    write_text_atomic(path, text)
+    print(summary)
+
+
 def _export_urdf(args: argparse.Namespace) -> int:
-    from .prbm import urdf_from_chain, write_text_atomic
+    from .prbm import urdf_from_chain
+    from .prbm.urdf import GIMBAL_NOTICE
 
     config, chain = _export_chain(args)
-    write_text_atomic(args.output, urdf_from_chain(chain, config))
-    print(f"wrote {args.output}: {chain.n_joints} joints, {chain.n_dofs} revolutes")
+    text = urdf_from_chain(chain, config, frame=args.frame)
+    label = "stdout" if args.output == "-" else args.output
+    _write_export(
+        args.output,
+        text,
+        f"wrote {label}: {chain.n_joints} joints, {chain.n_dofs} revolutes, {args.frame} world",
+    )
+    if chain.spatial and chain.joint_type == "rotation-vector":
+        _stderr(f"note: {GIMBAL_NOTICE}")
     return 0
 
 
 def _export_mjcf(args: argparse.Namespace) -> int:
-    from .prbm import write_text_atomic
     from .prbm.mjcf import chain_mjcf
 
     config, chain = _export_chain(args)
-    write_text_atomic(args.output, chain_mjcf(chain, config))
     kind = chain.joint_model.kind
     joints = "ball" if kind == "rotation-vector" else "hinge"
-    print(f"wrote {args.output}: {chain.n_joints} joints ({kind}, {joints} joints in MJCF)")
+    label = "stdout" if args.output == "-" else args.output
+    summary = (
+        f"wrote {label}: {chain.n_joints} joints ({kind}, {joints} joints in MJCF), "
+        f"{args.frame} world"
+    )
+    _write_export(args.output, chain_mjcf(chain, config, frame=args.frame), summary)
+    if kind == "rotation-vector":
+        _stderr(
+            "note: the model's twist stiffness and the coil torques are applied by "
+            "catheter_prbm.mujoco.CoilDrive (MuJoCo's ball spring alone is isotropic)"
+        )
     return 0
 
 

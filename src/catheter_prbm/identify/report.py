@@ -612,7 +612,7 @@ def write_outputs(
         )
         document = params_document(result, validation, baseline)
         (staging / "params.json").write_text(json.dumps(document, indent=2) + "\n")
-        (staging / "prbm.urdf").write_text(urdf_from_chain(spatial, config))
+        (staging / "prbm.urdf").write_text(urdf_from_chain(spatial, config, frame="z-up"))
         planes = validate_planes(config, result.parameters, result.topology, rod)
         currents = {
             kind: validate_currents(config, result.parameters, result.topology, rod, kind)

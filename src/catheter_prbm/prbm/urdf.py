@@ -34,6 +34,7 @@ from .._io import read_text
 from ..config import MAX_JOINTS, CatheterConfig
 from ..errors import ConfigError
 from .chain import PrbmChain, PrbmParameters, ReferencePoint
+from .frames import rpy, world_from_package
 from .joints import JOINT_TYPES
 
 ROBOT_NAME = "catheter_prbm"
@@ -49,6 +50,18 @@ _ENERGY = {
         "their springStiffness; springs on the revolute angles q instead give the gimbal chain"
     ),
 }
+# What URDF tools simulate of a rotation-vector chain, said in the file (an XML comment: no
+# double hyphen) and by export-urdf. The
+# gap: tip of the default catheter's gimbal chain against its rotation-vector chain under a
+# 5 mN tip force at 45 deg about the tube axis (docs/prbm.md).
+GIMBAL_NOTICE = (
+    "URDF has no ball joint: tools that put each springStiffness on its revolute (MuJoCo, "
+    "PyBullet, Drake, Gazebo) simulate the gimbal chain (joint type gimbal), not "
+    "this rotation-vector model; for the default catheter the tip differs by 0.47 mm under a "
+    "5 mN tip force at 45 deg about the tube axis. The exact model in a simulator: "
+    "export-mjcf, driven by catheter_prbm.mujoco.CoilDrive; catheter-prbm reads this file "
+    "back as the exact model."
+)
 # Nominal joint limits written for URDF consumers that require them [rad], [N m], [rad/s]:
 # a revolute needs <limit>, and +-pi is beyond any deflection the statics accept.
 _LIMIT = {"lower": repr(-math.pi), "upper": repr(math.pi), "effort": "1000", "velocity": "1000"}
@@ -58,13 +71,18 @@ _LIMIT = {"lower": repr(-math.pi), "upper": repr(math.pi), "effort": "1000", "ve
 # get this mass and inertia [kg], [kg m^2] because MuJoCo, PyBullet and sdformat's URDF
 # conversion reject or alter massless moving links: sdformat 12 drops a link of 1e-6 kg or less
 # (its zero-mass test) and all links after it, so 2e-6 kg. Reference points that are not coils
-# (the tip) get POINT_MASS: sdformat lumps them into their link, PyBullet makes massless ones
-# 1 kg. Each marker's mass is taken from the heaviest body rigidly attached at its point's side
-# (a coil, or a tube link), whose centre of mass moves so that its first moment is unchanged:
-# the file's generalized gravity is then the statics' exactly (:func:`_mass_layout`).
+# (the tip) get POINT_MASS, just above that cut-off: PyBullet makes massless links 1 kg, and
+# sdformat, told by ``<gazebo reference="<point>_joint"><preserveFixedJoint>`` to keep the
+# reference points as links (Gazebo's frames for coil1, coil2, tip), would drop a lighter one.
+# Each marker's mass is taken from the heaviest body rigidly attached at its point's side (a
+# coil, or a tube link), which keeps at least POINT_MASS and whose centre of mass moves so
+# that its first moment is unchanged: the file's generalized gravity is then the statics'
+# exactly (:func:`_mass_layout`).
 GIMBAL_MASS = 2e-6
 GIMBAL_INERTIA = 1e-12
-POINT_MASS = 1e-9
+POINT_MASS = 1.1e-6
+# Files written before the tip marker weighed POINT_MASS gave it 1e-9 kg, read back as 0 [kg].
+_LEGACY_POINT_MASS = 1e-9
 # Coils drawn and weighed as solid cylinders of 1.5 tube outer radii and 2 mm length [m] (the
 # configuration gives only their mass); the MJCF export uses the same.
 COIL_RADIUS_FACTOR = 1.5
@@ -142,7 +160,7 @@ def _mass_layout(chain: PrbmChain, config: CatheterConfig) -> dict[str, _Body]:
     joint's generalized gravity is the statics'. The gimbal links of the first joint sit on the
     welded base link and need no donor (their weight acts on no joint), and the welded
     ``link_0`` weighs at least GIMBAL_MASS (for sdformat; nothing moves it). When no body can
-    give a marker's mass and keep GIMBAL_MASS, the marker's weight is added.
+    give a marker's mass and keep POINT_MASS, the marker's weight is added.
     """
     tube = config.tube
     lengths = chain.physical_link_lengths()
@@ -168,7 +186,7 @@ def _mass_layout(chain: PrbmChain, config: CatheterConfig) -> dict[str, _Body]:
     def donate(mass: float, sides: list[tuple[int, float]]) -> None:
         candidates = [(bodies[name], at) for j, at in sides for name in assemblies[j]]
         donor, at = max(candidates, key=lambda pair: pair[0].mass)
-        if donor.mass - mass >= GIMBAL_MASS:
+        if donor.mass - mass >= POINT_MASS:
             donor.give(mass, at)
 
     for j in range(1, chain.n_joints + 1):
@@ -221,7 +239,9 @@ def _xyz(x: float, y: float, z: float) -> str:
     return f"{_num(x)} {_num(y)} {_num(z)}"
 
 
-def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> str:
+def urdf_from_chain(
+    chain: PrbmChain, config: CatheterConfig | None = None, frame: str = "package"
+) -> str:
     """The URDF text of a chain.
 
     Parameters
@@ -236,6 +256,10 @@ def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> s
         statics'), the reference points' masses in the metadata, visual and collision
         cylinders, and ``tube.joint_damping`` on every revolute. Without it, the kinematic form
         the Pinocchio view reads.
+    frame : {"package", "z-up"}
+        With ``config``: the ``world_joint``'s rotation, :func:`.frames.world_from_package`
+        (``"z-up"`` turns the base so that the configured gravity points along the world's -z),
+        recorded in the metadata as ``frame`` and ``world_from_package`` (row-major).
 
     Returns
     -------
@@ -261,6 +285,8 @@ def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> s
         joint_type=chain.joint_type if chain.spatial else "planar",
     )
     meta.text = _ENERGY[chain.joint_type if chain.spatial else "planar"]
+    if chain.spatial and chain.joint_type == "rotation-vector":
+        robot.append(ET.Comment(f" {GIMBAL_NOTICE} "))
     lengths = chain.physical_link_lengths()
     stiffness = chain.physical_stiffness()
     names = chain.dof_names()
@@ -275,7 +301,12 @@ def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> s
         weld = ET.SubElement(robot, "joint", name="world_joint", type="fixed")
         ET.SubElement(weld, "parent", link="world")
         ET.SubElement(weld, "child", link="link_0")
-        ET.SubElement(weld, "origin", xyz="0 0 0", rpy="0 0 0")
+        rotation = world_from_package(config, frame)
+        meta.set("frame", frame)
+        meta.set("world_from_package", " ".join(_num(v) for v in rotation.ravel()))
+        ET.SubElement(weld, "origin", xyz="0 0 0", rpy=" ".join(_num(a) for a in rpy(rotation)))
+    elif frame != "package":
+        raise ConfigError(f"frame = {frame!r}: a URDF without config has the package's frame only")
     link_elements = {"link_0": ET.SubElement(robot, "link", name="link_0")}
     dof = 0
     for j in range(1, chain.n_joints + 1):
@@ -323,6 +354,10 @@ def urdf_from_chain(chain: PrbmChain, config: CatheterConfig | None = None) -> s
         gazebo = ET.SubElement(robot, "gazebo", reference=name)
         ET.SubElement(gazebo, "springStiffness").text = _num(value)
         ET.SubElement(gazebo, "springReference").text = "0"
+    if config is not None:  # sdformat keeps the reference frames as links (see POINT_MASS)
+        for point in chain.points:
+            gazebo = ET.SubElement(robot, "gazebo", reference=f"{point.name}_joint")
+            ET.SubElement(gazebo, "preserveFixedJoint").text = "true"
     ET.indent(robot, space="  ")
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
 
@@ -485,7 +520,7 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
                 mass = number(mass_element.attrib.get("value"), f"mass of link {name!r}")
                 if mass < 0.0:
                     raise fail(f"mass of link {name!r} = {mass!r}: expected >= 0 [kg]")
-                if mass <= POINT_MASS:  # an older simulator-ready form's marker mass
+                if mass <= _LEGACY_POINT_MASS:  # an older simulator-ready form's marker mass
                     mass = 0.0
             mass = recorded.get(name, mass)
             s = start + offset(fixed)
