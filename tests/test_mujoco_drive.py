@@ -183,3 +183,47 @@ def test_mjcf_renders_off_screen_at_its_buffer_size():
     image = renderer.render()
     assert image.shape == (960, 1280, 3) and image.std() > 1.0  # not a blank frame
     renderer.close()
+
+
+@pytest.mark.parametrize("torsion", [False, True], ids=["no-torsion", "torsion"])
+def test_deflect_json_joint_values_pose_the_exported_files(tmp_path, torsion):
+    """deflect --json's joint values, set as MuJoCo's qpos (MJCF) and as the URDF's revolute
+    angles (Pinocchio; with torsion, where they exist), put the tip where deflect does."""
+    import json
+
+    import pinocchio as pin
+
+    from test_cli import run
+
+    flags = ["--torsion"] if torsion else []
+    args = ["deflect", "--model", "prbm", "--spatial", *flags, "--force", "tip", "3e-3", "2e-3"]
+    document = json.loads(run(*args, "0", "--moment", "tip", "0", "0", "1e-5", "--json").stdout)
+    tip = np.array(document["points"][-1]["position"])
+    rotation = np.array(document["points"][-1]["rotation"])
+    w, x, y, z = document["points"][-1]["quaternion"]
+    quat = np.zeros(9)
+    mujoco.mju_quat2Mat(quat, np.array([w, x, y, z]))
+    np.testing.assert_allclose(quat.reshape(3, 3), rotation, atol=1e-15)
+    joints = document["joints"]
+    mjcf = tmp_path / "catheter.xml"
+    run("export-mjcf", "--frame", "package", *flags, "-o", str(mjcf))
+    model = mujoco.MjModel.from_xml_path(str(mjcf))
+    data = mujoco.MjData(model)
+    data.qpos[:] = joints["qpos"]
+    mujoco.mj_kinematics(model, data)
+    np.testing.assert_allclose(data.site("tip").xpos, tip, atol=1e-15)
+    for name, value in joints["mjcf"].items():
+        address = model.joint(name).qposadr[0]
+        np.testing.assert_array_equal(data.qpos[address : address + len(value)], value)
+    if not torsion:
+        assert joints["urdf"] is None  # R_x R_y cannot express exp(theta^) with theta_z = 0
+        return
+    urdf = tmp_path / "catheter.urdf"
+    run("export-urdf", "--frame", "package", "--torsion", "-o", str(urdf))
+    robot = pin.buildModelFromUrdf(str(urdf))
+    pose = robot.createData()
+    q = np.zeros(robot.nq)
+    for name, value in joints["urdf"].items():
+        q[robot.joints[robot.getJointId(name)].idx_q] = value
+    pin.framesForwardKinematics(robot, pose, q)
+    np.testing.assert_allclose(pose.oMf[robot.getFrameId("tip")].translation, tip, atol=1e-14)

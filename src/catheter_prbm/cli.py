@@ -422,6 +422,8 @@ def _deflect(args: argparse.Namespace) -> int:
             curves.append(("rod", rod_solution))
         plot_deflection(args.plot, config, curves, world_wrenches(solution, applied))
         print(f"wrote {args.plot}", file=sys.stderr)
+    from .prbm.frames import quaternion
+
     entries: list[dict[str, Any]] = []
     for s, name in points:
         rotation = solution.rotation(s)
@@ -432,6 +434,7 @@ def _deflect(args: argparse.Namespace) -> int:
                 "position": solution.position(s).tolist(),
                 "tangent": rotation[:, 2].tolist(),
                 "rotation": rotation.tolist(),
+                "quaternion": list(quaternion(rotation)),
             }
         )
     if args.json:
@@ -444,6 +447,10 @@ def _deflect(args: argparse.Namespace) -> int:
             # the tube's weight along the body (gravity with gravity.tube), not a point wrench
             "distributed_force": tube_weight(config).tolist(),
         }
+        if args.model == "prbm":
+            from .prbm.mjcf import joint_values
+
+            document["joints"] = joint_values(solution.chain, solution.angles)
         if args.model == "rod":
             # RK4 steps over the length, and the Richardson estimate of the position error
             # [fraction of L] when rod.accuracy chose them (null with fixed steps)

@@ -50,6 +50,7 @@ frame and this package's version (:func:`metadata`).
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
 from xml.etree import ElementTree as ET
 
@@ -345,3 +346,66 @@ def _coil(body: ET.Element, name: str, offset: float, mass: float, tube_radius: 
         conaffinity="0",
         mass="0",
     )
+
+
+def joint_values(chain: PrbmChain, angles: np.ndarray) -> dict[str, Any]:
+    """A solution's joint values under the exported files' joint names (either world frame:
+    the base's turn does not change them).
+
+    Parameters
+    ----------
+    chain : PrbmChain
+    angles : ndarray, shape (n_dofs,)
+        The chain's coordinates [rad] (``PrbmSolution.angles``).
+
+    Returns
+    -------
+    dict
+        ``"mjcf"``: each MJCF joint's value, a hinge's angle [rad] or a ball's unit quaternion
+        (w, x, y, z) of its rotation ``exp(theta^)``; ``"qpos"``: the same in MuJoCo's ``qpos``
+        order (set ``data.qpos[:] = qpos``); ``"urdf"``: each URDF revolute's angle [rad] (a
+        ROS ``JointState``), exact for planar and gimbal chains and for rotation-vector chains
+        with torsion (the x-y-z angles of ``R_x(a) R_y(b) R_z(c) = exp(theta^)``), else None:
+        two revolutes ``R_x R_y`` cannot express ``exp(theta^)`` with ``theta_z = 0``.
+    """
+    angles = np.asarray(angles, dtype=float).reshape(chain.n_dofs)
+    model = chain.joint_model
+    width = model.n_coordinates
+    mjcf: dict[str, Any] = {}
+    qpos: list[float] = []
+    urdf: dict[str, float] | None = {}
+    for j in range(1, chain.n_joints + 1):
+        values = angles[(j - 1) * width : j * width]
+        if model.kind != "rotation-vector":
+            for component, value in zip(model.coordinates, values, strict=True):
+                name = f"joint_{j}_{'xyz'[component]}"
+                mjcf[name] = float(value)
+                qpos.append(float(value))
+                if urdf is not None:
+                    urdf[name] = float(value)
+            continue
+        theta = np.zeros(3)
+        theta[list(model.coordinates)] = values
+        t = float(np.linalg.norm(theta))
+        half = 0.5 if t < 1e-8 else math.sin(0.5 * t) / t
+        quat = [math.cos(0.5 * t), *(half * theta).tolist()]
+        mjcf[f"joint_{j}"] = quat
+        qpos.extend(quat)
+        if chain.torsion and urdf is not None:
+            r = _exp(theta)
+            urdf[f"joint_{j}_x"] = math.atan2(-r[1, 2], r[2, 2])
+            urdf[f"joint_{j}_y"] = math.asin(max(-1.0, min(1.0, r[0, 2])))
+            urdf[f"joint_{j}_z"] = math.atan2(-r[0, 1], r[0, 0])
+        else:
+            urdf = None
+    return {"mjcf": mjcf, "qpos": qpos, "urdf": urdf}
+
+
+def _exp(theta: np.ndarray) -> np.ndarray:
+    """``exp(theta^)``, shape (3, 3) (Rodrigues)."""
+    t = float(np.linalg.norm(theta))
+    x, y, z = theta
+    hat = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    if t < 1e-8:
+        return np.eye(3) + hat + 0.5 * hat @ hat
+    return np.eye(3) + math.sin(t) / t * hat + (1.0 - math.cos(t)) / t**2 * hat @ hat
