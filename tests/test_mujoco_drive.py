@@ -227,3 +227,36 @@ def test_deflect_json_joint_values_pose_the_exported_files(tmp_path, torsion):
         q[robot.joints[robot.getJointId(name)].idx_q] = value
     pin.framesForwardKinematics(robot, pose, q)
     np.testing.assert_allclose(pose.oMf[robot.getFrameId("tip")].translation, tip, atol=1e-14)
+
+
+def test_prefixed_exports_read_back_and_drive(tmp_path):
+    """--prefix: every name carries it; the URDF reads back as the same chain, and the drive
+    finds a prefixed MJCF's record and names."""
+    from catheter_prbm.prbm import chain_from_urdf, read_urdf
+    from test_cli import run
+
+    urdf, mjcf = tmp_path / "a.urdf", tmp_path / "a.xml"
+    run("export-urdf", "--prefix", "left_", "-o", str(urdf))
+    run("export-urdf", "-o", str(tmp_path / "plain.urdf"))
+    ours = chain_from_urdf(read_urdf(urdf))
+    assert ours == chain_from_urdf(read_urdf(tmp_path / "plain.urdf"))
+    assert 'name="link_' not in urdf.read_text() and 'name="left_link_0"' in urdf.read_text()
+    run("export-mjcf", "--torsion", "--prefix", "left_", "-o", str(mjcf))
+    model = mujoco.MjModel.from_xml_path(str(mjcf))
+    assert all(
+        (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, i) or "world").startswith(
+            ("left_", "world")
+        )
+        for i in range(model.nbody)
+    )
+    drive = CoilDrive(model)
+    assert drive.prefix == "left_"
+    data = mujoco.MjData(model)
+    drive.step(
+        data, {"coil1": (0.3, 0.0, 0.0)}, nstep=300, point_loads=[("tip", (0, 0, 0), (0, 0, 0))]
+    )
+    assert (
+        np.linalg.norm(data.site("left_tip").xpos - drive.world_from_package @ [0, 0, 0.06]) > 1e-4
+    )
+    bad = run("export-mjcf", "--prefix", "a b", "-o", str(tmp_path / "x.xml"), check=False)
+    assert bad.returncode == 2 and "prefix" in bad.stderr and not (tmp_path / "x.xml").exists()

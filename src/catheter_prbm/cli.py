@@ -36,6 +36,7 @@ PARAMS_HELP = (
 )
 
 
+PREFIX_HELP = "put P before every name (to attach the catheter to another robot, or load two)"
 FRAMES_CHOICES = ("z-up", "package")
 FRAME_HELP = (
     "world frame: z-up (default; the base turned so that the configured gravity points along "
@@ -171,6 +172,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
     )
     export.add_argument("--frame", choices=FRAMES_CHOICES, default="z-up", help=FRAME_HELP)
+    export.add_argument("--prefix", default="", metavar="P", help=PREFIX_HELP)
     export.add_argument(
         "-o", "--output", metavar="FILE", required=True, help="URDF file to write (- for stdout)"
     )
@@ -194,6 +196,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "--joint-type", choices=JOINT_TYPES, default=JOINT_TYPES[0], help=JOINT_TYPE_HELP
     )
     mjcf.add_argument("--frame", choices=FRAMES_CHOICES, default="z-up", help=FRAME_HELP)
+    mjcf.add_argument("--prefix", default="", metavar="P", help=PREFIX_HELP)
     mjcf.add_argument(
         "-o", "--output", metavar="FILE", required=True, help="MJCF file to write (- for stdout)"
     )
@@ -571,7 +574,7 @@ def _export_urdf(args: argparse.Namespace) -> int:
     from .prbm.urdf import GIMBAL_NOTICE
 
     config, chain = _export_chain(args)
-    text = urdf_from_chain(chain, config, frame=args.frame)
+    text = urdf_from_chain(chain, config, frame=args.frame, prefix=args.prefix)
     label = "stdout" if args.output == "-" else args.output
     _write_export(
         args.output,
@@ -594,7 +597,8 @@ def _export_mjcf(args: argparse.Namespace) -> int:
         f"wrote {label}: {chain.n_joints} joints ({kind}, {joints} joints in MJCF), "
         f"{args.frame} world"
     )
-    _write_export(args.output, chain_mjcf(chain, config, frame=args.frame), summary)
+    text = chain_mjcf(chain, config, frame=args.frame, prefix=args.prefix)
+    _write_export(args.output, text, summary)
     if kind == "rotation-vector":
         _stderr(
             "note: the model's twist stiffness and the coil torques are applied by "

@@ -74,22 +74,30 @@ class CoilDrive:
     Parameters
     ----------
     model : mujoco.MjModel
-        Compiled from an MJCF written by this package (format version 2 or later).
+        Compiled from an MJCF written by this package (format version 2 or later), alone or
+        included in a larger model.
+    prefix : str, optional
+        The export's name prefix; needed only when the model holds several catheters
+        (default: that of the model's one ``catheter_prbm`` record).
 
     Raises
     ------
     ConfigError
-        The model carries no (or an older) ``catheter_prbm`` record, or the record names a
-        body or joint the model does not have.
+        The model carries no (or an older) ``catheter_prbm`` record, several and no
+        ``prefix``, or the record names a body or joint the model does not have.
     """
 
-    def __init__(self, model: Any) -> None:
+    def __init__(self, model: Any, prefix: str | None = None) -> None:
         self.model = model
-        meta = _metadata(model)
+        meta = _metadata(model, prefix)
+        self.prefix: str = str(meta.get("prefix", ""))
         self.metadata: dict[str, Any] = meta
         self.coils: tuple[str, ...] = tuple(coil["name"] for coil in meta["coils"])
         self._bodies = np.array(
-            [_id(model, _mujoco.mjtObj.mjOBJ_BODY, coil["body"]) for coil in meta["coils"]],
+            [
+                _id(model, _mujoco.mjtObj.mjOBJ_BODY, self.prefix + coil["body"])
+                for coil in meta["coils"]
+            ],
             dtype=int,
         )
         self._moments = np.array(
@@ -102,7 +110,7 @@ class CoilDrive:
         self.world_from_package.setflags(write=False)
         qpos, dofs, extra = [], [], []
         for spring in meta["joints"]:
-            joint = _id(model, _mujoco.mjtObj.mjOBJ_JOINT, spring["name"])
+            joint = _id(model, _mujoco.mjtObj.mjOBJ_JOINT, self.prefix + spring["name"])
             if spring["type"] != "ball":
                 continue
             difference = float(spring["twist_stiffness"]) - float(spring["stiffness"])
@@ -206,7 +214,8 @@ class CoilDrive:
         data : mujoco.MjData
         currents : see :meth:`current_vector`
         point_loads : sequence of (site name, force (3,) [N], moment (3,) [N m])
-            World-fixed loads at the model's sites (``coil1``, ``coil2``, ``tip``), world frame.
+            World-fixed loads at the model's sites (``coil1``, ``coil2``, ``tip``, without the
+            prefix), world frame.
         """
         model = self.model
         out = self.twist_forces(data)
@@ -215,7 +224,7 @@ class CoilDrive:
             if torque.any():
                 _mujoco.mj_applyFT(model, data, zero, torque, data.xpos[body].copy(), body, out)
         for name, force, moment in point_loads:
-            site = _id(model, _mujoco.mjtObj.mjOBJ_SITE, name)
+            site = _id(model, _mujoco.mjtObj.mjOBJ_SITE, self.prefix + name)
             _mujoco.mj_applyFT(
                 model,
                 data,
@@ -381,13 +390,24 @@ def _id(model: Any, kind: Any, name: str) -> int:
     return index
 
 
-def _metadata(model: Any) -> dict[str, Any]:
-    """The JSON of the model's ``<custom><text name="catheter_prbm">``."""
-    index = int(_mujoco.mj_name2id(model, _mujoco.mjtObj.mjOBJ_TEXT, METADATA_NAME))
+def _metadata(model: Any, prefix: str | None) -> dict[str, Any]:
+    """The JSON of the model's ``<custom><text name="<prefix>catheter_prbm">``."""
+    text = _mujoco.mjtObj.mjOBJ_TEXT
+    if prefix is None:
+        names = [_mujoco.mj_id2name(model, text, i) or "" for i in range(model.ntext)]
+        found = [i for i, name in enumerate(names) if name.endswith(METADATA_NAME)]
+        if len(found) > 1:
+            raise ConfigError(
+                f"model: {len(found)} catheter_prbm records ("
+                f"{', '.join(names[i] for i in found)}); give the prefix of the one to drive"
+            )
+        index = found[0] if found else -1
+    else:
+        index = int(_mujoco.mj_name2id(model, text, prefix + METADATA_NAME))
     if index < 0:
         raise ConfigError(
-            "model: no <custom><text name='catheter_prbm'>; expected an MJCF written by "
-            "catheter-prbm export-mjcf"
+            f"model: no <custom><text name='{prefix or ''}catheter_prbm'>; expected an MJCF "
+            "written by catheter-prbm export-mjcf"
         )
     start, size = int(model.text_adr[index]), int(model.text_size[index])
     raw = bytes(model.text_data[start : start + size]).split(b"\0", 1)[0]

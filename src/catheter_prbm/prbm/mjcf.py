@@ -60,7 +60,7 @@ from .. import __version__
 from ..config import CatheterConfig
 from .chain import PrbmChain
 from .frames import quaternion, world_from_package
-from .urdf import COIL_LENGTH, COIL_RADIUS_FACTOR
+from .urdf import COIL_LENGTH, COIL_RADIUS_FACTOR, check_prefix
 
 METADATA_NAME = "catheter_prbm"
 METADATA_VERSION = 2
@@ -177,6 +177,7 @@ def chain_mjcf(
     config: CatheterConfig,
     model_name: str = "catheter_prbm",
     frame: str = "package",
+    prefix: str = "",
 ) -> str:
     """The MJCF text of ``chain`` with the masses, damping and gravity of ``config``.
 
@@ -190,6 +191,11 @@ def chain_mjcf(
         The ``<mujoco model>`` name.
     frame : {"package", "z-up"}
         The world frame (see the module).
+    prefix : str
+        Put before every body, joint, site, geom, material, light and the record's name (so
+        that the catheter can be attached to another model or included twice); the record
+        keeps the unprefixed names and the ``prefix`` (:class:`catheter_prbm.mujoco.CoilDrive`
+        finds them). Letters, digits, ``_``, ``-`` and ``.`` only.
 
     Returns
     -------
@@ -215,9 +221,8 @@ def chain_mjcf(
     visual = ET.SubElement(root, "visual")
     ET.SubElement(visual, "global", offwidth=_OFFSCREEN[0], offheight=_OFFSCREEN[1])
     custom = ET.SubElement(root, "custom")
-    ET.SubElement(
-        custom, "text", name=METADATA_NAME, data=json.dumps(metadata(chain, config, frame))
-    )
+    record = metadata(chain, config, frame) | {"prefix": prefix}
+    ET.SubElement(custom, "text", name=METADATA_NAME, data=json.dumps(record))
     asset = ET.SubElement(root, "asset")
     ET.SubElement(asset, "material", name="tube", rgba=_TUBE_RGBA)
     ET.SubElement(asset, "material", name="coil", rgba=_COIL_RGBA)
@@ -285,6 +290,12 @@ def chain_mjcf(
             if point.name in coils:
                 _coil(body, point.name, offset, point.mass, tube.outer_radius)
         parent = body
+    if prefix:
+        check_prefix(prefix)
+        for element in root.iter():
+            for key in ("name", "material"):
+                if key in element.attrib and element.tag not in ("mujoco",):
+                    element.set(key, prefix + element.attrib[key])
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n"
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from pathlib import Path
 from xml.parsers import expat
 
@@ -240,7 +241,10 @@ def _xyz(x: float, y: float, z: float) -> str:
 
 
 def urdf_from_chain(
-    chain: PrbmChain, config: CatheterConfig | None = None, frame: str = "package"
+    chain: PrbmChain,
+    config: CatheterConfig | None = None,
+    frame: str = "package",
+    prefix: str = "",
 ) -> str:
     """The URDF text of a chain.
 
@@ -260,6 +264,11 @@ def urdf_from_chain(
         With ``config``: the ``world_joint``'s rotation, :func:`.frames.world_from_package`
         (``"z-up"`` turns the base so that the configured gravity points along the world's -z),
         recorded in the metadata as ``frame`` and ``world_from_package`` (row-major).
+    prefix : str
+        Put before every link, joint and material name (``world`` too), so that the chain can
+        be attached to another robot or loaded twice; recorded in the metadata (``prefix``),
+        from which :func:`chain_from_urdf` reads the names back. Letters, digits, ``_``, ``-``
+        and ``.`` only.
 
     Returns
     -------
@@ -358,8 +367,35 @@ def urdf_from_chain(
         for point in chain.points:
             gazebo = ET.SubElement(robot, "gazebo", reference=f"{point.name}_joint")
             ET.SubElement(gazebo, "preserveFixedJoint").text = "true"
+    if prefix:
+        meta.set("prefix", check_prefix(prefix))
+        _rename(robot, lambda name: prefix + name)
     ET.indent(robot, space="  ")
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+def check_prefix(prefix: str) -> str:
+    """``prefix`` if it is a valid name prefix (letters, digits, ``_``, ``-``, ``.``), else a
+    :class:`ConfigError`."""
+    if not isinstance(prefix, str) or not all(c.isalnum() or c in "_-." for c in prefix):
+        raise ConfigError(
+            f"prefix = {prefix!r}: expected letters, digits, '_', '-' or '.' (a name prefix)"
+        )
+    return prefix
+
+
+# The attributes that hold a link, joint or material name, per URDF element.
+_NAMED = {"link": "name", "joint": "name", "material": "name", "parent": "link", "child": "link"}
+
+
+def _rename(robot: ET.Element, rename: Callable[[str], str]) -> None:
+    """Apply ``rename`` to every link, joint and material name and reference in ``robot``."""
+    for element in robot.iter():
+        attribute = _NAMED.get(str(element.tag))
+        if element.tag == "gazebo":
+            attribute = "reference"
+        if attribute and attribute in element.attrib:  # a visual's <material name> too
+            element.set(attribute, rename(element.attrib[attribute]))
 
 
 def parse_urdf(text: str, source: str = "URDF") -> ET.Element:
@@ -452,6 +488,19 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
     meta = root.find(META_TAG)
     if meta is None:
         raise fail(f"no <{META_TAG}> element")
+    prefix = meta.attrib.get("prefix", "")
+    if prefix:
+        try:
+            check_prefix(prefix)
+        except ConfigError as error:
+            raise fail(f"<{META_TAG}> {error}") from None
+
+        def strip(name: str) -> str:
+            if not name.startswith(prefix):
+                raise fail(f"name {name!r} does not start with the recorded prefix {prefix!r}")
+            return name[len(prefix) :]
+
+        _rename(root, strip)
     length = number(meta.attrib.get("length"), f"<{META_TAG}> length", positive=True)
     bending = number(
         meta.attrib.get("bending_stiffness"), f"<{META_TAG}> bending_stiffness", positive=True
