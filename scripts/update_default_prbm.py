@@ -5,6 +5,8 @@ default catheter, default seed) and copies its outputs to:
 
 - ``urdf/catheter_prbm.urdf`` (spatial chain) and ``urdf/catheter_prbm.params.json``, and the
   packaged copy ``src/catheter_prbm/data/default_params.json``;
+- the packaged model files ``src/catheter_prbm/data/catheter_prbm.urdf`` and ``.xml``
+  (:mod:`catheter_prbm.descriptions`);
 - ``docs/figures/identify_shapes.png``, ``identify_errors.png``, ``identify_azimuth.png`` and
   ``docs/default_report.md`` (the run's report, figure links pointing at docs/figures).
 
@@ -35,6 +37,12 @@ def run() -> int:
         shutil.copyfile(
             out / "params.json", ROOT / "src" / "catheter_prbm" / "data" / "default_params.json"
         )
+        from catheter_prbm import descriptions
+
+        urdf, mjcf = descriptions.generate()
+        data = ROOT / "src" / "catheter_prbm" / "data"
+        (data / "catheter_prbm.urdf").write_text(urdf)
+        (data / "catheter_prbm.xml").write_text(mjcf)
         figures = ROOT / "docs" / "figures"
         shutil.copyfile(out / "shapes.png", figures / "identify_shapes.png")
         shutil.copyfile(out / "errors.png", figures / "identify_errors.png")
