@@ -54,7 +54,7 @@ from .errors import ConfigError, ConvergenceError
 from .prbm.mjcf import METADATA_NAME, METADATA_VERSION
 
 try:
-    import mujoco as _mujoco  # type: ignore[import-untyped]
+    import mujoco as _mujoco
 except ImportError as error:  # pragma: no cover - exercised only without mujoco
     raise ImportError(
         "catheter_prbm.mujoco needs the mujoco package: pip install 'catheter-prbm[mujoco]'"
