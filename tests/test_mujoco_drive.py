@@ -260,3 +260,24 @@ def test_prefixed_exports_read_back_and_drive(tmp_path):
     )
     bad = run("export-mjcf", "--prefix", "a b", "-o", str(tmp_path / "x.xml"), check=False)
     assert bad.returncode == 2 and "prefix" in bad.stderr and not (tmp_path / "x.xml").exists()
+
+
+def test_documented_current_step_example_runs(tmp_path):
+    """docs/examples/mujoco_current_step.py (docs/simulators.md) writes its plot and its
+    rendering, and ends at the statics' equilibrium."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "docs" / "examples" / "mujoco_current_step.py"
+    result = subprocess.run(
+        [sys.executable, str(script), "--out", str(tmp_path), "--duration", "4"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    gap = float(result.stdout.split("distance to the static equilibrium:")[1].split()[0])
+    assert gap < 1e-6  # 4 s of the decaying oscillation (6 s: 6e-11 m)
+    assert (tmp_path / "mujoco_current_step.png").stat().st_size > 10_000
+    assert (tmp_path / "mujoco_render.png").stat().st_size > 10_000
