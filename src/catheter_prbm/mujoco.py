@@ -311,8 +311,12 @@ class CoilDrive:
         previous = _mujoco.get_mjcb_passive()
         model = self.model
 
+        address = getattr(model, "_address", None)
+
         def passive(m: Any, d: Any) -> None:
-            if m is model:
+            # the same model, also when a caller (a viewer) hands MuJoCo's pointer in a new
+            # wrapper
+            if m is model or (address is not None and getattr(m, "_address", None) == address):
                 d.qfrc_passive[:] += handle.forces(d)
             elif previous is not None:
                 previous(m, d)

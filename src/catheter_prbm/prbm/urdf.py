@@ -82,7 +82,8 @@ _LIMIT = {"lower": repr(-math.pi), "upper": repr(math.pi), "effort": "1000", "ve
 GIMBAL_MASS = 2e-6
 GIMBAL_INERTIA = 1e-12
 POINT_MASS = 1.1e-6
-# Files written before the tip marker weighed POINT_MASS gave it 1e-9 kg, read back as 0 [kg].
+# A reference point's mass at or below this is read back as a massless marker [kg] (files of
+# the metadata's version 2 without point_masses gave the tip marker 1e-9 kg).
 _LEGACY_POINT_MASS = 1e-9
 # Coils drawn and weighed as solid cylinders of 1.5 tube outer radii and 2 mm length [m] (the
 # configuration gives only their mass); the MJCF export uses the same.
