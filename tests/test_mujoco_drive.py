@@ -281,3 +281,20 @@ def test_documented_current_step_example_runs(tmp_path):
     assert gap < 1e-6  # 4 s of the decaying oscillation (6 s: 6e-11 m)
     assert (tmp_path / "mujoco_current_step.png").stat().st_size > 10_000
     assert (tmp_path / "mujoco_render.png").stat().st_size > 10_000
+
+
+def test_exports_write_to_stdout_with_dash(tmp_path, monkeypatch):
+    """-o -: the document on stdout (the file's exact text), the summary on stderr, and no
+    file named '-'."""
+    from test_cli import run
+
+    monkeypatch.chdir(tmp_path)
+    urdf = run("export-urdf", "-o", "-")
+    assert urdf.stdout.startswith("<?xml") and urdf.stdout.rstrip().endswith("</robot>")
+    assert "wrote stdout" in urdf.stderr and "gimbal chain" in urdf.stderr
+    run("export-urdf", "-o", "file.urdf")
+    assert urdf.stdout == (tmp_path / "file.urdf").read_text()
+    mjcf = run("export-mjcf", "--torsion", "-o", "-")
+    assert mujoco.MjModel.from_xml_string(mjcf.stdout).nq == 16
+    assert "wrote stdout" in mjcf.stderr
+    assert not (tmp_path / "-").exists()
