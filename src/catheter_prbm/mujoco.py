@@ -118,9 +118,9 @@ class CoilDrive:
                 qpos.append(int(model.jnt_qposadr[joint]))
                 dofs.append(int(model.jnt_dofadr[joint]))
                 extra.append(difference)
-        self._ball_qpos = np.array(qpos, dtype=int)
-        self._ball_dofs = np.array(dofs, dtype=int)
-        self._twist_extra = np.array(extra, dtype=float)
+        self._balls = tuple(zip(qpos, dofs, extra, strict=True))
+        self._body_list = [int(body) for body in self._bodies]
+        self._field = tuple(float(v) for v in self.field)
 
     # ------------------------------------------------------------------------------------------
 
@@ -176,28 +176,31 @@ class CoilDrive:
         """World torques ``(R m) x B`` on the coil bodies, shape (n_coils, 3) [N m], at the
         orientations in ``data`` (kinematics must be current: after ``mj_step1``,
         ``mj_forward`` or ``mj_kinematics``)."""
-        vector = self.current_vector(currents)
-        moments = self._moments * vector.reshape(-1, 3)  # coil frame [A m^2]
-        rotations = data.xmat[self._bodies].reshape(-1, 3, 3)
-        world = np.einsum("cij,cj->ci", rotations, moments)
-        return np.cross(world, self.field)
+        moments = (self._moments * self.current_vector(currents).reshape(-1, 3)).tolist()
+        bx, by, bz = self._field
+        torques = []
+        for body, (mx, my, mz) in zip(self._body_list, moments, strict=True):
+            r = data.xmat[body].tolist()  # row-major R of the coil frame
+            x = r[0] * mx + r[1] * my + r[2] * mz
+            y = r[3] * mx + r[4] * my + r[5] * mz
+            z = r[6] * mx + r[7] * my + r[8] * mz
+            torques.append((y * bz - z * by, z * bx - x * bz, x * by - y * bx))
+        return np.array(torques).reshape(-1, 3)
 
     def twist_forces(self, data: Any) -> np.ndarray:
         """The generalized forces that make the ball joints' twist the model's, shape (nv,)
         [N m]: ``-(k_t - k) theta_z J_l(theta)^-1 e_z`` on each ball's three dofs."""
         out = np.zeros(self.model.nv)
-        if self._ball_qpos.size == 0:
-            return out
-        index = self._ball_qpos[:, None] + np.arange(4)
-        quats = np.asarray(data.qpos)[index]
-        quats = quats / np.linalg.norm(quats, axis=1, keepdims=True)
-        quats = np.where(quats[:, :1] < 0.0, -quats, quats)  # the short way round
-        sine = np.linalg.norm(quats[:, 1:], axis=1)
-        angle = 2.0 * np.arctan2(sine, quats[:, 0])
-        scale = np.where(sine > 0.0, angle / np.where(sine > 0.0, sine, 1.0), 2.0)
-        theta = quats[:, 1:] * scale[:, None]
-        forces = -(self._twist_extra * theta[:, 2])[:, None] * _inverse_left_jacobian_ez(theta)
-        out[self._ball_dofs[:, None] + np.arange(3)] = forces
+        qpos = data.qpos
+        for address, dof, extra in self._balls:
+            w, x, y, z = qpos[address : address + 4].tolist()
+            if w < 0.0:  # the short way round
+                w, x, y, z = -w, -x, -y, -z
+            sine = math.sqrt(x * x + y * y + z * z)
+            norm = math.sqrt(w * w + sine * sine)
+            scale = 2.0 * math.atan2(sine, w) / sine if sine > 0.0 else 2.0 / norm
+            x, y, z = scale * x, scale * y, scale * z  # theta, the rotation vector [rad]
+            out[dof : dof + 3] = _twist_force(x, y, z, extra)
         return out
 
     def forces(
@@ -220,9 +223,9 @@ class CoilDrive:
         model = self.model
         out = self.twist_forces(data)
         zero = np.zeros(3)
-        for body, torque in zip(self._bodies, self.coil_torques(data, currents), strict=True):
+        for body, torque in zip(self._body_list, self.coil_torques(data, currents), strict=True):
             if torque.any():
-                _mujoco.mj_applyFT(model, data, zero, torque, data.xpos[body].copy(), body, out)
+                _mujoco.mj_applyFT(model, data, zero, torque, data.xpos[body], body, out)
         for name, force, moment in point_loads:
             site = _id(model, _mujoco.mjtObj.mjOBJ_SITE, self.prefix + name)
             _mujoco.mj_applyFT(
@@ -359,23 +362,23 @@ class PassiveDrive:
         return self._drive.forces(data, currents)
 
 
-def _inverse_left_jacobian_ez(theta: np.ndarray) -> np.ndarray:
-    """``J_l(theta)^-1 e_z`` for each row of ``theta`` (n, 3), shape (n, 3).
+def _twist_force(x: float, y: float, z: float, extra: float) -> tuple[float, float, float]:
+    """``-extra theta_z J_l(theta)^-1 e_z`` for ``theta = (x, y, z)`` [rad], ``extra = k_t -
+    k`` [N m/rad].
 
     ``J_l^-1 = I - 1/2 theta^ + e theta^2`` with ``e = (1 - t sin t / (2 (1 - cos t))) / t^2``
     (its series ``1/12 + t^2/720 + t^4/30240`` below :data:`_SERIES_BELOW`, where the closed
-    form cancels), ``t = |theta|``; ``theta^ e_z = theta x e_z`` and ``theta^2 e_z = theta_z
-    theta - t^2 e_z``.
+    form cancels), ``t = |theta|``; ``theta^ e_z = theta x e_z = (y, -x, 0)`` and
+    ``theta^2 e_z = theta_z theta - t^2 e_z``.
     """
-    s = np.einsum("ij,ij->i", theta, theta)
-    small = s < _SERIES_BELOW
-    t = np.sqrt(np.where(small, 1.0, s))
-    closed = (1.0 - t * np.sin(t) / (2.0 * (1.0 - np.cos(t)))) / np.where(small, 1.0, s)
-    e = np.where(small, 1.0 / 12.0 + s / 720.0 + s * s / 30240.0, closed)
-    cross = np.stack([theta[:, 1], -theta[:, 0], np.zeros(len(theta))], axis=1)  # theta x e_z
-    result = -0.5 * cross + (e * theta[:, 2])[:, None] * theta
-    result[:, 2] += 1.0 - e * s
-    return result
+    s = x * x + y * y + z * z
+    if s < _SERIES_BELOW:
+        e = 1.0 / 12.0 + s / 720.0 + s * s / 30240.0
+    else:
+        t = math.sqrt(s)
+        e = (1.0 - t * math.sin(t) / (2.0 * (1.0 - math.cos(t)))) / s
+    f = -extra * z
+    return (f * (-0.5 * y + e * z * x), f * (0.5 * x + e * z * y), f * (1.0 + e * z * z - e * s))
 
 
 def _reals(value: object) -> np.ndarray | None:
