@@ -149,8 +149,10 @@ def test_deflect_prbm_has_the_rod_json_layout(config):
     rod = json.loads(run("deflect", "--model", "rod", *LOADS, "--at", "0.03", "--json").stdout)
     prbm = json.loads(run("deflect", "--model", "prbm", *LOADS, "--at", "0.03", "--json").stdout)
     assert prbm["model"] == "prbm"
-    # the same layout; the rod adds its steps and error estimate ("rod")
-    assert prbm.keys() == rod.keys() - {"rod"}
+    # the same layout; the rod adds its steps and error estimate ("rod"), the PRBM its joint
+    # values under the exported files' names ("joints")
+    assert prbm.keys() - {"joints"} == rod.keys() - {"rod"}
+    assert prbm["joints"]["qpos"] and len(prbm["joints"]["urdf"]) == 4  # planar: joint_j_y
     assert rod["rod"] == {"steps": config.rod.steps, "error_estimate": None}
     for a, b in zip(prbm["points"], rod["points"], strict=True):
         assert a.keys() == b.keys() and a["s"] == b["s"] and a["name"] == b["name"]

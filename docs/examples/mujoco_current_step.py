@@ -6,7 +6,9 @@ torsion joints, z-up world), switches coil set 1's x coil to 0.3 A and coil set 
 
 - ``mujoco_current_step.png``: the tip's world coordinates against time, with the static
   equilibrium ``Catheter().solve`` gives for those currents (dashed);
-- ``mujoco_render.png``: MuJoCo's off-screen rendering of the final pose.
+- ``mujoco_render.png``: MuJoCo's off-screen rendering of the final pose, above a floor of
+  1 cm squares 40 mm below the base (a grey block marks the clamped base; both are added to
+  the scene for the picture only).
 
 Run: ``python docs/examples/mujoco_current_step.py [--out DIR] [--duration S]`` (default: the
 docs' figures, 6 s of simulated time; about 5 s on one core).
@@ -77,15 +79,54 @@ def main() -> None:
     figure.savefig(out / "mujoco_current_step.png", dpi=120)
     plt.close(figure)
 
-    renderer = mujoco.Renderer(model, 960, 1280)
+    scene, pose = _scene_with_floor(data)
+    renderer = mujoco.Renderer(scene, 960, 1280)
     camera = mujoco.MjvCamera()
-    mujoco.mjv_defaultFreeCamera(model, camera)
+    mujoco.mjv_defaultFreeCamera(scene, camera)
     camera.lookat[:] = 0.5 * data.site("tip").xpos  # midway between the base and the tip
-    camera.distance, camera.azimuth, camera.elevation = 0.075, 120.0, -25.0
-    renderer.update_scene(data, camera)
+    camera.distance, camera.azimuth, camera.elevation = 0.11, 120.0, -25.0
+    renderer.update_scene(pose, camera)
     plt.imsave(out / "mujoco_render.png", renderer.render())
     renderer.close()
     print(f"wrote {out / 'mujoco_current_step.png'} and {out / 'mujoco_render.png'}")
+
+
+def _scene_with_floor(data: mujoco.MjData) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The packaged model with a floor of 1 cm squares 40 mm below the base and a block at the
+    base, posed as ``data``: for the picture only (no contacts, no mass)."""
+    spec = mujoco.MjSpec.from_file(MJCF_PATH)
+    spec.add_texture(
+        name="grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.85, 0.85, 0.85],
+        rgb2=[0.7, 0.7, 0.7],
+        width=256,
+        height=256,
+    )
+    floor = spec.add_material(name="grid", texrepeat=[8, 8])  # 0.16 m: 2 squares per repeat
+    floor.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0.08, 0.08, 0.01],
+        pos=[-0.03, 0.0, -0.04],
+        material="grid",
+        contype=0,
+        conaffinity=0,
+    )
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.003, 0.004, 0.004],
+        pos=[0.003, 0.0, 0.0],
+        rgba=[0.4, 0.4, 0.4, 1.0],
+        contype=0,
+        conaffinity=0,
+    )
+    scene = spec.compile()
+    pose = mujoco.MjData(scene)
+    pose.qpos[:] = data.qpos
+    mujoco.mj_forward(scene, pose)
+    return scene, pose
 
 
 if __name__ == "__main__":
