@@ -92,6 +92,22 @@ def _newton(residual, q0, tolerance=1e-13):
     raise AssertionError(f"Newton did not converge: |r| = {np.abs(r).max():.3g}")
 
 
+def _mujoco_rest(mujoco, compiled, data, wrenches, max_steps=400_000):
+    """Run MuJoCo until |qdot| < 1e-12 rad/s under ``wrenches()``: (body, world force, world
+    moment) at each body's origin, evaluated at every step's kinematics."""
+    for step in range(max_steps):
+        mujoco.mj_step1(compiled, data)
+        data.qfrc_applied[:] = 0.0
+        for body, force, moment in wrenches():
+            mujoco.mj_applyFT(
+                compiled, data, force, moment, data.xpos[body].copy(), body, data.qfrc_applied
+            )
+        mujoco.mj_step2(compiled, data)
+        if step > 100 and np.abs(data.qvel).max() < 1e-12:
+            return
+    raise AssertionError("MuJoCo did not come to rest")
+
+
 def test_check_urdf_parses_it(exported):
     if shutil.which("check_urdf") is None:
         pytest.skip("check_urdf (liburdfdom-tools) not installed")
@@ -128,23 +144,7 @@ def test_mujoco_loads_it_and_rests_at_the_statics(exported, reference):
     compiled = spec.compile()
     data = mujoco.MjData(compiled)
     tip = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, "tip")
-    for step in range(400_000):
-        mujoco.mj_step1(compiled, data)
-        data.qfrc_applied[:] = 0.0
-        mujoco.mj_applyFT(
-            compiled,
-            data,
-            np.array(TIP_FORCE),
-            np.zeros(3),
-            data.xpos[tip].copy(),
-            tip,
-            data.qfrc_applied,
-        )
-        mujoco.mj_step2(compiled, data)
-        if step > 100 and np.abs(data.qvel).max() < 1e-12:
-            break
-    else:
-        raise AssertionError("MuJoCo did not come to rest")
+    _mujoco_rest(mujoco, compiled, data, lambda: [(tip, np.array(TIP_FORCE), np.zeros(3))])
     order = [
         compiled.jnt_qposadr[mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_JOINT, n)]
         for n in model.chain.dof_names()
@@ -198,6 +198,30 @@ def test_pybullet_loads_it_with_the_files_masses_and_its_kinematics_give_the_sta
         np.testing.assert_allclose(angles, solution.angles, atol=ANGLE_TOLERANCE)
     finally:
         pybullet.disconnect(client)
+
+
+def _pybullet_layout(pybullet, client, body, names, path):
+    """PyBullet's joints of a loaded chain: (joint infos, movable joint indices, link name ->
+    index, the columns of ``names`` among the movable joints, their springs from the file
+    [N m/rad], and a function from the chain's angles to all movable joints' positions)."""
+    info = [
+        pybullet.getJointInfo(body, i, physicsClientId=client)
+        for i in range(pybullet.getNumJoints(body, physicsClientId=client))
+    ]
+    movable = [i for i, joint in enumerate(info) if joint[2] != pybullet.JOINT_FIXED]
+    index = {joint[1].decode(): i for i, joint in enumerate(info)}
+    links = {joint[12].decode(): i for i, joint in enumerate(info)}
+    columns = [movable.index(index[name]) for name in names]
+    springs = _springs(path)
+    stiffness = np.array([springs[name] for name in names])
+
+    def positions(q):
+        full = [0.0] * len(movable)
+        for column, angle in zip(columns, q, strict=True):
+            full[column] = float(angle)
+        return full
+
+    return info, movable, links, columns, stiffness, positions
 
 
 def _pybullet_jacobian(pybullet, client, body, link, movable, q, revolutes):
@@ -353,22 +377,9 @@ def test_pybullet_gravity_of_the_files_masses_gives_the_statics(exported, direct
             str(exported), flags=pybullet.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client
         )
         pybullet.setGravity(*acceleration, physicsClientId=client)
-        info = [
-            pybullet.getJointInfo(body, i, physicsClientId=client)
-            for i in range(pybullet.getNumJoints(body, physicsClientId=client))
-        ]
-        movable = [i for i, joint in enumerate(info) if joint[2] != pybullet.JOINT_FIXED]
-        index = {joint[1].decode(): i for i, joint in enumerate(info)}
-        names = model.chain.dof_names()
-        columns = [movable.index(index[name]) for name in names]
-        springs = _springs(exported)
-        stiffness = np.array([springs[name] for name in names])
-
-        def positions(q):
-            full = [0.0] * len(movable)
-            for column, angle in zip(columns, q, strict=True):
-                full[column] = float(angle)
-            return full
+        info, movable, _, columns, stiffness, positions = _pybullet_layout(
+            pybullet, client, body, model.chain.dof_names(), exported
+        )
 
         def residual(q):
             zero = [0.0] * len(movable)
@@ -641,34 +652,19 @@ def test_mujoco_rests_the_z_up_export_at_the_gimbal_statics(
     data = mujoco.MjData(compiled)
     tip = compiled.body("tip").id
     coils = {name: compiled.body(name).id for name in case["moments"]}
-    for step in range(400_000):
-        mujoco.mj_step1(compiled, data)
-        data.qfrc_applied[:] = 0.0
-        mujoco.mj_applyFT(
-            compiled,
-            data,
-            case["force"],
-            np.zeros(3),
-            data.xpos[tip].copy(),
-            tip,
-            data.qfrc_applied,
-        )
-        for name, body in coils.items():
-            torque = np.cross(data.xmat[body].reshape(3, 3) @ case["moments"][name], case["field"])
-            mujoco.mj_applyFT(
-                compiled,
-                data,
-                np.zeros(3),
-                torque,
-                data.xpos[body].copy(),
+
+    def wrenches():
+        coil_torques = [
+            (
                 body,
-                data.qfrc_applied,
+                np.zeros(3),
+                np.cross(data.xmat[body].reshape(3, 3) @ case["moments"][name], case["field"]),
             )
-        mujoco.mj_step2(compiled, data)
-        if step > 100 and np.abs(data.qvel).max() < 1e-12:
-            break
-    else:
-        raise AssertionError("MuJoCo did not come to rest")
+            for name, body in coils.items()
+        ]
+        return [(tip, case["force"], np.zeros(3)), *coil_torques]
+
+    _mujoco_rest(mujoco, compiled, data, wrenches)
     assert np.linalg.norm(data.xpos[tip] - case["tip"]) < 1e-8
 
 
@@ -687,23 +683,9 @@ def test_pybullet_rests_the_z_up_export_at_the_gimbal_statics(
             physicsClientId=client,
         )
         pybullet.setGravity(*case["gravity"], physicsClientId=client)
-        info = [
-            pybullet.getJointInfo(body, i, physicsClientId=client)
-            for i in range(pybullet.getNumJoints(body, physicsClientId=client))
-        ]
-        movable = [i for i, joint in enumerate(info) if joint[2] != pybullet.JOINT_FIXED]
-        index = {joint[1].decode(): i for i, joint in enumerate(info)}
-        links = {joint[12].decode(): i for i, joint in enumerate(info)}
-        names = gimbal_catheter.prbm.chain.dof_names()
-        columns = [movable.index(index[name]) for name in names]
-        springs = _springs(exported_z_up)
-        stiffness = np.array([springs[name] for name in names])
-
-        def positions(q):
-            full = [0.0] * len(movable)
-            for column, angle in zip(columns, q, strict=True):
-                full[column] = float(angle)
-            return full
+        _, movable, links, columns, stiffness, positions = _pybullet_layout(
+            pybullet, client, body, gimbal_catheter.prbm.chain.dof_names(), exported_z_up
+        )
 
         def jacobians(link, q):
             zero = [0.0] * len(movable)
