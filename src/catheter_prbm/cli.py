@@ -222,6 +222,33 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     reach.set_defaults(handler=_reach)
 
+    space = commands.add_parser(
+        "workspace",
+        help="where the tip can go within the current limits, and the design's figures",
+        description="Sample the coil currents within their limits (both coil sets, every "
+        "direction), solve the PRBM for all of them, and report the largest bend angle, the "
+        "lateral reach, the workspace volume, the tip deflection per ampere and the lateral tip "
+        "stiffness at the straight pose, and the PRBM's tip error against the rod on a "
+        "subsample (docs/actuation.md).",
+    )
+    space.add_argument("--params", metavar="FILE", help=PARAMS_HELP)
+    space.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
+    space.add_argument(
+        "--samples", metavar="N", default="4000", help="current samples to solve (default 4000)"
+    )
+    space.add_argument(
+        "--rod-samples",
+        metavar="M",
+        default="12",
+        help="of those, how many to compare with the rod (default 12; the extremes first)",
+    )
+    space.add_argument("--seed", metavar="N", default="0", help="sampling seed (default 0)")
+    space.add_argument("--json", action="store_true", help="print JSON (SI units)")
+    space.add_argument(
+        "--plot", metavar="FILE.png", help="draw the reachable tip positions in 3D (PNG)"
+    )
+    space.set_defaults(handler=_workspace)
+
     ident = commands.add_parser(
         "identify",
         help="identify a PRBM of the catheter (Algorithm 1: PSO, then IPOPT)",
@@ -534,6 +561,104 @@ def _reach(args: argparse.Namespace) -> int:
             f"{result.diagnostics.get('return_status')})"
         )
     return 0
+
+
+def _workspace(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    counts = {}
+    for option, text, low, high in (
+        ("--samples", args.samples, 10, 10**6),
+        ("--rod-samples", args.rod_samples, 0, 10**6),
+        ("--seed", args.seed, 0, 2**32 - 1),
+    ):
+        try:
+            value = int(text)
+        except ValueError:
+            raise CatheterPrbmError(
+                f"{option} {text!r}: expected an integer in [{low}, {high}]"
+            ) from None
+        if not low <= value <= high:
+            raise CatheterPrbmError(f"{option} {text!r}: expected an integer in [{low}, {high}]")
+        counts[option] = value
+    if counts["--rod-samples"] > counts["--samples"]:
+        raise CatheterPrbmError(
+            f"--rod-samples {counts['--rod-samples']}: at most --samples ({counts['--samples']})"
+        )
+    if args.plot:
+        from ._io import check_output_file
+
+        check_output_file(args.plot, "plot")
+    from .actuation import Catheter
+    from .workspace import workspace
+
+    if args.params:
+        parameters, topology = _parameters(config, args.params)
+        catheter = Catheter(config, parameters, topology or None)
+    else:
+        catheter = Catheter(config)
+    result = workspace(
+        catheter,
+        counts["--samples"],
+        counts["--rod-samples"],
+        counts["--seed"],
+        progress=_stderr,
+    )
+    figures = result.figures
+    if args.plot:
+        from .plots import plot_workspace
+
+        title = (
+            f"workspace within the current limits: reach {1e3 * figures['lateral_reach']:.1f} mm, "
+            f"bend {math.degrees(figures['max_bend_angle']):.0f} deg, "
+            f"{1e6 * figures['volume']:.1f} cm^3"
+        )
+        plot_workspace(args.plot, catheter.config, result, title)
+        _stderr(f"wrote {args.plot}")
+    if args.json:
+        document = {
+            **_format("workspace"),
+            "figures": {key: _finite_or_none(value) for key, value in figures.items()},
+            "deflection_per_ampere": result.per_coil_set,
+            "units": WORKSPACE_UNITS,
+        }
+        print(json.dumps(document, indent=2))
+        return 0
+    rows = [
+        ("samples solved", f"{int(figures['converged'])} of {int(figures['samples'])}"),
+        ("largest bend angle", f"{math.degrees(figures['max_bend_angle']):.2f} deg"),
+        ("lateral reach", f"{1e3 * figures['lateral_reach']:.3f} mm"),
+        ("workspace volume", f"{1e6 * figures['volume']:.3f} cm^3"),
+        ("tip deflection per ampere", f"{1e3 * figures['deflection_per_ampere']:.3f} mm/A"),
+        ("lateral tip stiffness", f"{1e3 * figures['lateral_stiffness']:.4f} mN/m"),
+    ]
+    for name, per_ampere in result.per_coil_set.items():
+        rows.append((f"  per ampere, {name}", f"{1e3 * per_ampere:.3f} mm/A"))
+    if figures["rod_samples"]:
+        rows.append(
+            (
+                f"PRBM vs rod ({int(figures['rod_samples'])} samples)",
+                f"RMS {1e3 * figures['rod_error_rms']:.3f} mm, "
+                f"max {1e3 * figures['rod_error_max']:.3f} mm",
+            )
+        )
+    width = max(len(name) for name, _ in rows)
+    print("\n".join(f"{name:<{width}}  {value}" for name, value in rows))
+    return 0
+
+
+WORKSPACE_UNITS = {
+    "max_bend_angle": "rad",
+    "lateral_reach": "m",
+    "volume": "m^3",
+    "deflection_per_ampere": "m/A",
+    "lateral_stiffness": "N/m",
+    "rod_error_rms": "m",
+    "rod_error_max": "m",
+}
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 def _export_chain(args: argparse.Namespace) -> tuple[CatheterConfig, Any]:

@@ -130,3 +130,83 @@ def plot_deflection(
     plt.close(figure)
     write_bytes_atomic(path, buffer.getvalue(), "plot")
     return figure
+
+
+def plot_workspace(path: str | Path, config: CatheterConfig, result: Any, title: str = "") -> Any:
+    """Draw a design's reachable tip positions in 3D with the straight tube and write the PNG;
+    returns the matplotlib figure.
+
+    Parameters
+    ----------
+    path : str or Path
+        PNG file to write.
+    config : CatheterConfig
+        The catheter (length, coil positions).
+    result : catheter_prbm.workspace.Workspace
+        The sampled workspace: its tips are drawn as points coloured by the tip's bend angle,
+        the samples compared with the rod as rings.
+    title : str
+        Figure title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    width, height = FIGURE_PIXELS
+    figure = plt.figure(figsize=(width / DPI, height / DPI), dpi=DPI)
+    axes = figure.add_subplot(projection="3d")
+    tips = 1e3 * result.tips[result.converged]
+    bend = np.degrees(np.arccos(np.clip(result.directions[result.converged, 2], -1.0, 1.0)))
+    cloud = axes.scatter(
+        tips[:, 0],
+        tips[:, 1],
+        tips[:, 2],
+        c=bend,
+        cmap="viridis",
+        s=2,
+        alpha=0.6,
+        label=f"reachable tip positions ({len(tips)})",
+    )
+    figure.colorbar(cloud, ax=axes, shrink=0.6, pad=0.1, label="tip bend angle [deg]")
+    length = 1e3 * config.length
+    axes.plot([0, 0], [0, 0], [0, length], color="tab:blue", lw=2.5, label="straight tube")
+    coils = [s for name, s in config.named_points.items() if name != "tip"]
+    axes.scatter(
+        [0] * len(coils),
+        [0] * len(coils),
+        1e3 * np.asarray(coils),
+        s=50,
+        c="tab:orange",
+        label="coils (straight)",
+        depthshade=False,
+    )
+    if len(result.rod_cases):
+        rod = 1e3 * result.tips[result.rod_cases]
+        axes.scatter(
+            rod[:, 0],
+            rod[:, 1],
+            rod[:, 2],
+            s=40,
+            facecolors="none",
+            edgecolors="tab:red",
+            label="compared with the rod",
+            depthshade=False,
+        )
+    everything = np.vstack([tips, [[0, 0, 0], [0, 0, length]]])
+    centre = 0.5 * (everything.max(axis=0) + everything.min(axis=0))
+    half = max(0.5 * float((everything.max(axis=0) - everything.min(axis=0)).max()), 1.0)
+    for setter, c in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), centre, strict=True):
+        setter(c - half, c + half)
+    axes.set_box_aspect((1.0, 1.0, 1.0))
+    axes.set_xlabel("x [mm]")
+    axes.set_ylabel("y [mm]")
+    axes.set_zlabel("z [mm]")
+    axes.legend(loc="upper left", fontsize=8)
+    if title:
+        axes.set_title(title, fontsize=10)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=DPI)
+    plt.close(figure)
+    write_bytes_atomic(path, buffer.getvalue(), "plot")
+    return figure
