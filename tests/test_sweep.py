@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -274,3 +275,82 @@ def test_a_ctrl_c_while_the_local_cluster_starts_ends_with_one_line(tmp_path, ba
     assert [line for line in lines if line.strip()][-1] == (
         "catheter-prbm: interrupted; outputs left as they were"
     ), (delay, stderr)
+
+
+def _start(argv, log):
+    """A background process of the venv's ``dask`` command (its own process group)."""
+    dask = shutil.which("dask") or str(Path(sys.executable).with_name("dask"))
+    return subprocess.Popen(
+        [dask, *argv], stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+    )
+
+
+def test_a_sweep_on_a_loopback_dask_cluster_gives_the_rows_of_the_local_one(tmp_path, base):
+    """docs/sweeps.md's cluster commands on 127.0.0.1: `dask scheduler`, two `dask worker`
+    processes, `catheter-prbm sweep --scheduler`; every row as the local cluster's (the same
+    machine: the same identification, to the bit)."""
+    from distributed import Client
+
+    sweep = write_sweep(tmp_path, "seeds = [0, 1]\n")
+    scheduler_file = tmp_path / "scheduler.json"
+    log = (tmp_path / "dask.log").open("w")
+    processes = [
+        _start(
+            [
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(scheduler_file),
+            ],
+            log,
+        )
+    ]
+    try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert scheduler_file.exists(), (tmp_path / "dask.log").read_text()
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for _ in range(2):
+            processes.append(
+                _start(
+                    ["worker", address, "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                    log,
+                )
+            )
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=120)
+        remote = run(
+            "sweep", str(sweep), "--out", str(tmp_path / "cluster"), "--scheduler", address
+        )
+        assert remote.returncode == 0, remote.stderr
+    finally:
+        for process in processes:
+            try:
+                os.killpg(process.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        for process in processes:
+            process.wait(timeout=60)
+        log.close()
+    local = run("sweep", str(sweep), "--out", str(tmp_path / "local"), "--workers", "2")
+    assert local.returncode == 0, local.stderr
+
+    def rows(directory):
+        with (tmp_path / directory / "results.csv").open() as stream:
+            return {
+                row["id"]: {k: v for k, v in row.items() if k not in ("seconds", "worker")}
+                for row in csv.DictReader(stream)
+            }
+
+    cluster_rows, local_rows = rows("cluster"), rows("local")
+    assert len(cluster_rows) == 2 and cluster_rows == local_rows
+    workers = {
+        row["worker"] for row in csv.DictReader((tmp_path / "cluster" / "results.csv").open())
+    }
+    assert all("127.0.0.1" in worker for worker in workers)
