@@ -354,3 +354,29 @@ def test_a_sweep_on_a_loopback_dask_cluster_gives_the_rows_of_the_local_one(tmp_
         row["worker"] for row in csv.DictReader((tmp_path / "cluster" / "results.csv").open())
     }
     assert all("127.0.0.1" in worker for worker in workers)
+
+
+def test_light_outputs_write_params_alone_and_rows_carry_the_workspace(tmp_path, base):
+    """--outputs light: each design's directory holds params.json only; its row holds the
+    workspace figures beside the validation errors, as the workspace of its parameters gives
+    them."""
+    from catheter_prbm import Catheter
+    from catheter_prbm.prbm import load_params
+    from catheter_prbm.sweep import WORKSPACE_COLUMNS
+    from catheter_prbm.workspace import workspace
+
+    sweep = read_sweep(write_sweep(tmp_path, '"coils.coil2.position" = [0.039]\n'))
+    out = tmp_path / "out"
+    result = run_sweep(sweep, out, workers=1, progress=False, outputs="light")
+    assert result.ran == 1 and not result.failed
+    (design,) = sweep.designs
+    assert sorted(p.name for p in (out / "designs" / design.id).iterdir()) == ["params.json"]
+    (row,) = csv.DictReader((out / "results.csv").open())
+    parameters, topology = load_params(out / "designs" / design.id / "params.json")
+    expected = workspace(Catheter(design.config, parameters, topology)).figures
+    for key in (*WORKSPACE_COLUMNS, "rod_error_max"):
+        assert float(row[f"workspace_{key}"]) == pytest.approx(expected[key], rel=1e-9), key
+    assert float(row["tip_position_rms"]) > 0
+    assert (out / "summary.png").stat().st_size > 0
+    with pytest.raises(ConfigError, match="--outputs"):
+        run_sweep(sweep, tmp_path / "other", outputs="none")

@@ -297,6 +297,13 @@ def get_argument_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--workers", metavar="N", help="local cluster worker processes (default: CPU count)"
     )
+    sweep.add_argument(
+        "--outputs",
+        choices=("full", "light"),
+        default="full",
+        help="per design: every output of identify --out (full, default) or params.json alone "
+        "(light; its row in results.csv carries the figures)",
+    )
     sweep.set_defaults(handler=_sweep)
 
     check = commands.add_parser(
@@ -871,7 +878,7 @@ def _sweep(args: argparse.Namespace) -> int:
         f"({sweep.mode}); "
         + (f"scheduler {args.scheduler}" if args.scheduler is not None else "local cluster")
     )
-    result = run_sweep(sweep, args.out, args.scheduler, workers)
+    result = run_sweep(sweep, args.out, args.scheduler, workers, outputs=args.outputs)
     ours = [result.rows[d.id] for d in sweep.designs if d.id in result.rows]
     done = sum(1 for row in ours if row.get("status") == "done")
     print(

@@ -64,6 +64,27 @@ QUIET_WORKERS = {
 }
 # What DIR may hold (``check_output_directory``): the sweep's own files.
 OUTPUTS = ("results.csv", "summary.png", "designs")
+# What each design writes into DIR/designs/<id>/: every output of ``identify --out``, or
+# params.json alone (its row carries the figures).
+DESIGN_OUTPUTS = ("full", "light")
+# The design figures of every row (catheter_prbm.workspace), SI units, with their labels.
+WORKSPACE_COLUMNS = {
+    "lateral_reach": "lateral reach [mm]",
+    "max_bend_angle": "largest bend angle [deg]",
+    "volume": "workspace volume [cm^3]",
+    "deflection_per_ampere": "tip deflection per ampere [mm/A]",
+    "lateral_stiffness": "lateral tip stiffness [mN/m]",
+    "rod_error_rms": "PRBM vs rod, workspace RMS [mm]",
+}
+# SI value to the unit of the label above.
+_DISPLAY = {
+    "lateral_reach": 1e3,
+    "max_bend_angle": 180.0 / math.pi,
+    "volume": 1e6,
+    "deflection_per_ampere": 1e3,
+    "lateral_stiffness": 1e3,
+    "rod_error_rms": 1e3,
+}
 
 
 @dataclass(frozen=True)
@@ -255,16 +276,20 @@ def _check_identifiable(config: CatheterConfig) -> None:
 # ----------------------------------------------------------------------------------------------
 
 
-def run_design(design: Design, out: str) -> dict[str, Any]:
-    """Identify and validate one design and write its outputs into ``out/designs/<id>/``
-    (the files of ``identify --out``); returns its row of results.csv. A failure of the
+def run_design(design: Design, out: str, outputs: str = "full") -> dict[str, Any]:
+    """Identify and validate one design, measure its workspace, and write its outputs into
+    ``out/designs/<id>/`` (``outputs="full"``: the files of ``identify --out``; ``"light"``:
+    params.json alone); returns its row of results.csv, with the validation errors and the
+    workspace figures (:data:`WORKSPACE_COLUMNS`, prefixed ``workspace_``). A failure of the
     design (no stable fit, a plan the identification refuses) is returned as a row with
     ``status`` ``failed`` and the error, never raised."""
     os.environ["CATHETER_PRBM_WARMUP"] = "0"  # the workers compile for themselves
+    from .actuation import Catheter
     from .identify import identify
-    from .identify.report import write_outputs
+    from .identify.report import params_document, write_outputs
     from .identify.validate import validate_with_baseline
     from .rod import RodModel
+    from .workspace import workspace
 
     clock = time.perf_counter()
     row: dict[str, Any] = {"id": design.id, **_axis_columns(design)}
@@ -277,7 +302,17 @@ def run_design(design: Design, out: str) -> dict[str, Any]:
         validation, baseline = validate_with_baseline(
             config, result.parameters, result.topology, rod
         )
-        write_outputs(Path(out) / "designs" / design.id, config, result, validation, baseline, rod)
+        catheter = Catheter(config, result.parameters, result.topology)
+        figures = workspace(catheter).figures
+        directory = Path(out) / "designs" / design.id
+        if outputs == "light":
+            directory.mkdir(parents=True, exist_ok=True)
+            document = params_document(result, validation, baseline)
+            write_text_atomic(
+                directory / "params.json", json.dumps(document, indent=2) + "\n", "params file"
+            )
+        else:
+            write_outputs(directory, config, result, validation, baseline, rod)
     except Exception as error:  # any design error is recorded, never fatal to the sweep
         row.update(status="failed", error=_one_line(error))
     else:
@@ -291,6 +326,8 @@ def run_design(design: Design, out: str) -> dict[str, Any]:
         for point, metrics in validation.metrics().items():
             row[f"{point}_position_rms"] = metrics["position_rms"]
             row[f"{point}_position_max"] = metrics["position_max"]
+        for key in (*WORKSPACE_COLUMNS, "rod_error_max"):
+            row[f"workspace_{key}"] = figures[key]
     row["seconds"] = time.perf_counter() - clock
     return row
 
@@ -346,7 +383,14 @@ def results_csv(sweep: Sweep, rows: dict[str, dict[str, Any]]) -> str:
             [f"axis:{name}" for name in sweep.axes] + [k for k in keys if k.startswith("axis:")]
         )
     )
-    metrics = list(dict.fromkeys(key for key in keys if key.endswith(("_rms", "_max"))))
+    metrics = list(
+        dict.fromkeys(
+            key
+            for key in keys
+            if key.endswith(("_rms", "_max")) and not key.startswith("workspace_")
+        )
+    )
+    figures = [f"workspace_{key}" for key in (*WORKSPACE_COLUMNS, "rod_error_max")]
     columns = [
         "id",
         "status",
@@ -357,6 +401,7 @@ def results_csv(sweep: Sweep, rows: dict[str, dict[str, Any]]) -> str:
         "stiffness",
         "objective",
         *metrics,
+        *figures,
         "seconds",
         "worker",
         "error",
@@ -406,6 +451,7 @@ def run_sweep(
     workers: int | None = None,
     progress: bool = True,
     on_result: Callable[[dict[str, Any]], None] | None = None,
+    outputs: str = "full",
 ) -> SweepResult:
     """Run every design of ``sweep`` not done yet on Dask and write ``out``.
 
@@ -423,12 +469,16 @@ def run_sweep(
         A progress bar over designs on stderr.
     on_result : callable, optional
         Called with each row as it arrives.
+    outputs : {"full", "light"}
+        What each design writes (:func:`run_design`).
     """
     import dask
     from distributed import Client, LocalCluster, as_completed
     from tqdm import tqdm
 
     clock = time.perf_counter()
+    if outputs not in DESIGN_OUTPUTS:
+        raise ConfigError(f"--outputs {outputs!r}: expected one of {', '.join(DESIGN_OUTPUTS)}")
     if scheduler is not None and workers is not None:
         raise ConfigError("--workers: for the local cluster only (a scheduler has its own workers)")
     if scheduler is not None:
@@ -472,7 +522,7 @@ def run_sweep(
             (out / "designs").mkdir(parents=True, exist_ok=True)
             submitted = {
                 client.submit(
-                    run_design, design, str(out), pure=False, key=f"design-{design.id}"
+                    run_design, design, str(out), outputs, pure=False, key=f"design-{design.id}"
                 ): design
                 for design in todo
             }
@@ -556,48 +606,86 @@ def pareto_front(points: list[tuple[float, float]]) -> list[tuple[float, float]]
     return front
 
 
+def _figure_value(row: dict[str, Any], key: str) -> float:
+    """A row's value of a summary figure in its display unit (NaN if absent or failed)."""
+    if key == "error":
+        return 1e3 * design_error(row)
+    text = row.get(f"workspace_{key}", "")
+    if row.get("status") != "done" or text in ("", None):
+        return math.nan
+    return float(text) * _DISPLAY[key]
+
+
+# Axes whose values are labels, not quantities (a seed is a name for a run).
+_CATEGORICAL = {"seeds", "identify.seed"}
+
+
 def draw_summary(path: Path, sweep: Sweep, rows: dict[str, dict[str, Any]]) -> None:
-    """``summary.png``: the validation error against each axis, and the Pareto front of
-    error against joints. Written whole or not at all."""
+    """``summary.png``: every design figure (the validation error and the workspace figures,
+    one row of panels each) against each axis, then against the validation error (the
+    trade-off), and the Pareto front of error against joints. Written whole or not at all."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     done = [(d, rows[d.id]) for d in sweep.designs if d.id in rows]
-    panels = len(sweep.axes) + 1
-    figure, axes = plt.subplots(1, panels, figsize=(4.0 * panels, 3.8), squeeze=False)
-    for panel, name in zip(axes[0], sweep.axes, strict=False):
-        labels = list(dict.fromkeys(str(v) for v in (d.values[name] for d, _ in done)))
-        numeric = all(isinstance(d.values[name], (int, float)) for d, _ in done)
-        xs = [
-            float(d.values[name]) if numeric else labels.index(str(d.values[name])) for d, _ in done
-        ]
-        ys = [1e3 * design_error(row) for _, row in done]
-        panel.plot(xs, ys, "o", alpha=0.7)
-        failed = [x for x, y in zip(xs, ys, strict=True) if math.isnan(y)]
-        if failed:
-            panel.plot(failed, [0.0] * len(failed), "rx", label="failed")
-            panel.legend(fontsize=7)
-        if not numeric:
-            panel.set_xticks(range(len(labels)), labels, rotation=30, fontsize=7)
-        panel.set_xlabel(name)
-        panel.set_ylabel("worst RMS position error [mm]")
-    last = axes[0][-1]
-    points = [
-        (float(row["joints"]), 1e3 * design_error(row))
-        for _, row in done
-        if not math.isnan(design_error(row))
+    figures = {"error": "worst RMS position error [mm]", **WORKSPACE_COLUMNS}
+    present = [
+        key
+        for key in figures
+        if key == "error" or any(not math.isnan(_figure_value(row, key)) for _, row in done)
     ]
-    if points:
-        last.plot(*zip(*points, strict=True), "o", alpha=0.5, label="designs")
-        front = pareto_front(points)
-        last.plot(*zip(*front, strict=True), "k-o", drawstyle="steps-post", label="Pareto front")
-        last.legend(fontsize=7)
-    last.set_xlabel("joints")
-    last.set_ylabel("worst RMS position error [mm]")
-    last.set_title("error against joints")
-    figure.suptitle(f"{Path(sweep.source).name}: Table IV validation against the rod")
+    columns = len(sweep.axes) + 1
+    figure, axes = plt.subplots(
+        len(present), columns, figsize=(3.6 * columns, 2.6 * len(present)), squeeze=False
+    )
+    for line, key in zip(axes, present, strict=True):
+        ys = [_figure_value(row, key) for _, row in done]
+        for panel, name in zip(line, sweep.axes, strict=False):
+            values = [d.values[name] for d, _ in done]
+            labels = list(dict.fromkeys(str(v) for v in values))
+            numeric = name not in _CATEGORICAL and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
+            )
+            xs = [float(v) if numeric else labels.index(str(v)) for v in values]
+            panel.plot(xs, ys, "o", alpha=0.7)
+            failed = [x for x, y in zip(xs, ys, strict=True) if math.isnan(y)]
+            if failed and key == "error":
+                panel.plot(failed, [0.0] * len(failed), "rx", label="failed")
+                panel.legend(fontsize=7)
+            if not numeric:
+                panel.set_xticks(range(len(labels)), labels, rotation=30, fontsize=7)
+            panel.set_xlabel(name, fontsize=8)
+            panel.set_ylabel(figures[key], fontsize=8)
+            panel.tick_params(labelsize=7)
+        last = line[-1]
+        if key == "error":
+            points = [
+                (float(row["joints"]), 1e3 * design_error(row))
+                for _, row in done
+                if not math.isnan(design_error(row))
+            ]
+            if points:
+                last.plot(*zip(*points, strict=True), "o", alpha=0.5, label="designs")
+                front = pareto_front(points)
+                last.plot(
+                    *zip(*front, strict=True), "k-o", drawstyle="steps-post", label="Pareto front"
+                )
+                last.legend(fontsize=7)
+            last.set_xlabel("joints", fontsize=8)
+            last.set_title("error against joints", fontsize=9)
+        else:
+            errors = [_figure_value(row, "error") for _, row in done]
+            last.plot(errors, ys, "o", alpha=0.7)
+            last.set_xlabel("worst RMS position error [mm]", fontsize=8)
+            last.set_title("against the validation error", fontsize=9)
+        last.set_ylabel(figures[key], fontsize=8)
+        last.tick_params(labelsize=7)
+    figure.suptitle(
+        f"{Path(sweep.source).name}: Table IV validation against the rod, and the workspace "
+        "within the current limits"
+    )
     figure.tight_layout()
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=110)
