@@ -256,10 +256,21 @@ def _compile_lock(path: Path) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+# Libraries this process has compiled (not loaded from the cache): the evidence, for tests and
+# benchmarks, of what a run compiled.
+_BUILDS: list[str] = []
+
+
+def builds() -> tuple[str, ...]:
+    """The names of the libraries this process has compiled so far (cache hits excluded)."""
+    return tuple(_BUILDS)
+
+
 def _build(
     library: Path, source: Path, compiler: str, flags: Sequence[str], directory: Path
 ) -> None:
     """Compile ``source`` and move the library into the cache whole, with its sidecar."""
+    _BUILDS.append(library.name)
     if library.is_dir() and not library.is_symlink():
         shutil.rmtree(library)
     partial = source.parent / library.name

@@ -12,6 +12,7 @@ Pinocchio itself cannot be called in a CasADi graph (pip ``pin`` has no ``pinocc
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 
@@ -50,6 +51,10 @@ class ChainKinematics:
         Joint angles, shape (n_dofs,) [rad]; a new symbol if omitted.
     r : casadi.SX, optional
         Normalised link lengths, shape (n + 1,) [unitless]; a new symbol if omitted.
+    length : casadi.SX or float, optional
+        Tube length L [m]; default the chain's.
+    arcs : casadi.SX, optional
+        The points' arc lengths, shape (n_points,) [m]; default the chain's.
 
     Attributes
     ----------
@@ -62,16 +67,31 @@ class ChainKinematics:
         [m]; the link runs along its z for ``r[m] L``.
     """
 
-    def __init__(self, chain: PrbmChain, q: ca.SX | None = None, r: ca.SX | None = None) -> None:
+    def __init__(
+        self,
+        chain: PrbmChain,
+        q: ca.SX | None = None,
+        r: ca.SX | None = None,
+        length: ca.SX | float | None = None,
+        arcs: ca.SX | None = None,
+    ) -> None:
         self.chain = chain
         self.q = ca.SX.sym("q", chain.n_dofs) if q is None else q
         self.r = ca.SX.sym("r", chain.n_joints + 1) if r is None else r
-        length = chain.length
+        # The tube length [m] and the points' arc lengths [m]: the chain's values, or symbols
+        # (compiled code shared by every tube and coil layout of one structure).
+        length = chain.length if length is None else length
+        self.length = length
+        arc = (
+            [point.s for point in chain.points]
+            if arcs is None
+            else [arcs[i] for i in range(len(chain.points))]
+        )
         rotation = ca.SX.eye(3)
         position = ca.SX.zeros(3)
         start = ca.SX(0)
         # Pose at the start of each link (after its joint): index m = joints before.
-        link_frames = [(rotation, position, start)]
+        link_frames: list[tuple[Any, Any, Any]] = [(rotation, position, start)]
         self.revolutes: list[Revolute] = []
         # per PRBM joint: (parent link rotation (3, 3), its coordinates, the joint point)
         self.joints: list[tuple[ca.SX, ca.SX, ca.SX]] = []
@@ -91,11 +111,9 @@ class ChainKinematics:
             link_frames.append((rotation, position, start))
         self.links = [(rot, pos) for rot, pos, _ in link_frames]
         self.points: list[PointPose] = []
-        for point in chain.points:
+        for point, s in zip(chain.points, arc, strict=True):
             rot, pos, begin = link_frames[point.joints_before]
-            self.points.append(
-                PointPose(pos + rot[:, 2] * (point.s - begin), rot, point.joints_before)
-            )
+            self.points.append(PointPose(pos + rot[:, 2] * (s - begin), rot, point.joints_before))
 
     def jacobian(self, index: int) -> ca.SX:
         """Frame Jacobian of point ``index``, LOCAL_WORLD_ALIGNED, shape (6, n_dofs).

@@ -90,11 +90,13 @@ def world_wrench(rotation: ca.SX, load: ca.SX) -> tuple[ca.SX, ca.SX]:
     return force, moment
 
 
-def coordinate_stiffness(chain: PrbmChain, k: Any) -> list[Any]:
+def coordinate_stiffness(chain: PrbmChain, k: Any, ratio: Any = None) -> list[Any]:
     """Normalised spring of every coordinate, in configuration order: ``k_j`` for bending,
     ``k_j G J / E I`` for twist (the joint energy of :mod:`~catheter_prbm.prbm.joints`, in
-    units of E I / L)."""
-    ratio = chain.torsional_stiffness / chain.bending_stiffness
+    units of E I / L); ``ratio`` is G J / E I (default the chain's; a symbol in shared
+    compiled code)."""
+    if ratio is None:
+        ratio = chain.torsional_stiffness / chain.bending_stiffness
     return [
         k[j] * (ratio if component == 2 else 1.0)
         for j in range(chain.n_joints)
@@ -102,7 +104,9 @@ def coordinate_stiffness(chain: PrbmChain, k: Any) -> list[Any]:
     ]
 
 
-def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
+def residual_expression(
+    kin: ChainKinematics, k: ca.SX, loads: ca.SX, scale: Any = None, ratio: Any = None
+) -> ca.SX:
     """Normalised equilibrium residual rho(q; r, k, loads), SX of shape (n_dofs,).
 
     Coordinate d (axis a_d through o_d: a revolute's axis, or a column of a rotation-vector
@@ -125,9 +129,14 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
     loads : casadi.SX
         Load columns, shape (LOAD_WIDTH n_points + DISTRIBUTED_WIDTH,): point by point, then
         the distributed force [N/m].
+    scale : casadi.SX or float, optional
+        L / E I [1/(N m)]; default the chain's (a symbol in shared compiled code).
+    ratio : casadi.SX or float, optional
+        G J / E I [unitless]; default the chain's.
     """
     chain = kin.chain
-    scale = chain.length / chain.bending_stiffness
+    if scale is None:
+        scale = chain.length / chain.bending_stiffness
     # Distal sums after each PRBM joint j (loads on links j+1..n): index by joints_before.
     sum_force = [ca.SX.zeros(3) for _ in range(chain.n_joints + 1)]
     sum_moment = [ca.SX.zeros(3) for _ in range(chain.n_joints + 1)]
@@ -140,7 +149,7 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
     per_length = loads[start : start + DISTRIBUTED_WIDTH]
     for m in range(1, chain.n_joints + 1):  # link 0 is the clamped base link
         rotation, origin = kin.links[m]
-        link = kin.r[m] * chain.length
+        link = kin.r[m] * kin.length
         weight = per_length * link
         midpoint = origin + rotation[:, 2] * (0.5 * link)
         sum_force[m] = sum_force[m] + weight
@@ -150,7 +159,7 @@ def residual_expression(kin: ChainKinematics, k: ca.SX, loads: ca.SX) -> ca.SX:
         sum_moment[m] = sum_moment[m] + sum_moment[m + 1]
     terms = []
     joint = chain.joint_model
-    springs = coordinate_stiffness(chain, k)
+    springs = coordinate_stiffness(chain, k, ratio)
     for j, (parent, theta, origin) in enumerate(kin.joints):
         # Loads distal to PRBM joint j (0-based) are those with joints_before >= j + 1; their
         # moment about the joint point gives the generalized forces: a_d . W for revolutes
@@ -305,10 +314,64 @@ class BatchResult:
         return np.flatnonzero(~self.converged)
 
 
-def _residual_symbols(statics: PrbmStatics, layout: str) -> tuple[ca.SX, ca.SX, ca.SX]:
-    """(q, p, rho) of a load layout: joint angles, p = [r, k, loads] and the normalised residual,
-    with the load columns the layout leaves out set to zero (see :class:`_Kernel`)."""
-    chain, kin = statics.chain, statics.kinematics
+GEOMETRY_SCALARS = 3  # L, L / E I, G J / E I; then the points' arc lengths
+
+
+def geometry_vector(chain: PrbmChain) -> np.ndarray:
+    """What compiled statics take of a chain besides r and k, shape (3 + n_points,): the tube
+    length L [m], L / E I [1/(N m)], G J / E I [unitless] and the points' arc lengths [m]."""
+    return np.array(
+        [
+            chain.length,
+            chain.length / chain.bending_stiffness,
+            chain.torsional_stiffness / chain.bending_stiffness,
+            *(point.s for point in chain.points),
+        ]
+    )
+
+
+class _Symbolic:
+    """A chain's kinematics and residual as CasADi expressions, with its geometry (L, E I,
+    G J, the points' arc lengths) either as the chain's numbers (``shared=False``: what the
+    virtual machine and the identification's NLP evaluate, p = [r, k, loads]) or as symbols
+    (``shared=True``: the compiled code every chain of the structure shares,
+    p = [r, k, geometry, loads], :func:`geometry_vector`)."""
+
+    def __init__(self, chain: PrbmChain, shared: bool) -> None:
+        self.chain = chain
+        self.n_dofs = chain.n_dofs
+        self.n_points = len(chain.points)
+        self.n_point_loads = LOAD_WIDTH * self.n_points
+        self.n_loads = self.n_point_loads + DISTRIBUTED_WIDTH
+        self.scale: Any
+        self.ratio: Any
+        if shared:
+            g = ca.SX.sym("g", GEOMETRY_SCALARS + self.n_points)
+            self.geometry = g
+            self.kinematics = ChainKinematics(chain, length=g[0], arcs=g[GEOMETRY_SCALARS:])
+            self.scale, self.ratio = g[1], g[2]
+        else:
+            self.geometry = ca.SX.sym("g", 0)
+            self.kinematics = ChainKinematics(chain)
+            self.scale = chain.length / chain.bending_stiffness
+            self.ratio = chain.torsional_stiffness / chain.bending_stiffness
+        self.n_parameters = 2 * chain.n_joints + 1 + self.geometry.numel()
+        kin = self.kinematics
+        # dense: a point on the base link has constant (structurally sparse) pose entries
+        positions = ca.densify(ca.horzcat(*[pose.position for pose in kin.points]))
+        rotations = ca.densify(ca.horzcat(*[pose.rotation for pose in kin.points]))
+        inputs, names = [kin.q, kin.r], ["q", "r"]
+        if shared:
+            inputs, names = [*inputs, self.geometry], [*names, "g"]
+        self.poses = ca.Function("poses", inputs, [positions, rotations], names, ["p", "R"])
+
+
+def _residual_symbols(symbolic: _Symbolic, layout: str) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(q, p, rho) of a load layout: joint angles, p = [r, k, (geometry,) loads] and the
+    normalised residual, with the load columns the layout leaves out set to zero (see
+    :class:`_Kernel`)."""
+    statics = symbolic
+    chain, kin = symbolic.chain, symbolic.kinematics
     k = ca.SX.sym("k", chain.n_joints)
     w = ca.SX.sym("w", statics.n_loads)
     used = w
@@ -322,11 +385,11 @@ def _residual_symbols(statics: PrbmStatics, layout: str) -> tuple[ca.SX, ca.SX, 
             for columns in keep_columns:
                 mask[LOAD_WIDTH * i + columns.start : LOAD_WIDTH * i + columns.stop] = True
         used = ca.vertcat(*[w[i] if keep else 0 for i, keep in enumerate(mask)])
-    rho = residual_expression(kin, k, used)
-    return kin.q, ca.vertcat(kin.r, k, w), rho
+    rho = residual_expression(kin, k, used, symbolic.scale, symbolic.ratio)
+    return kin.q, ca.vertcat(kin.r, k, symbolic.geometry, w), rho
 
 
-def _parameter_jacobian(statics: PrbmStatics) -> ca.Function:
+def _parameter_jacobian(statics: _Symbolic) -> ca.Function:
     """``parameter_jacobian(q, p) -> (d rho / d q, d rho / d p)`` of every load column."""
     q, p, rho = _residual_symbols(statics, "full")
     return ca.Function(
@@ -347,7 +410,12 @@ class _Kernel:
     pay for rotating zero body loads (a third of the spatial chain's instructions).
     """
 
-    def __init__(self, statics: PrbmStatics, layout: str) -> None:
+    single: ThreadBuffers
+    batch: ThreadBuffers
+    small_batch: ThreadBuffers
+    driver: Driver | None
+
+    def __init__(self, statics: _Symbolic, layout: str, shared: _Kernel | None = None) -> None:
         chain = statics.chain
         q, p, rho = _residual_symbols(statics, layout)
         cse = {"cse": True}  # common subexpressions: ~25 % fewer instructions in the tangent
@@ -390,7 +458,11 @@ class _Kernel:
         # branch, against the imperfection, whose generalized force at the start decides the
         # side. One residual evaluation at q0 (no tangent: the check costs ~5 % of a solve).
         rho_0 = self.residual(q0, pm)
-        k_dofs = ca.vertcat(*coordinate_stiffness(chain, pm[chain.n_joints + 1 :]))
+        k_dofs = ca.vertcat(
+            *coordinate_stiffness(
+                chain, pm[chain.n_joints + 1 : 2 * chain.n_joints + 1], self._ratio(statics, pm)
+            )
+        )
         push = -rho_0 / k_dofs
         moved = qs - q0
         alignment = ca.dot(moved, push) / (ca.norm_2(moved) * ca.norm_2(push) + 1e-300)
@@ -412,7 +484,11 @@ class _Kernel:
             ["q", "rho", "tangent", "pivots", "asymmetry", "summary"],
         )
         # The single-case path also returns the reference frames' poses at the solution.
-        positions_s, rotations_s = statics.poses(qs, pm[: chain.n_joints + 1])
+        pose_inputs = [qs, pm[: chain.n_joints + 1]]
+        if statics.geometry.numel():
+            start = 2 * chain.n_joints + 1
+            pose_inputs.append(pm[start : start + statics.geometry.numel()])
+        positions_s, rotations_s = statics.poses(*pose_inputs)
         self.equilibrium_poses = ca.Function(
             "equilibrium_poses",
             [q0, pm],
@@ -423,6 +499,10 @@ class _Kernel:
         self.sensitivity = ca.Function(
             "sensitivity", [q0, pm], [qs, ca.jacobian(qs, pm)], ["q0", "p"], ["q", "dq_dp"]
         )
+        if shared is not None:  # the compiled code of the structure
+            self.single, self.batch = shared.single, shared.batch
+            self.small_batch, self.driver = shared.small_batch, shared.driver
+            return
         constants = {
             "tolerance": RESIDUAL_TOLERANCE,
             "margin": STABILITY_MARGIN,
@@ -443,8 +523,8 @@ class _Kernel:
                 self.equilibrium, self.equilibrium_poses, statics.n_parameters, constants
             ),
         )
-        # Shared compiled functions, per-thread buffers. One case: the equilibrium with the
-        # frame poses (outputs 0-5 as the batch's).
+        # Compiled functions shared by threads, per-thread buffers. One case: the
+        # equilibrium with the frame poses (outputs 0-5 as the batch's).
         self.single = compiled["equilibrium_poses"]
         self.batch = compiled[f"map{_BATCH}_equilibrium"]
         self.small_batch = compiled[f"map{_SMALL_BATCH}_equilibrium"]
@@ -454,13 +534,96 @@ class _Kernel:
             Driver(plain.function, self.single.function, plain.library) if plain.library else None
         )
 
+    @staticmethod
+    def _ratio(statics: _Symbolic, pm: ca.MX) -> Any:
+        """G J / E I inside a function of p: its geometry entry, or the chain's number."""
+        if statics.geometry.numel():
+            return pm[2 * statics.chain.n_joints + 1 + 2]
+        return statics.ratio
+
+
+class _Shared:
+    """The compiled code of one chain structure (joint count and model, torsion, the points'
+    names and topology), built once per process and shared by every chain of that structure,
+    whatever its tube (L, E I, G J) and the points' arc lengths, which are inputs
+    (:func:`geometry_vector`)."""
+
+    def __init__(self, chain: PrbmChain) -> None:
+        self.symbolic = symbolic = _Symbolic(chain, shared=True)
+        self.lock = threading.RLock()
+        compiled = compile_buffers(
+            f"prbm_{chain.n_joints}_{chain.structure_name}_poses", [symbolic.poses.map(_BATCH)]
+        )
+        self.pose_batch = compiled[f"map{_BATCH}_poses"]
+        self.kernels: dict[str, _Kernel] = {}
+        self.jacobian_buffers: ThreadBuffers | None = None
+
+    def kernel(self, layout: str) -> _Kernel:
+        kernel = self.kernels.get(layout)
+        if kernel is None:
+            with self.lock:
+                kernel = self.kernels.get(layout)
+                if kernel is None:
+                    kernel = self.kernels[layout] = _Kernel(self.symbolic, layout)
+        return kernel
+
+    def parameter_jacobian(self) -> ThreadBuffers:
+        """The compiled residual Jacobians (built on first use: control code needs them,
+        the identification does not)."""
+        buffers = self.jacobian_buffers
+        if buffers is None:
+            with self.lock:
+                if self.jacobian_buffers is None:
+                    # only the residual's Jacobians: not the full kernel's rootfinder
+                    chain = self.symbolic.chain
+                    compiled = compile_buffers(
+                        f"prbm_{chain.n_joints}_{chain.structure_name}_jacobians",
+                        [_parameter_jacobian(self.symbolic)],
+                    )
+                    self.jacobian_buffers = compiled["parameter_jacobian"]
+                buffers = self.jacobian_buffers
+        return buffers
+
+
+def structure_key(chain: PrbmChain) -> tuple[object, ...]:
+    """What a chain's compiled statics depend on: the joint count, the joint model and
+    torsion (``structure_name``) and the reference points' names and topology; not the tube
+    or the arc lengths."""
+    return (
+        chain.n_joints,
+        chain.structure_name,
+        tuple((p.name, p.joints_before) for p in chain.points),
+    )
+
+
+_SHARED: dict[tuple[object, ...], _Shared] = {}
+_SHARED_LOCK = threading.Lock()
+
+
+def _shared_for(chain: PrbmChain) -> _Shared:
+    key = structure_key(chain)
+    shared = _SHARED.get(key)
+    if shared is None:
+        with _SHARED_LOCK:  # one build (and compilation) per structure, whichever thread asks
+            shared = _SHARED.get(key)
+            if shared is None:
+                shared = _SHARED[key] = _Shared(chain)
+    return shared
+
+
+def shared_structures() -> int:
+    """How many chain structures this process has compiled statics for (the evidence that
+    designs of one structure share them)."""
+    return len(_SHARED)
+
 
 class PrbmStatics:
-    """Compiled equilibrium, pose and sensitivity functions of one chain structure.
+    """Equilibrium, pose and sensitivity functions of one chain.
 
-    The structure is the chain without its parameter values (axes, points, topology, L, E I,
-    G J); link lengths ``r`` and stiffnesses ``k`` are inputs, so one instance serves a whole
-    identification. Use :func:`statics_for` to share instances.
+    Link lengths ``r`` and stiffnesses ``k`` are inputs, so one instance serves a whole
+    identification; the compiled code is that of the chain's structure (:class:`_Shared`),
+    shared with every chain of the same joints, joint model and topology, the tube and the
+    points' arc lengths being inputs too. Use :func:`statics_for` to share instances.
 
     Thread safety: an instance holds no per-call state. The compiled functions are shared; each
     thread evaluates them in call buffers of its own (:class:`~._compile.ThreadBuffers`), and
@@ -481,22 +644,25 @@ class PrbmStatics:
         self.n_point_loads = LOAD_WIDTH * self.n_points
         self.n_loads = self.n_point_loads + DISTRIBUTED_WIDTH  # and the distributed force
         self._shape = (self.n_loads,)
-        self.kinematics = kin = ChainKinematics(chain)
-        # dense: a point on the base link has constant (structurally sparse) pose entries
-        positions = ca.densify(ca.horzcat(*[pose.position for pose in kin.points]))
-        rotations = ca.densify(ca.horzcat(*[pose.rotation for pose in kin.points]))
-        self.poses = ca.Function(
-            "poses", [kin.q, kin.r], [positions, rotations], ["q", "r"], ["p", "R"]
-        )
-        compiled = compile_buffers(
-            f"prbm_{chain.n_joints}_{chain.structure_name}_poses", [self.poses.map(_BATCH)]
-        )
-        self._pose_batch = compiled[f"map{_BATCH}_poses"]
+        self._symbolic = _Symbolic(chain, shared=False)
+        self.kinematics = self._symbolic.kinematics
+        self.poses = self._symbolic.poses
+        self._shared = _shared_for(chain)
+        self.geometry = geometry_vector(chain)
+        self.geometry.setflags(write=False)
         self._lock = threading.RLock()  # guards the kernels and functions built on first use
         self._kernels: dict[str, _Kernel] = {}
         self._zero = np.zeros(self.n_dofs)
         self._zero.setflags(write=False)
-        self._jacobian_buffers: ThreadBuffers | None = None
+
+    def _with_geometry(self, parameters: np.ndarray) -> np.ndarray:
+        """[r, k] (n_parameters,) or (M, n_parameters) with the chain's geometry appended:
+        the parameters of the shared compiled code."""
+        if parameters.ndim == 1:
+            return np.concatenate([parameters, self.geometry])
+        return np.hstack(
+            [parameters, np.broadcast_to(self.geometry, (len(parameters), self.geometry.size))]
+        )
 
     def kernel(self, layout: bool | str) -> _Kernel:
         """Equilibrium functions for a load layout: ``"world"`` (or False: world loads only),
@@ -509,7 +675,8 @@ class PrbmStatics:
             with self._lock:
                 kernel = self._kernels.get(name)
                 if kernel is None:
-                    kernel = self._kernels[name] = _Kernel(self, name)
+                    compiled = self._shared.kernel(name)
+                    kernel = self._kernels[name] = _Kernel(self._symbolic, name, compiled)
         return kernel
 
     @property
@@ -672,7 +839,8 @@ class PrbmStatics:
         if start.shape != (count, self.n_dofs):
             raise ConfigError(f"warm_start shape {start.shape}: expected ({count}, {self.n_dofs})")
         kernel = self.kernel_for(loads)
-        p = np.hstack([parameters, loads])
+        full = self._with_geometry(parameters)
+        p = np.hstack([full, loads])
         if kernel.driver is not None:
             angles, out = kernel.driver.solve(start, p)
             converged = out[:, 0] == CONVERGED
@@ -686,7 +854,7 @@ class PrbmStatics:
         if len(deferred):  # in Python: eigenvalues decide stability (or no compiler)
             i = deferred
             angles[i], residual[i], margin[i], converged[i], continued[i] = self._solve_python(
-                kernel, start[i], parameters[i], loads[i], p[i]
+                kernel, start[i], full[i], loads[i], p[i]
             )
         angles[~converged] = np.nan
         positions, rotations = self.frame_poses(angles, parameters)
@@ -701,7 +869,8 @@ class PrbmStatics:
         p: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The batch path without the C driver: batched direct Newton, then continuation of
-        the rejected cases together. Returns angles, residual, margin, converged, continued."""
+        the rejected cases together (``parameters`` with the geometry appended). Returns
+        angles, residual, margin, converged, continued."""
         angles, residual, stable, margin, on_path = self._evaluate(kernel, start, p)
         with np.errstate(invalid="ignore"):
             near = (np.abs(angles - start).max(axis=1) <= DIRECT_TRUST_ANGLE) & on_path
@@ -731,7 +900,8 @@ class PrbmStatics:
         n_r = self.chain.n_joints + 1
         positions = np.empty((count, self.n_points, 3))
         blocks = np.empty((count, self.n_points, 3, 3))
-        call = self._pose_batch.call
+        call = self._shared.pose_batch.call
+        call.inputs[2].reshape(_BATCH, self.geometry.size)[:] = self.geometry
         for begin in range(0, count, _BATCH):
             end = min(begin + _BATCH, count)
             size = end - begin
@@ -758,7 +928,7 @@ class PrbmStatics:
         :meth:`solve_pose`'s."""
         root = self._solve_one(
             np.asarray(q0, dtype=float),
-            np.asarray(parameters, dtype=float),
+            self._with_geometry(np.asarray(parameters, dtype=float)),
             self.combined_loads(loads, distributed)[0],
         )
         return root.angles, root.residual, root.tangent
@@ -771,11 +941,13 @@ class PrbmStatics:
         kernel: _Kernel | None = None,
     ) -> _Root:
         """One compiled Newton solve with its stability test and frame poses, for combined
-        loads (n_loads,). Scalar code: this is the single-case fast path."""
+        loads (n_loads,) and ``parameters`` with the geometry appended. Scalar code: this is
+        the single-case fast path."""
         call = (kernel or self.kernel_for(loads)).single.call
         call.inputs[0][:] = q0
-        call.inputs[1][: self.n_parameters] = parameters
-        call.inputs[1][self.n_parameters :] = loads.ravel()
+        split = len(parameters)
+        call.inputs[1][:split] = parameters
+        call.inputs[1][split:] = loads.ravel()
         call()
         angles, _, flat, _, asymmetry, summary, positions, rotations = call.outputs
         residual, size, margin, jump, alignment = summary.tolist()
@@ -816,7 +988,8 @@ class PrbmStatics:
 
         Parameters
         ----------
-        parameters : ndarray, shape (M, 2 n + 1)
+        parameters : ndarray, shape (M, 2 n + 1 + 3 + n_points)
+            ``[r, k]`` with the geometry appended (:func:`geometry_vector`).
         loads : ndarray, shape (M, n_loads)
             Combined loads (:meth:`combined_loads`), all scaled by the load factor.
 
@@ -889,7 +1062,7 @@ class PrbmStatics:
         kernel = self._kernel_of(loads, layout)
         if kernel.driver is None:
             return None
-        out = kernel.driver.solve_pose(self._zero, parameters, loads)
+        out = kernel.driver.solve_pose(self._zero, self._with_geometry(parameters), loads)
         if out[0] == DEFER:
             return None
         if out[0] != CONVERGED:
@@ -964,7 +1137,7 @@ class PrbmStatics:
         """
         if not (distributed is None and type(loads) is np.ndarray and loads.shape == self._shape):
             loads = self.combined_loads(loads, distributed)[0]  # (else: combined already)
-        parameters = np.asarray(parameters, dtype=float)
+        parameters = self._with_geometry(np.asarray(parameters, dtype=float))
         q0 = self._zero if warm_start is None else np.asarray(warm_start, dtype=float)
         kernel = self._kernel_of(loads, layout)
         if kernel.driver is not None:  # the whole case in C, unless it defers
@@ -1013,32 +1186,18 @@ class PrbmStatics:
         path for control code), shape (n_dofs, 2 n + 1 + n_loads); arguments as
         :meth:`solve_pose`'s.
         """
-        call = self._parameter_jacobian_buffers().call
+        call = self._shared.parameter_jacobian().call
+        full = self._with_geometry(np.asarray(parameters, dtype=float))
         call.inputs[0][:] = angles
-        call.inputs[1][: self.n_parameters] = parameters
-        call.inputs[1][self.n_parameters :] = self.combined_loads(loads, distributed)[0]
+        call.inputs[1][: full.size] = full
+        call.inputs[1][full.size :] = self.combined_loads(loads, distributed)[0]
         call()
-        width = self.n_parameters + self.n_loads
+        width = full.size + self.n_loads
         drho_dq = call.outputs[0].reshape(self.n_dofs, self.n_dofs).T
         drho_dp = call.outputs[1].reshape(width, self.n_dofs).T
-        return -np.linalg.solve(drho_dq, drho_dp)
-
-    def _parameter_jacobian_buffers(self) -> ThreadBuffers:
-        """The compiled residual Jacobians (built on first use: control code needs them,
-        the identification does not)."""
-        buffers = self._jacobian_buffers
-        if buffers is None:
-            with self._lock:
-                if self._jacobian_buffers is None:
-                    # only the residual's Jacobians: not the full kernel's rootfinder
-                    function = _parameter_jacobian(self)
-                    compiled = compile_buffers(
-                        f"prbm_{self.chain.n_joints}_{self.chain.structure_name}_jacobians",
-                        [function],
-                    )
-                    self._jacobian_buffers = compiled["parameter_jacobian"]
-                buffers = self._jacobian_buffers
-        return buffers
+        # the geometry's columns out: d rho / d [r, k, loads]
+        keep = np.r_[0 : self.n_parameters, full.size : width]
+        return -np.linalg.solve(drho_dq, drho_dp[:, keep])
 
     def derivatives(
         self,
