@@ -622,8 +622,9 @@ _CATEGORICAL = {"seeds", "identify.seed"}
 
 def draw_summary(path: Path, sweep: Sweep, rows: dict[str, dict[str, Any]]) -> None:
     """``summary.png``: every design figure (the validation error and the workspace figures,
-    one row of panels each) against each axis, then against the validation error (the
-    trade-off), and the Pareto front of error against joints. Written whole or not at all."""
+    one row of panels each) against each axis of more than one value, then against the
+    validation error (the trade-off), and the Pareto front of error against joints. Written
+    whole or not at all."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -636,13 +637,16 @@ def draw_summary(path: Path, sweep: Sweep, rows: dict[str, dict[str, Any]]) -> N
         for key in figures
         if key == "error" or any(not math.isnan(_figure_value(row, key)) for _, row in done)
     ]
-    columns = len(sweep.axes) + 1
+    # an axis of one value (joints = [4]) says nothing against the others: left out
+    shown = [name for name in sweep.axes if len({str(d.values[name]) for d, _ in done}) > 1]
+    shown = shown or list(sweep.axes[:1])
+    columns = len(shown) + 1
     figure, axes = plt.subplots(
         len(present), columns, figsize=(3.6 * columns, 2.6 * len(present)), squeeze=False
     )
     for line, key in zip(axes, present, strict=True):
         ys = [_figure_value(row, key) for _, row in done]
-        for panel, name in zip(line, sweep.axes, strict=False):
+        for panel, name in zip(line, shown, strict=False):
             values = [d.values[name] for d, _ in done]
             labels = list(dict.fromkeys(str(v) for v in values))
             numeric = name not in _CATEGORICAL and all(
