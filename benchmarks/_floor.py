@@ -1,4 +1,4 @@
-"""The floor for the planar PRBM statics: a minimal hand-written numba Newton (issue 12).
+"""The floor for the planar PRBM statics: a minimal hand-written numba Newton.
 
 The same residual as :func:`catheter_prbm.prbm.statics.residual_expression` for a planar chain
 under world forces and moments at its points, with its exact tangent written out:

@@ -20,7 +20,7 @@ import numpy as np
 from catheter_prbm import Catheter, default_config, table_iv
 from catheter_prbm.prbm import PrbmModel
 
-try:  # where the code before issue 9 kept it
+try:  # where the code before the axisymmetric joints kept it
     from catheter_prbm.actuation import params_from_dict  # type: ignore[attr-defined]
 except ImportError:
     from catheter_prbm.prbm.chain import params_from_dict

@@ -13,7 +13,7 @@ Run: ``python benchmarks/actuation_speed.py [--repeats N]``. Medians from this o
 - ``currents_for`` of reachable targets (forward images of random currents), its final forward
   solve included, in ms and in cold forward solves of this run; and tracking: 100 targets along a
   path, each from the previous Reach (``previous=``).
-Goals (issue 12): solve_batch at most 1.5x the batched statics; currents_for median at most 40
+Goals: solve_batch at most 1.5x the batched statics; currents_for median at most 40
 forward solves, p99 at most 3x its median; tracking at most 10 forward solves per target.
 """
 

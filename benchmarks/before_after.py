@@ -1,4 +1,4 @@
-"""Speed of this tree against an earlier commit, in one run (issue 9's budget: at most 1.3x).
+"""Speed of this tree against an earlier commit, in one run (budget: at most 1.3x).
 
 Run: ``python benchmarks/before_after.py [--before REV] [--rounds N] [--cases N]``, from a git
 clone (the earlier tree is taken with ``git archive``). Each round runs ``_speed_probe.py``
@@ -11,7 +11,7 @@ the same seeded cases:
 - one ``Catheter.solve`` under random coil currents (torsion on, the control-loop call).
 
 Figures are medians over the rounds of each process's median; the ratio is this / before.
-The default earlier commit is the last one before the axisymmetric joints (issue 9).
+The default earlier commit is the last one before the axisymmetric joints.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from _earlier import earlier_source
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-BEFORE_ISSUE_9 = "f8684ad"
+BEFORE_AXISYMMETRIC_JOINTS = "f8684ad"
 
 
 def probe(source: Path, cache: Path, cases: int, repeats: int) -> dict[str, float]:
@@ -45,7 +45,7 @@ def probe(source: Path, cache: Path, cases: int, repeats: int) -> dict[str, floa
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument(
-        "--before", default=BEFORE_ISSUE_9, help="earlier commit (default: %(default)s)"
+        "--before", default=BEFORE_AXISYMMETRIC_JOINTS, help="earlier commit (default: %(default)s)"
     )
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--cases", type=int, default=1000)

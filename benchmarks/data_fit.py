@@ -1,4 +1,4 @@
-"""Identification from measured data (issue 13): what noise, outliers and the loss do.
+"""Identification from measured data: what noise, outliers and the loss do.
 
 Run: ``python benchmarks/data_fit.py [--seeds 0 1 2]``.
 

@@ -1,4 +1,4 @@
-"""First runs against warm ones (issue 12): ``identify`` and ``deflect --model rod``.
+"""First runs against warm ones : ``identify`` and ``deflect --model rod``.
 
 Run: ``python benchmarks/first_run.py [--rounds 2] [--skip-identify]``.
 
@@ -6,7 +6,7 @@ Each round runs, as fresh processes of the installed ``catheter-prbm`` command, 
 on empty caches (a new ``CATHETER_PRBM_CACHE`` for the compiled C of the statics and the rod,
 a new ``NUMBA_CACHE_DIR``, a new matplotlib cache) and then the same command again on the
 caches the first run filled (warm). Wall times, medians over the rounds, and the ratio first /
-warm of the medians measured in the same run. The issue's goals: ``identify`` at most 2x,
+warm of the medians measured in the same run. The goals: ``identify`` at most 2x,
 ``deflect --model rod`` at most 3x. ``--rod-kernels numba`` measures the numba fallback (what
 a machine without a C compiler runs).
 """

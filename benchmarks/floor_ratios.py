@@ -1,5 +1,5 @@
 """The planar PRBM statics against the floor (``_floor.py``: a hand-written numba Newton for the
-same residual, acceptance and continuation), measured in one run (issue 12).
+same residual, acceptance and continuation), measured in one run.
 
 Run: ``python benchmarks/floor_ratios.py [--cases N] [--singles M] [--repeats R]``.
 

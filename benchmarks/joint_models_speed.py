@@ -10,7 +10,7 @@ model (with and without torsion) on the default identified parameters:
 - one ``Catheter.solve`` under random coil currents (the control-loop call, torsion on).
 
 Figures are medians of R repetitions measured in this one run, with the ratio rotation-vector /
-gimbal (issue 9's budget: at most 1.3x). Compare ratios from one run only: the machines are
+gimbal (budget: at most 1.3x). Compare ratios from one run only: the machines are
 noisy.
 """
 

@@ -1,4 +1,4 @@
-"""Generate the example measurement file of issue 13 from the rod reference.
+"""Generate the example measurement file from the rod reference.
 
 Run: ``python scripts/make_example_data.py [--out docs/data/example_measurements.csv]
 [--noise-free] [--seed 0]``.

@@ -35,7 +35,7 @@ LENGTH_SUM_TOLERANCE = 1e-9
 # [fraction of L].
 TOPOLOGY_TOLERANCE = 1e-12
 
-# Table III of the seed paper (normalised as in the issue: k_j E I / L [N m/rad]). The published
+# Table III of the seed paper (stiffnesses k_j normalised by E I / L [N m/rad]). The published
 # link lengths are rounded to four digits and sum to 1.00005; TABLE_III_LINK_LENGTHS divides them
 # by that sum so that (2d) holds (each value moves by 0.005 %).
 _TABLE_III_R = (0.01655, 0.2181, 0.2893, 0.2455, 0.2306)
