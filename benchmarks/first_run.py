@@ -1,4 +1,4 @@
-"""First runs against warm ones : ``identify`` and ``deflect --model rod``.
+"""First runs against warm ones: ``identify`` and ``deflect --model rod``.
 
 Run: ``python benchmarks/first_run.py [--rounds 2] [--skip-identify]``.
 
