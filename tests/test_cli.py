@@ -482,3 +482,13 @@ def test_bad_currents_and_targets_exit_2(args, message):
     result = run(*args, check=False)
     assert result.returncode == 2
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_an_axial_compressive_load_that_fails_suggests_a_lateral_force():
+    for model in ("rod", "prbm"):
+        result = run("deflect", "--model", model, "--force", "tip", "0", "0", "-0.01", check=False)
+        assert result.returncode == 3, result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and "add a small lateral force" in lines[0], lines
+    # with the suggested lateral force it solves
+    run("deflect", "--model", "prbm", "--force", "tip", "1e-5", "0", "-0.01")

@@ -126,3 +126,30 @@ def test_processes_sharing_the_cache_compile_each_library_once(tmp_path):
     assert outputs[0] == outputs[1]
     compiled = log.read_text().split()
     assert compiled and len(compiled) == len(set(compiled)), compiled
+
+
+def test_a_long_compile_is_announced(tmp_path, monkeypatch):
+    """A compile still running after ANNOUNCE_AFTER seconds gets a line; a library from the
+    cache, none."""
+    import casadi as ca
+
+    from catheter_prbm.prbm import _compile
+
+    monkeypatch.setenv("CATHETER_PRBM_CACHE", str(tmp_path))
+    monkeypatch.setattr(_compile, "ANNOUNCE_AFTER", 0.05)
+    compiler = _compile._run_compiler
+
+    def slow(command):  # a compile that outlasts ANNOUNCE_AFTER, on any machine
+        time.sleep(0.5)
+        compiler(command)
+
+    monkeypatch.setattr(_compile, "_run_compiler", slow)
+    heard = []
+    monkeypatch.setattr(_compile, "_LISTENERS", [])
+    _compile.announce_builds(heard.append)
+    x = ca.SX.sym("x")
+    function = ca.Function("announced_square", [x], [x * x + 0.5])
+    _compile.compile_buffers("announced_square", [function])
+    assert len(heard) == 1 and "compiling announced_square" in heard[0], heard
+    _compile.compile_buffers("announced_square", [function])  # from the cache: silent
+    assert len(heard) == 1

@@ -78,3 +78,31 @@ def test_plotted_centrelines_are_the_solutions(config, tmp_path):
             for a, b in itertools.pairwise(polyline)
         ]
         assert min(distances) < 1e-12, name
+
+
+def test_reach_plot_draws_the_target_and_the_miss(tmp_path, config):
+    from catheter_prbm import Catheter
+    from catheter_prbm.plots import plot_deflection
+
+    state = Catheter().solve({"coil1": (0.1, 0.0, 0.0)})
+    target = state.tip_position + np.array([0.0, 0.002, 0.0])
+    figure = plot_deflection(tmp_path / "r.png", config, [("PRBM", state.solution)], target=target)
+    labels = [text.get_text() for text in figure.axes[0].get_legend().get_texts()]
+    assert any(label.startswith("target (miss 2 mm)") for label in labels), labels
+    assert (tmp_path / "r.png").stat().st_size > 10_000
+
+
+def test_validation_errors_are_grouped_by_load():
+    """errors.png: one tick per point and component, its cases ordered by the load's value."""
+    from catheter_prbm.identify.report import _case_positions
+
+    labels = [
+        "coil1 f_x = +4.50 mN",
+        "coil1 f_x = -4.50 mN",
+        "tip f_z = +1.0 mN",
+        "coil1 f_x = +9 mN",
+    ]
+    x, groups = _case_positions(labels)
+    assert groups == ["coil1 f_x", "tip f_z"]
+    assert x[1] < x[0] < x[3] and abs(x[1] + 0.35) < 1e-12 and abs(x[3] - 0.35) < 1e-12
+    assert x[2] == 1.0

@@ -402,48 +402,13 @@ def _deflect(args: argparse.Namespace) -> int:
         check_output_file(args.plot, "plot")
     from .actuation import Catheter, world_wrenches
 
-    applied: list[Any]
-    if args.model == "prbm":
-        from .prbm import PrbmModel
-
-        parameters, topology = _parameters(config, args.params)
-        extra = [load.s for load in loads] + [s for s, _ in points]
-        if currents:
-            catheter = Catheter(
-                config,
-                parameters,
-                topology or None,
-                "prbm",
-                torsion=True,
-                extra_points=extra,
-                joint_type=args.joint_type,
-            )
-            state = catheter.solve(currents, loads=loads)
-            solution: Any = state.solution
-            applied = list(state.applied)
-        else:
-            model = PrbmModel(
-                config,
-                parameters,
-                spatial=args.spatial,
-                torsion=args.torsion,
-                topology=topology or None,
-                extra_points=extra,
-                joint_type=args.joint_type,
-            )
-            solution = model.solve(loads)
-            applied = [*loads, *gravity_loads(config)]
-    else:
-        if currents:
-            state = Catheter(config, model="rod").solve(currents, loads=loads)
-            solution, applied = state.solution, list(state.applied)
-        else:
-            from .rod import RodModel
-
-            _warmup.start(args.config, ["rod"])
-            with _warmup.compile_notice(_stderr):
-                solution = RodModel(config).solve(loads)
-            applied = list(solution.loads)
+    try:
+        solution, applied = _deflect_solve(args, config, loads, points, currents)
+    except ConvergenceError as error:
+        hint = _axial_hint(loads, currents)
+        if hint is None:
+            raise
+        raise ConvergenceError(f"{error}; {hint}") from None
     if args.plot:
         from .plots import plot_deflection
 
@@ -502,6 +467,79 @@ def _deflect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _deflect_solve(
+    args: argparse.Namespace,
+    config: CatheterConfig,
+    loads: list[PointLoad],
+    points: list[tuple[float, str]],
+    currents: dict[str, list[float]],
+) -> tuple[Any, list[Any]]:
+    """``deflect``'s solution and every load applied to it."""
+    from .actuation import Catheter
+
+    applied: list[Any]
+    if args.model == "prbm":
+        from .prbm import PrbmModel
+
+        parameters, topology = _parameters(config, args.params)
+        extra = [load.s for load in loads] + [s for s, _ in points]
+        if currents:
+            catheter = Catheter(
+                config,
+                parameters,
+                topology or None,
+                "prbm",
+                torsion=True,
+                extra_points=extra,
+                joint_type=args.joint_type,
+            )
+            state = catheter.solve(currents, loads=loads)
+            solution: Any = state.solution
+            applied = list(state.applied)
+        else:
+            model = PrbmModel(
+                config,
+                parameters,
+                spatial=args.spatial,
+                torsion=args.torsion,
+                topology=topology or None,
+                extra_points=extra,
+                joint_type=args.joint_type,
+            )
+            solution = model.solve(loads)
+            applied = [*loads, *gravity_loads(config)]
+    else:
+        if currents:
+            state = Catheter(config, model="rod").solve(currents, loads=loads)
+            solution, applied = state.solution, list(state.applied)
+        else:
+            from .rod import RodModel
+
+            _warmup.start(args.config, ["rod"])
+            with _warmup.compile_notice(_stderr):
+                solution = RodModel(config).solve(loads)
+            applied = list(solution.loads)
+    return solution, applied
+
+
+def _axial_hint(loads: list[PointLoad], currents: dict[str, list[float]]) -> str | None:
+    """For a failed solve under purely axial compressive forces (no lateral component, no
+    moment, no currents): the advice to select a bending plane."""
+    if currents or not loads:
+        return None
+    forces = np.array([load.force for load in loads], dtype=float)
+    moments = np.array([load.moment for load in loads], dtype=float)
+    axial = not forces[:, :2].any() and not moments.any() and (forces[:, 2] < 0.0).any()
+    if not axial or any(load.frame != "world" for load in loads):
+        return None
+    tip = next((load for load in loads if load.force[2] < 0.0), loads[0])
+    return (
+        "a purely axial compressive load leaves the straight tube no preferred bending plane "
+        "(beyond its buckling load no stable straight state exists): add a small lateral "
+        f"force to select one, e.g. --force {tip.s:g} 1e-5 0 {tip.force[2]:g}"
+    )
+
+
 def _reach(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     target = [
@@ -536,7 +574,13 @@ def _reach(args: argparse.Namespace) -> int:
             catheter.config,
             [("PRBM under the currents found", state.solution)],
             world_wrenches(state.solution, list(state.applied)),
-            title=f"target {1e3 * np.asarray(target)} mm, error {1e3 * result.error:.3g} mm",
+            title=(
+                "target ("
+                + ", ".join(f"{1e3 * v:.2f}" for v in target)
+                + f") mm: {'reached' if result.reached else 'not reached'}, "
+                f"miss {1e3 * result.error:.3g} mm"
+            ),
+            target=target,
         )
         print(f"wrote {args.plot}", file=sys.stderr)
     document: dict[str, Any] = {
@@ -980,6 +1024,10 @@ def _check_paths(args: argparse.Namespace) -> None:
             raise ConfigError(f"{option} '': expected a file or directory name")
 
 
+# The commands that may compile kernels (PRBM statics, NLPs, the rod).
+_COMPILING = {_deflect, _identify, _validate, _reach, _workspace}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = get_argument_parser()
@@ -990,6 +1038,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         _check_paths(args)
         with interrupt_guard(), np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
+            if args.handler in _COMPILING:  # a compile takes seconds: say so when it starts
+                from .prbm._compile import announce_builds
+
+                announce_builds(_stderr)
             return int(args.handler(args))
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; outputs left as they were", file=sys.stderr)

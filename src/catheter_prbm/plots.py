@@ -42,6 +42,7 @@ def plot_deflection(
     curves: Sequence[tuple[str, Any]],
     wrenches: Sequence[dict[str, Any]] = (),
     title: str = "",
+    target: Sequence[float] | None = None,
 ) -> Any:
     """Draw solutions and loads and write the PNG; returns the matplotlib figure.
 
@@ -59,6 +60,9 @@ def plot_deflection(
         (:func:`catheter_prbm.actuation.world_wrenches`).
     title : str
         Figure title.
+    target : sequence of 3 float, optional
+        A tip target [m] (``reach``): drawn as a star, with the remaining miss from the first
+        solution's tip as a dotted line.
     """
     import matplotlib
 
@@ -69,6 +73,20 @@ def plot_deflection(
     figure = plt.figure(figsize=(width / DPI, height / DPI), dpi=DPI)
     axes = figure.add_subplot(projection="3d")
     drawn = [np.zeros((1, 3))]
+    if target is not None:
+        goal = np.asarray(target, dtype=float)
+        tip = np.asarray(curves[0][1].position(config.length), dtype=float)
+        miss = float(np.linalg.norm(tip - goal))
+        axes.scatter(
+            *(1e3 * goal),
+            s=140,
+            marker="*",
+            c="tab:purple",
+            depthshade=False,
+            label=f"target (miss {1e3 * miss:.3g} mm)",
+        )
+        axes.plot(*(1e3 * np.vstack([tip, goal]).T), ":", color="tab:purple", lw=1.5)
+        drawn.append(goal[None])
     styles = ({"color": "tab:blue", "lw": 2.0}, {"color": "tab:gray", "lw": 1.5, "ls": "--"})
     for index, (label, solution) in enumerate(curves):
         points = centreline(solution, config)

@@ -562,18 +562,52 @@ def draw_figures(
     plt.close(figure)
 
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
-    cases = np.arange(len(validation.labels))
+    x, groups = _case_positions(validation.labels)
+    markers = "os^Dv"
     for j, name in enumerate(validation.points):
-        top.plot(cases, 1e3 * validation.position_error[:, j], ".-", label=name)
-        bottom.plot(cases, validation.angle_error[:, j], ".-", label=name)
+        style = {"marker": markers[j % len(markers)], "linestyle": "none", "ms": 4, "label": name}
+        top.plot(x, 1e3 * validation.position_error[:, j], **style)
+        bottom.plot(x, validation.angle_error[:, j], **style)
+    for axes_ in (top, bottom):
+        for g in range(1, len(groups)):
+            axes_.axvline(g - 0.5, color="0.85", linewidth=0.8)
+        axes_.grid(axis="y", color="0.92")
     top.set_ylabel("position error [mm]")
     bottom.set_ylabel("angle error [rad]")
-    bottom.set_xticks(cases, validation.labels, rotation=90, fontsize=6)
-    top.legend()
+    bottom.set_xticks(range(len(groups)), groups, rotation=30, fontsize=8)
+    bottom.set_xlabel(
+        "validation load: where and which component (in each group, from the largest negative "
+        "to the largest positive load)"
+    )
+    top.legend(title="error at", fontsize=8)
     top.set_title("Identified PRBM vs rod, validation loads (Table IV, both directions)")
     figure.tight_layout()
     figure.savefig(directory / "errors.png", dpi=120)
     plt.close(figure)
+
+
+def _case_positions(labels: list[str]) -> tuple[np.ndarray, list[str]]:
+    """x positions of load cases labelled ``"<point> <component> = <value> <unit>"``, grouped
+    by point and component (group g spans g - 0.35 .. g + 0.35, its cases ordered by value),
+    and the group names."""
+    groups: list[str] = []
+    keys = []
+    for label in labels:
+        name, _, rest = label.partition(" = ")
+        try:
+            value = float(rest.split()[0])
+        except (IndexError, ValueError):
+            value = 0.0
+        if name not in groups:
+            groups.append(name)
+        keys.append((groups.index(name), value))
+    x = np.zeros(len(labels))
+    for g in range(len(groups)):
+        members = sorted((v, i) for i, (k, v) in enumerate(keys) if k == g)
+        offsets = np.linspace(-0.35, 0.35, len(members)) if len(members) > 1 else [0.0]
+        for offset, (_, i) in zip(offsets, members, strict=True):
+            x[i] = g + offset
+    return x, groups
 
 
 # The files ``catheter-prbm identify`` writes into its output directory (parity.png and

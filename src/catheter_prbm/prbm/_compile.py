@@ -33,7 +33,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -266,15 +266,42 @@ def builds() -> tuple[str, ...]:
     return tuple(_BUILDS)
 
 
+# Who hears of a compile that is still running after ANNOUNCE_AFTER seconds (the command line
+# prints a line: no wait of more than a few seconds goes without one; short compiles stay
+# silent).
+_LISTENERS: list[Callable[[str], None]] = []
+ANNOUNCE_AFTER = 3.0  # [s]
+
+
+def announce_builds(say: Callable[[str], None]) -> None:
+    """Call ``say`` with one line for each compile of this process still running after
+    :data:`ANNOUNCE_AFTER` seconds (``say`` registered once)."""
+    if say not in _LISTENERS:
+        _LISTENERS.append(say)
+
+
 def _build(
     library: Path, source: Path, compiler: str, flags: Sequence[str], directory: Path
 ) -> None:
     """Compile ``source`` and move the library into the cache whole, with its sidecar."""
     _BUILDS.append(library.name)
+    stem = library.name.rsplit("_", 1)[0]
+
+    def announce() -> None:
+        for say in list(_LISTENERS):
+            say(f"compiling {stem} with {Path(compiler).name} (once: then loaded from {directory})")
+
+    timer = threading.Timer(ANNOUNCE_AFTER, announce)
+    timer.daemon = True
+    if _LISTENERS:
+        timer.start()
     if library.is_dir() and not library.is_symlink():
         shutil.rmtree(library)
     partial = source.parent / library.name
-    _run_compiler([compiler, *flags, str(source), "-o", str(partial), "-lm"])
+    try:
+        _run_compiler([compiler, *flags, str(source), "-o", str(partial), "-lm"])
+    finally:
+        timer.cancel()
     staged = directory / f".{library.name}.{os.getpid()}.{threading.get_ident()}"
     shutil.copyfile(partial, staged)
     sidecar = staged.with_name(staged.name + ".sha256")
