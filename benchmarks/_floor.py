@@ -1,4 +1,5 @@
-"""The floor for the planar PRBM statics: a minimal hand-written numba Newton.
+"""The floor for the planar PRBM statics: a minimal hand-written numba Newton (the benchmark
+needs numba, which the package no longer depends on: ``pip install numba``).
 
 The same residual as :func:`catheter_prbm.prbm.statics.residual_expression` for a planar chain
 under world forces and moments at its points, with its exact tangent written out:

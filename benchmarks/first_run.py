@@ -3,12 +3,11 @@
 Run: ``python benchmarks/first_run.py [--rounds 2] [--skip-identify]``.
 
 Each round runs, as fresh processes of the installed ``catheter-prbm`` command, the command
-on empty caches (a new ``CATHETER_PRBM_CACHE`` for the compiled C of the statics and the rod,
-a new ``NUMBA_CACHE_DIR``, a new matplotlib cache) and then the same command again on the
-caches the first run filled (warm). Wall times, medians over the rounds, and the ratio first /
-warm of the medians measured in the same run. The goals: ``identify`` at most 2x,
-``deflect --model rod`` at most 3x. ``--rod-kernels numba`` measures the numba fallback (what
-a machine without a C compiler runs).
+on empty caches (a new ``CATHETER_PRBM_CACHE`` for the compiled C of the statics, a new
+matplotlib cache) and then the same command again on the caches the first run filled (warm).
+Wall times, medians over the rounds, and the ratio first / warm of the medians measured in the
+same run. The goals: ``identify`` at most 2x, ``deflect --model rod`` at most 1.5x (its
+kernels come built with the package: nothing to compile).
 """
 
 from __future__ import annotations
@@ -24,13 +23,11 @@ from pathlib import Path
 DEFLECT = ["deflect", "--model", "rod", "--force", "tip", "0.003", "0", "-0.002"]
 
 
-def _run(arguments: list[str], caches: Path, out: Path, rod_kernels: str) -> float:
+def _run(arguments: list[str], caches: Path, out: Path) -> float:
     env = {
         **os.environ,
         "CATHETER_PRBM_CACHE": str(caches / "prbm"),
-        "NUMBA_CACHE_DIR": str(caches / "numba"),
         "MPLCONFIGDIR": str(caches / "matplotlib"),
-        "CATHETER_PRBM_ROD_KERNELS": rod_kernels,
     }
     command = ["catheter-prbm", *arguments]
     if arguments[0] == "identify":
@@ -44,7 +41,6 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--skip-identify", action="store_true")
-    parser.add_argument("--rod-kernels", choices=("c", "numba"), default="c")
     args = parser.parse_args()
     commands = {"deflect --model rod": DEFLECT}
     if not args.skip_identify:
@@ -57,15 +53,15 @@ def main() -> None:
             for name, arguments in commands.items():
                 caches = Path(scratch) / f"caches-{name.split()[0]}-{round_}"
                 out = Path(scratch) / f"out-{round_}"
-                times[name]["first"].append(_run(arguments, caches, out, args.rod_kernels))
-                times[name]["warm"].append(_run(arguments, caches, out, args.rod_kernels))
+                times[name]["first"].append(_run(arguments, caches, out))
+                times[name]["warm"].append(_run(arguments, caches, out))
                 print(
                     f"round {round_ + 1}: {name}: first {times[name]['first'][-1]:.1f} s, "
                     f"warm {times[name]['warm'][-1]:.1f} s",
                     flush=True,
                 )
-    goals = {"identify": 2.0, "deflect --model rod": 3.0}
-    print(f"\nrod kernels: {args.rod_kernels}; medians of {args.rounds} rounds")
+    goals = {"identify": 2.0, "deflect --model rod": 1.5}
+    print(f"\nmedians of {args.rounds} rounds")
     print("| command | first (empty caches) [s] | warm [s] | first / warm | goal |")
     print("|---|---|---|---|---|")
     for name, pair in times.items():

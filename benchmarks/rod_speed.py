@@ -2,15 +2,13 @@
 
 Run: ``python benchmarks/rod_speed.py [--repeats N]``. Prints medians over repeated solves,
 measured in this one run (the machines are noisy: compare figures from the same run only), and
-the position error of the default discretisation against a 16 times finer one. The last rows
-solve Table II on each kernel backend, the C kernels (the default) and the numba ones (the
-fallback without a compiler), alternating, with their ratio.
+the position error of the default discretisation against a 16 times finer one. The last row
+solves Table II on the installed C kernels.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 
@@ -48,7 +46,7 @@ def main() -> None:
         PointLoad.at(config, "tip", force=(2e-3, 4e-3, -3e-3)),
     ]
     cases = table_ii(config).cases(config)
-    rod.solve(in_plane)  # compile (or load the numba cache) outside the timings
+    rod.solve(in_plane)  # load the kernels outside the timings
 
     print(
         f"rod reference, {config.rod.model}, {config.rod.steps} RK4 steps, median of {args.repeats}"
@@ -87,23 +85,13 @@ def main() -> None:
     )
     print("goal: at most 2 ms per solve at 1e-8 L accuracy")
 
-    backends: dict[str, list[float]] = {"c": [], "numba": []}
-    for backend in backends:  # compile (or load) each outside the timings
-        os.environ["CATHETER_PRBM_ROD_KERNELS"] = backend
-        rod.solve(in_plane)
+    times = []
     for _ in range(max(3, args.repeats // 10)):
-        for backend, times in backends.items():
-            os.environ["CATHETER_PRBM_ROD_KERNELS"] = backend
-            start = time.perf_counter()
-            for case in cases:
-                rod.solve(case)
-            times.append(1e3 * (time.perf_counter() - start) / len(cases))
-    os.environ.pop("CATHETER_PRBM_ROD_KERNELS")
-    c_ms, numba_ms = (statistics.median(backends[name]) for name in ("c", "numba"))
-    print(
-        f"  Table II per solve: C kernels {c_ms:.3f} ms, numba kernels {numba_ms:.3f} ms "
-        f"(C / numba {c_ms / numba_ms:.2f})"
-    )
+        start = time.perf_counter()
+        for case in cases:
+            rod.solve(case)
+        times.append(1e3 * (time.perf_counter() - start) / len(cases))
+    print(f"  Table II per solve (the installed C kernels): {statistics.median(times):.3f} ms")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """Generate the example measurement file from the rod reference.
 
 Run: ``python scripts/make_example_data.py [--out docs/data/example_measurements.csv]
-[--noise-free] [--seed 0]``.
+[--noise-free] [--seed 0]``, then copy the file to ``src/catheter_prbm/data/`` (the package
+ships it; a test keeps the two equal).
 
 The experiments are the Table II training loads of the default catheter (30 cases, each
 component on its own; compressive tip loads with the 1 mN lateral seed force). For each, the

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import fnmatch
+import json
 import subprocess
 import sys
 import zipfile
@@ -69,3 +70,28 @@ def test_wheel_ships_the_model_files(tmp_path):
     for name in ("catheter_prbm/data/catheter_prbm.urdf", "catheter_prbm/data/catheter_prbm.xml"):
         assert name in names
     assert any(fnmatch.fnmatch(n, "catheter_prbm/descriptions.py") for n in names)
+    # the rod's kernels, built with the wheel: the unpacked wheel solves the rod with no
+    # compiler on PATH and an empty cache (its dependencies from this environment)
+    assert any(fnmatch.fnmatch(n, "catheter_prbm/rod/_rodlib*.so") for n in names)
+    unpacked = tmp_path / "unpacked"
+    zipfile.ZipFile(wheel).extractall(unpacked)
+    probe = (
+        "import catheter_prbm, json\n"
+        "from catheter_prbm import PointLoad, RodModel, default_config\n"
+        "c = default_config()\n"
+        "s = RodModel(c).solve([PointLoad.at(c, 'tip', force=(1e-3, 0.0, 0.0))])\n"
+        "print(json.dumps([catheter_prbm.__file__, s.position(c.length).tolist()]))\n"
+    )
+    environment = {
+        "PYTHONPATH": str(unpacked),
+        "PATH": str(tmp_path),  # no compiler
+        "CATHETER_PRBM_CACHE": str(tmp_path / "empty-cache"),
+        "HOME": str(tmp_path),
+    }
+    solved = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, env=environment
+    )
+    assert solved.returncode == 0, solved.stderr
+    where, tip = json.loads(solved.stdout.strip().splitlines()[-1])
+    assert where.startswith(str(unpacked))
+    assert 0.0 < tip[0] < 0.02 and tip[2] > 0.05

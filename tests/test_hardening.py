@@ -549,18 +549,21 @@ def test_validate_takes_the_paper_parameters_by_name_and_survives_a_closed_pipe(
 
 
 def test_an_unusable_cache_warns_once_naming_what_runs_instead(tmp_path):
-    """A cache path that cannot be a directory: the rod says it runs on its numba kernels, the
-    PRBM that it runs in CasADi's virtual machine (one warning each), and both answer as with a
-    working cache."""
+    """A cache path that cannot be a directory: the rod needs no cache (its kernels come with
+    the package: no warning), the PRBM says it runs in CasADi's virtual machine (one warning),
+    and both answer as with a working cache."""
     (tmp_path / "file").write_text("")
     broken = {**os.environ, "CATHETER_PRBM_CACHE": str(tmp_path / "file" / "cache")}
     working = {**os.environ, "CATHETER_PRBM_CACHE": str(tmp_path / "cache")}
-    for model, fallback in (("rod", "numba kernels"), ("prbm", "CasADi's virtual machine")):
+    for model, fallback in (("rod", None), ("prbm", "CasADi's virtual machine")):
         args = ["deflect", "--model", model, "--force", "tip", "2e-3", "0", "0", "--json"]
         result = cli(*args, env=broken)
         assert result.returncode == 0, result.stderr
         warnings = [line for line in result.stderr.splitlines() if "failed" in line]
-        assert len(warnings) == 1 and fallback in warnings[0], result.stderr
+        if fallback is None:
+            assert warnings == [], result.stderr
+        else:
+            assert len(warnings) == 1 and fallback in warnings[0], result.stderr
         reference = cli(*args, env=working)
         for got, want in zip(
             json.loads(result.stdout)["points"], json.loads(reference.stdout)["points"], strict=True

@@ -160,3 +160,14 @@ def test_example_data_is_the_rod_plus_the_stated_noise(config):
     assert 0.13e-3 < rms < 0.22e-3
     assert 1 <= np.count_nonzero(~inliers) <= 10  # 5 % of 90, drawn
     assert 1 <= np.count_nonzero(angle_errors > 0.1) <= 10
+
+
+def test_the_packaged_example_is_the_documented_one():
+    """The README's library example reads the measurement file shipped with the package: the
+    same bytes as docs/data/example_measurements.csv."""
+    from importlib.resources import files
+    from pathlib import Path
+
+    packaged = (files("catheter_prbm") / "data" / "example_measurements.csv").read_bytes()
+    documented = Path(__file__).resolve().parents[1] / "docs" / "data" / "example_measurements.csv"
+    assert packaged == documented.read_bytes()

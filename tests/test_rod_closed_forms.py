@@ -287,25 +287,3 @@ def test_multiple_shooting_agrees_with_single_shooting(config, monkeypatch, forc
         )
         np.testing.assert_allclose(split.states[:, 12:], single.states[:, 12:], rtol=0, atol=1e-9)
         assert split.stability.stable
-
-
-def test_kernel_linear_solve_matches_lapack():
-    """The shooting Newton's LU with partial pivoting (it replaced np.linalg.solve and det in
-    the numba kernels) against LAPACK on random and ill-conditioned systems, and its
-    singularity test (|det| < 1e-300) on singular ones."""
-    from catheter_prbm.rod._kernels import _solve_linear
-
-    rng = np.random.default_rng(2)
-    for n in (6, 15, 33):
-        for scale in (1.0, 1e-8, 1e8):
-            a = rng.normal(size=(n, n)) * scale
-            a[0] *= 1e-6  # a row far smaller than the rest: pivoting matters
-            b = rng.normal(size=n)
-            x = np.empty(n)
-            assert _solve_linear(a.copy(), b.copy(), x)
-            np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=1e-8, atol=0)
-    singular = rng.normal(size=(6, 6))
-    singular[3] = 2.0 * singular[1]
-    singular[3, 0] += 1e-310  # not exactly dependent, still |det| < 1e-300
-    assert not _solve_linear(singular, np.ones(6), np.empty(6))
-    assert not _solve_linear(np.zeros((6, 6)), np.ones(6), np.empty(6))

@@ -1,10 +1,8 @@
-"""The rod's C kernels (``rod/_native.c``) against its numba kernels, the independent
-implementation they were ported from (issue 12: the C compiles in ~2 s where numba took ~15 s).
-
-Both follow the same operation order under strict IEEE arithmetic (no fused multiply-adds, no
-reassociation), so the comparison is bit for bit: equality, not a tolerance. Loads cover every
-kind the kernels take (world, body-fixed, magnetic, the distributed weight), both rod models,
-single and multiple shooting, and the stability kernels."""
+"""The rod's C kernels (``rod/_native.c``), built into the package when it is installed and
+loaded without a run-time compiler: their results on Tables II and IV against those the kernels
+gave when they were compiled at run time (-O1; now -O3, both with strict IEEE arithmetic), the
+rotation update's fixed order, singular and overflowing inputs, threads, and the checks that
+keep bad arrays from the C."""
 
 from __future__ import annotations
 
@@ -13,12 +11,9 @@ import threading
 import numpy as np
 import pytest
 
-from catheter_prbm import PointLoad, RodModel, default_config
+from catheter_prbm import ConvergenceError, PointLoad, RodModel, default_config
 from catheter_prbm.loads import DipoleLoad
-from catheter_prbm.rod import _kernels as numba_kernels
 from catheter_prbm.rod import _native
-
-pytestmark = pytest.mark.skipif(_native.library() is None, reason="no C compiler")
 
 CONFIG = default_config()
 
@@ -51,100 +46,14 @@ def _problem(rod, layout, factor, cosserat):
     )
 
 
-@pytest.mark.parametrize("cosserat", [False, True])
-@pytest.mark.parametrize("name", list(_cases()))
-def test_single_shooting_and_stability_kernels_match_numba_bit_for_bit(name, cosserat):
-    rod = RodModel(CONFIG)
-    weight = np.array([0.0, 0.0, -2e-3])  # a distributed force [N/m]
-    layout = rod._layout(_cases()[name], distributed=weight)
-    for factor in (0.4, 1.0):
-        problem = _problem(rod, layout, factor, cosserat)
-        results = []
-        for kernels in (numba_kernels, _native):
-            w = np.zeros(6)
-            traj = np.empty((len(layout.nodes), 18))
-            status = kernels.newton(w, *problem, rod._scale, 1e-10, 40, traj)
-            ys = np.empty((len(layout.nodes), 3, 3))
-            zs = np.empty_like(ys)
-            fields = kernels.jacobi_fields(traj[-1].copy(), *problem, ys, zs)
-            phase = kernels.cayley_phase(ys, zs, 1.0)
-            between = kernels.advance(traj[5], 0.37e-3, layout.fd, rod._binv, rod._cinv, cosserat)
-            res = np.empty(6)
-            jac = np.empty((6, 6))
-            kernels.shoot(np.arange(6) * 1e-4, *problem, res, jac, np.empty((0, 18)))
-            results.append((status, w, traj, fields, ys, zs, *phase, between, res, jac))
-        assert results[0][0][0] == 0  # converged
-        for a, b in zip(*results, strict=True):
-            assert np.array_equal(np.asarray(a), np.asarray(b)), name
-
-
-@pytest.mark.parametrize(
-    ("force", "factor"),
-    [((1.0, 0.0, 0.2), 0.002), ((0.8, 0.6, 0.0), 0.01), ((0.3, -1.2, 0.4), 0.005)],
-)
-def test_multiple_shooting_matches_numba_bit_for_bit(force, factor):
-    """Lateral tip forces of about 1 N: multiple shooting (several segments), one Newton call on
-    each backend from the same unknowns (a continuation step from the unloaded tube). The
-    second case differed while numba's rotation update went through BLAS (found by a fuzz run:
-    3.5 % of random rotation vectors); both now multiply 3 x 3 matrices in one fixed order."""
-    rod = RodModel(CONFIG)
-    loads = [PointLoad.at(CONFIG, "tip", force=force)]
-    layout = rod._layout(loads)
-    bounds = rod._segment_bounds(layout)
-    assert len(bounds) > 3
-    problem = _problem(rod, layout, factor, False)
-    results = []
-    for kernels in (numba_kernels, _native):
-        unknowns = rod._unloaded(layout)
-        traj = np.empty((len(layout.nodes), 18))
-        status = kernels.newton_segments(
-            unknowns.bounds, unknowns.rotations, unknowns.wrenches, *problem, rod._scale,
-            1e-10, 40, traj,
-        )  # fmt: skip
-        n = 6 + 9 * (len(bounds) - 2)
-        res = np.empty(n)
-        jac = np.empty((n, n))
-        kernels.shoot_segments(
-            unknowns.bounds, unknowns.rotations, unknowns.wrenches, *problem, res, jac, traj
-        )
-        results.append((status, unknowns.rotations, unknowns.wrenches, traj, res, jac))
-    assert results[0][0][0] == 0
-    for a, b in zip(*results, strict=True):
-        assert np.array_equal(np.asarray(a), np.asarray(b))
-
-
-def test_exp_rotation_in_a_fixed_order():
-    """numba's rotation update against the same products written out in the C's order, in
-    Python floats (math.sin and cos are the C library's, as in both kernels)."""
-    import math
-
-    rng = np.random.default_rng(0)
-    for phi in rng.normal(scale=0.5, size=(2000, 3)).tolist():
-        t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
-        t = math.sqrt(t2)
-        a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
-        h = [[0.0, -phi[2], phi[1]], [phi[2], 0.0, -phi[0]], [-phi[1], phi[0], 0.0]]
-        expected = [
-            [
-                (1.0 if i == j else 0.0)
-                + a * h[i][j]
-                + b * ((h[i][0] * h[0][j] + h[i][1] * h[1][j]) + h[i][2] * h[2][j])
-                for j in range(3)
-            ]
-            for i in range(3)
-        ]
-        assert numba_kernels._exp_rotation(np.array(phi)).tolist() == expected
-
-
-def test_a_singular_frame_gives_no_phase_on_either_backend():
+def test_a_singular_frame_gives_no_phase():
     ys = np.zeros((5, 3, 3))
     zs = np.zeros((5, 3, 3))
     ys[:] = np.eye(3)
     ys[3] = 0.0  # Y + iZ singular at node 3
-    for kernels in (numba_kernels, _native):
-        phase, max_step = kernels.cayley_phase(ys, zs, 1.0)
-        assert max_step == np.inf
-        assert np.isnan(phase[:3]).all()
+    phase, max_step = _native.cayley_phase(ys, zs, 1.0)
+    assert max_step == np.inf
+    assert np.isnan(phase[:3]).all()
     # the stability test reads it as unresolved (refine) or not shown stable, never raises
     from catheter_prbm.rod.model import cayley_crossings
 
@@ -154,21 +63,6 @@ def test_a_singular_frame_gives_no_phase_on_either_backend():
     assert not stability.stable and stability.margin == 0.0
 
 
-def test_the_model_solves_the_same_bits_on_either_backend(monkeypatch):
-    loads = [PointLoad.at(CONFIG, "tip", force=(1.0, 0.0, 0.0))]  # multiple shooting
-    loads_3d = _cases()["moments and forces"]
-    solutions = []
-    for backend in ("numba", "c"):
-        monkeypatch.setenv("CATHETER_PRBM_ROD_KERNELS", backend)
-        rod = RodModel(CONFIG)
-        solutions.append([rod.solve(loads), rod.solve(loads_3d)])
-    for a, b in zip(*solutions, strict=True):
-        assert np.array_equal(a.states, b.states)
-        assert a.stability == b.stability
-        assert a.diagnostics == b.diagnostics
-    assert _native.backend() is _native
-
-
 def test_overflowed_jacobi_fields_are_reported_not_returned():
     rod = RodModel(CONFIG)
     layout = rod._layout([PointLoad.at(CONFIG, "tip", force=(1e-3, 0.0, 0.0))])
@@ -176,9 +70,8 @@ def test_overflowed_jacobi_fields_are_reported_not_returned():
     y_tip = np.zeros(18)
     y_tip[3:12] = np.eye(3).ravel()
     y_tip[15] = np.inf  # a state no field survives
-    for kernels in (numba_kernels, _native):
-        ys = np.empty((len(layout.nodes), 3, 3))
-        assert kernels.jacobi_fields(y_tip, *problem, ys, np.empty_like(ys)) == 1
+    ys = np.empty((len(layout.nodes), 3, 3))
+    assert _native.jacobi_fields(y_tip, *problem, ys, np.empty_like(ys)) == 1
 
 
 def test_concurrent_calls_give_each_thread_its_own_answer():
@@ -254,33 +147,33 @@ def test_bad_arrays_are_refused_before_the_c_call():
     assert len(unknowns.bounds) == 2  # (single shooting here)
 
 
-def test_custom_flags_keep_strict_arithmetic(tmp_path):
-    """$CATHETER_PRBM_CFLAGS with -march=native (FMA on this CPU) still gives numba's bits:
-    -ffp-contract=off is added to any flags."""
+def test_tables_ii_and_iv_are_the_run_time_kernels_results():
+    """The installed kernels (-O3, strict IEEE) on the default catheter under Tables II and IV:
+    the tip where the kernels compiled at run time (-O1) put it, to 1e-12 L (measured: the same
+    bits), and the same cases without a stable equilibrium."""
     import json
-    import os
-    import subprocess
-    import sys
+    from pathlib import Path
 
-    probe = (
-        "import json\n"
-        "from catheter_prbm import PointLoad, RodModel, default_config\n"
-        "from catheter_prbm.rod import _native\n"
-        "c = default_config()\n"
-        "s = RodModel(c).solve([PointLoad.at(c, 'tip', force=(3e-3, 1e-3, -2e-3))])\n"
-        "print(json.dumps([_native.backend().__name__, s.states.tolist()]))\n"
-    )
-    results = []
-    for kernels, flags in (("numba", ""), ("c", "-O3 -march=native")):
-        env = {
-            **os.environ,
-            "CATHETER_PRBM_CACHE": str(tmp_path),
-            "CATHETER_PRBM_CFLAGS": flags,
-            "CATHETER_PRBM_ROD_KERNELS": kernels,
-        }
-        out = subprocess.run(
-            [sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True
-        ).stdout
-        results.append(json.loads(out.strip().splitlines()[-1]))
-    assert results[1][0] == "catheter_prbm.rod._native"
-    assert results[0][1] == results[1][1]
+    reference = json.loads((Path(__file__).parent / "data" / "rod_reference.json").read_text())
+    rod = RodModel(CONFIG)
+    length = CONFIG.length
+    for case in reference["cases"]:
+        loads = [PointLoad(e[0], tuple(e[1:4]), tuple(e[4:7]), e[7]) for e in case["loads"]]
+        if case["tip"] is None:
+            with pytest.raises(ConvergenceError):
+                rod.solve(loads)
+            continue
+        solution = rod.solve(loads)
+        assert np.abs(solution.position(length) - case["tip"]).max() <= 1e-12 * length
+        np.testing.assert_allclose(
+            solution.rotation(length).ravel(), case["rotation"], rtol=0, atol=1e-12
+        )
+
+
+def test_the_library_is_the_installed_extension():
+    """Loaded from the package (built by pip), not compiled into a cache at run time."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("catheter_prbm.rod._rodlib")
+    assert spec is not None and spec.origin.endswith(".so")
+    assert _native.backend() is _native

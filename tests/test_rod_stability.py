@@ -7,7 +7,7 @@ import pytest
 
 from catheter_prbm import ConvergenceError, PointLoad, RodModel
 from catheter_prbm.config import RodSolverSpec
-from catheter_prbm.rod import _kernels
+from catheter_prbm.rod import _native
 
 
 def _straight_column(rod, config, ratio):
@@ -49,7 +49,7 @@ def test_jacobi_frame_is_lagrangian(config, rod):
     layout = rod._layout(sol.loads)
     ys = np.empty((len(layout.nodes), 3, 3))
     zs = np.empty_like(ys)
-    _kernels.jacobi_fields(
+    _native.jacobi_fields(
         sol.states[-1].copy(),
         layout.nodes,
         layout.load_index,

@@ -7,10 +7,9 @@ reference (:class:`RodModel`); PRBMs in :mod:`catheter_prbm.prbm`, identificatio
 :mod:`catheter_prbm.identify`.
 """
 
-__version__ = "0.1.0"
-
 from typing import Any
 
+from ._version import __version__
 from .config import (
     CatheterConfig,
     CoilSpec,

@@ -1,18 +1,15 @@
 """Compile kernels in a background process while the command starts its work.
 
-A first run compiles the PRBM statics' C (seconds per chain) and the rod's kernels: their C
-in ~0.4 s, or, without a C compiler, their numba version (10-25 s on the 2-core machine, one
-core). The command's own process compiles what it needs first; this process, on the other
-core, compiles what comes next into the same caches: for ``identify`` and ``validate`` the
-spatial statics the validation uses, and, when the rod runs on numba, its stability test
-(Jacobi fields, Cayley phase), its state between nodes and its multiple shooting. Each process
-then finds the other's work in the cache (numba's cache files, the compiled library cache,
-both written whole; a lock per library makes the second process wait for the first's compile
-instead of repeating it), so the warm-up only ever saves time. On a warm cache the process only
-loads and exits (~2 s of the other core).
+A first run compiles the PRBM statics' C (seconds per chain structure; the rod's kernels are
+built when the package is installed). The command's own process compiles what it needs first;
+this process, on the other core, compiles what comes next into the same cache: for
+``identify`` and ``validate`` the spatial statics the validation uses. Each process then finds
+the other's work in the cache (written whole; a lock per library makes the second process wait
+for the first's compile instead of repeating it), so the warm-up only ever saves time. On a
+warm cache the process only loads and exits (~2 s of the other core).
 
-Run as ``python -m catheter_prbm._warmup --parent PID [--config FILE] rod|segments|validation
-...``; it dies with its parent (Linux ``PR_SET_PDEATHSIG``) and prints nothing.
+Run as ``python -m catheter_prbm._warmup --parent PID [--config FILE] validation``; it dies
+with its parent (Linux ``PR_SET_PDEATHSIG``) and prints nothing.
 """
 
 from __future__ import annotations
@@ -30,18 +27,17 @@ from collections.abc import Callable, Iterator
 
 # Seconds into a call after which a compile in progress is announced.
 NOTICE_AFTER = 3.0
+# What the warm-up can compile.
+_PARTS = ("validation",)
 
 
 def start(config: str | None, parts: list[str]) -> subprocess.Popen[bytes] | None:
-    """Start the warm-up of ``parts`` (``"rod"``, ``"segments"``, ``"validation"``, done in that
-    order) in the background; None if it cannot be started (the command then compiles
-    everything itself, as before). ``CATHETER_PRBM_WARMUP=0`` turns it off."""
+    """Start the warm-up of ``parts`` (``"validation"``; others are ignored) in the
+    background; None if there is nothing to do or it cannot be started (the command then
+    compiles everything itself). ``CATHETER_PRBM_WARMUP=0`` turns it off."""
     if os.environ.get("CATHETER_PRBM_WARMUP", "1") == "0":
         return None
-    from .rod._native import uses_numba
-
-    if not uses_numba():  # the rod's C compiles in ~0.4 s where it is first needed
-        parts = [part for part in parts if part not in ("rod", "segments")]
+    parts = [part for part in parts if part in _PARTS]
     if not parts:
         return None
     command = [sys.executable, "-m", "catheter_prbm._warmup", "--parent", str(os.getpid())]
@@ -58,26 +54,12 @@ def start(config: str | None, parts: list[str]) -> subprocess.Popen[bytes] | Non
         return None
 
 
-def _numba_compiling() -> bool:
-    """Whether another thread holds numba's compiler lock (compiles) now. The lock's own
-    ``is_locked`` answers for the calling thread only, so this tries to take it."""
-    try:
-        from numba.core.compiler_lock import global_compiler_lock
-    except ImportError:  # pragma: no cover - numba is a dependency
-        return False
-    lock = global_compiler_lock._lock
-    if lock.acquire(blocking=False):
-        lock.release()
-        return False
-    return True
-
-
 def _compiling() -> bool:
-    """Whether this process compiles now: C (or waits for another process's compile of a
-    library it needs), or numba."""
+    """Whether this process compiles C now (or waits for another process's compile of a
+    library it needs)."""
     from .prbm._compile import compiling
 
-    return compiling() or _numba_compiling()
+    return compiling()
 
 
 @contextlib.contextmanager
@@ -90,9 +72,8 @@ def compile_notice(
     def notice() -> None:
         if compiling():
             say(
-                "first run: compiling the kernels (C: seconds, part of it in a background "
-                "process; the rod's numba kernels, used without a C compiler: 10 to 25 s); "
-                "later runs load them from the cache"
+                "first run: compiling the PRBM kernels (C: seconds, part of it in a background "
+                "process); later runs load them from the cache"
             )
 
     timer = threading.Timer(NOTICE_AFTER, notice)
@@ -109,33 +90,6 @@ def _die_with_parent(parent: int) -> None:
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     if os.getppid() != parent:
         sys.exit(0)
-
-
-def _rod(config) -> None:  # type: ignore[no-untyped-def]
-    """The rod kernels the first solve does not compile itself first, with the solver's
-    argument types: stability (on the straight tube) and the state between nodes."""
-    import numpy as np
-
-    from .loads import PointLoad
-    from .rod import RodModel
-
-    rod = RodModel(config)
-    layout = rod._layout([PointLoad.at(config, "tip", force=(1e-3, 0.0, 0.0))])
-    states = np.zeros((len(layout.nodes), 18))
-    states[:, 2] = layout.nodes
-    states[:, 3:12] = np.eye(3).ravel()
-    rod.stability(states, layout)
-    from .rod import _kernels
-
-    _kernels.advance(states[0], 1e-3, layout.fd, rod._binv, rod._cinv, rod.model == "cosserat")
-
-
-def _segments(config) -> None:  # type: ignore[no-untyped-def]
-    """The rod's multiple shooting (a 1 N lateral tip force needs it)."""
-    from .loads import PointLoad
-    from .rod import RodModel
-
-    RodModel(config).solve([PointLoad.at(config, "tip", force=(1.0, 0.0, 0.0))])
 
 
 def _validation(config) -> None:  # type: ignore[no-untyped-def]
@@ -164,7 +118,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m catheter_prbm._warmup")
     parser.add_argument("--parent", type=int, required=True)
     parser.add_argument("--config")
-    parser.add_argument("parts", nargs="+", choices=("rod", "segments", "validation"))
+    parser.add_argument("parts", nargs="+", choices=_PARTS)
     args = parser.parse_args()
     _die_with_parent(args.parent)
     from .config import load_config
@@ -172,7 +126,7 @@ def main() -> None:
     config = load_config(args.config)
     for part in args.parts:
         try:
-            {"rod": _rod, "segments": _segments, "validation": _validation}[part](config)
+            {"validation": _validation}[part](config)
         except Exception:  # a warm-up failure only costs the time it would have saved
             pass
 

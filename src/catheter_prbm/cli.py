@@ -22,9 +22,10 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from . import __version__, _warmup
+from . import _warmup
 from ._signals import interrupt_guard
-from .config import DATA_LOSSES, LAYOUTS, MAX_JOINTS, MAX_SEED, CatheterConfig, load_config
+from ._version import __version__
+from .config import DATA_LOSSES, LAYOUTS, MAX_JOINTS, MAX_SEED, CatheterConfig
 from .errors import CatheterPrbmError, ConfigError, ConvergenceError
 from .loads import PointLoad, gravity_loads, tube_weight
 from .prbm.joints import JOINT_TYPES
@@ -69,6 +70,18 @@ class _Parser(argparse.ArgumentParser):
 # Version of the CLI's JSON documents (deflect, reach, validate --json); each carries
 # ``"format": "catheter-prbm/<command>"`` and ``"format_version"``.
 JSON_FORMAT_VERSION = 1
+
+
+def load_config(path: str | None) -> CatheterConfig:
+    """The configuration of ``--config`` (or the embedded default), its ``[identify]`` plan
+    checked too (:func:`catheter_prbm.identify.plan.check_plan`): every command refuses a
+    configuration that ``identify`` would refuse, at once."""
+    from .config import load_config as read
+    from .identify.plan import check_plan
+
+    config = read(path)
+    check_plan(config)
+    return config
 
 
 def _format(command: str) -> dict[str, Any]:
@@ -515,9 +528,7 @@ def _deflect_solve(
         else:
             from .rod import RodModel
 
-            _warmup.start(args.config, ["rod"])
-            with _warmup.compile_notice(_stderr):
-                solution = RodModel(config).solve(loads)
+            solution = RodModel(config).solve(loads)
             applied = list(solution.loads)
     return solution, applied
 
@@ -854,7 +865,7 @@ def _identify(args: argparse.Namespace) -> int:
 
         data = DataSet.read(args.data, config)
     check_output_directory(args.out, OUTPUTS)  # before the work, not after it
-    _warmup.start(args.config, ["rod", "validation", "segments"])  # compile on the other core
+    _warmup.start(args.config, ["validation"])  # compile on the other core
     rod = RodModel(config)
     with _warmup.compile_notice(_stderr):
         result = identify(
@@ -941,7 +952,7 @@ def _validate(args: argparse.Namespace) -> int:
     from .rod import RodModel
 
     parameters, topology = _parameters(config, args.params)
-    _warmup.start(args.config, ["rod", "validation", "segments"])
+    _warmup.start(args.config, ["validation"])
     rod = RodModel(config)
     kind = args.joint_type
     planes = validate_planes(config, parameters, topology or None, rod, joint_types=(kind,))

@@ -1204,9 +1204,10 @@ def config_from_dict(data: dict[str, Any]) -> CatheterConfig:
         identify=identify,
         magnetic_field=magnetic_field,
     )
-    from .identify.plan import check_plan
-
-    check_plan(config)  # [identify] problems now, not after the rod reference or PSO
+    # The [identify] settings that only the identification's plan can judge (its load ranges,
+    # topology, subproblems) are checked by catheter_prbm.identify.plan.check_plan, which the
+    # command line runs on every configuration it reads and identify() runs first: the
+    # configuration does not depend on the identification.
     return config
 
 

@@ -254,7 +254,10 @@ def _design_data(base: dict[str, Any], values: dict[str, Any], label: str) -> di
             node = child
         node[path[-1]] = value
     try:
+        from .identify.plan import check_plan
+
         config = config_from_dict(copy.deepcopy(data))
+        check_plan(config)
         _check_identifiable(config)
     except ConfigError as error:
         raise ConfigError(f"{label}: {error}") from None

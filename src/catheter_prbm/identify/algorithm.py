@@ -30,7 +30,7 @@ from .layout import (
     topology_of,
 )
 from .objective import ReferenceData, objective_2a, perturbed, rod_reference
-from .plan import Stage, initial_parameters, layout_mode, stages_for, topology_for
+from .plan import Stage, check_plan, initial_parameters, layout_mode, stages_for, topology_for
 from .pso import PsoOutcome, run_pso
 from .stage import (
     FAILURE_PENALTY,
@@ -710,6 +710,7 @@ def identify(
         No stage candidate with stable equilibria under every training load.
     """
     started = time.perf_counter()
+    check_plan(config)  # [identify] problems now, not after the rod reference or PSO
     spec = config.identify
     seed = spec.seed if seed is None else seed
     n = spec.joints if joints is None else joints

@@ -76,7 +76,7 @@ def _cpu_signature() -> str:
 # structure, load layout and set of point positions, ~50-500 kB each.
 MAX_CACHE_ENTRIES = 200
 # The fallbacks already announced (one warning each per process): the statics' and NLPs'
-# (CasADi's virtual machine) and the rod's (its numba kernels).
+# (CasADi's virtual machine).
 _warned: set[str] = set()
 _warned_lock = threading.Lock()
 # What runs instead when a library cannot be compiled (the ``fallback`` of _cached_library).

@@ -56,7 +56,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from ..config import CatheterConfig
 from .chain import PrbmChain
 from .frames import quaternion, world_from_package

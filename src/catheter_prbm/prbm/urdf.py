@@ -30,8 +30,8 @@ from collections.abc import Callable
 from pathlib import Path
 from xml.parsers import expat
 
-from .. import __version__
 from .._io import read_text
+from .._version import __version__
 from ..config import MAX_JOINTS, CatheterConfig
 from ..errors import ConfigError
 from .chain import PrbmChain, PrbmParameters, ReferencePoint

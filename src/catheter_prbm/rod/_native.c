@@ -1,9 +1,7 @@
-/* The rod reference's kernels in C: the same equations, steps and operation order as the numba
- * kernels of _kernels.py (which document the state vector, the loads and the method), so that
- * the two give the same bits where the numba kernels use no library routine (shooting, Newton,
- * the state between nodes). Compiled once per machine with the PRBM statics' compiler and
- * flags (strict IEEE: no -ffast-math, no fused multiply-adds), in a few seconds, where numba
- * takes ~15 s to compile the single-shooting kernels on a first run.
+/* The rod reference's kernels in C (the state vector, the loads and the method are documented
+ * in _native.py, which loads this file's library with ctypes). Built when the package is
+ * installed, with strict IEEE arithmetic (no -ffast-math, no fused multiply-adds: the same bits
+ * on every CPU and at every optimisation level).
  *
  * Arrays are C-contiguous float64 (int64 for indices), passed as pointers with their sizes.
  * Tangent matrices T are (18, ld) with nd <= ld columns in use. No global state: every call
@@ -174,7 +172,7 @@ static void jump(double *y, double *T, int ld, int nd, int64_t idx, double sign,
     }
 }
 
-/* x = a^-1 b by LU with partial pivoting, as _kernels._solve_linear (a, b overwritten);
+/* x = a^-1 b by LU with partial pivoting, (LAPACK dgetf2's order) (a, b overwritten);
  * 0 if singular (a zero pivot, or |det a| < 1e-300). */
 static int solve_linear(double *a, double *b, double *x, int n) {
     double det = 1.0;
@@ -220,7 +218,7 @@ static int solve_linear(double *a, double *b, double *x, int n) {
     return 1;
 }
 
-/* As _kernels.shoot: integrate from the clamp with base wrench w (6) to the tip; res (6), jac
+/* As _native.shoot: integrate from the clamp with base wrench w (6) to the tip; res (6), jac
  * (6, 6), traj (n_nodes, 18) filled if store. */
 static void shoot(const double *w, const double *nodes, int64_t n_nodes, const problem_t *p,
                   double *res, double *jac, double *traj, int store) {
@@ -270,7 +268,7 @@ int64_t rod_shoot(const double *w, const double *nodes, int64_t n_nodes,
     return 0;
 }
 
-/* As _kernels.newton: returns the status (0 converged, 1 iteration limit, 2 singular Jacobian,
+/* As _native.newton: returns the status (0 converged, 1 iteration limit, 2 singular Jacobian,
  * 3 non-finite residual); out[0] = iterations, out[1] = scaled residual norm. */
 int64_t rod_newton(double *w, const double *nodes, int64_t n_nodes, const int64_t *load_index,
                    const double *Fw, const double *Mw, const double *Fb, const double *Mb,
@@ -335,7 +333,7 @@ static void record(const double *y, const double *T, int ld, double *ys, double 
     }
 }
 
-/* As _kernels._orthonormalise: the fields recombined to orthonormal columns of [y; zscale z]
+/* As _native._orthonormalise: the fields recombined to orthonormal columns of [y; zscale z]
  * by modified Gram-Schmidt, T -> T r^-1 (r upper triangular, positive diagonal). 0 if r is
  * singular or not finite (the fields overflowed). */
 static int orthonormalise(double *T, int ld, double *ys, double *zs, double zscale) {
@@ -387,7 +385,7 @@ static int orthonormalise(double *T, int ld, double *ys, double *zs, double zsca
     return 1;
 }
 
-/* As _kernels.jacobi_fields: ys, zs (n_nodes, 3, 3). Returns 0, or 1 if the fields overflowed
+/* As _native.jacobi_fields: ys, zs (n_nodes, 3, 3). Returns 0, or 1 if the fields overflowed
  * (no test to read). */
 int64_t rod_jacobi_fields(const double *y_tip, const double *nodes, int64_t n_nodes,
                           const int64_t *load_index, const double *Fw, const double *Mw,
@@ -439,7 +437,7 @@ int64_t rod_jacobi_fields(const double *y_tip, const double *nodes, int64_t n_no
     return 0;
 }
 
-/* As _kernels.advance: y_out (18) one RK4 step of size h [m] from y0, without tangents. */
+/* As _native.advance: y_out (18) one RK4 step of size h [m] from y0, without tangents. */
 int64_t rod_advance(const double *y0, double h, const double *fd, const double *binv,
                     const double *cinv, int64_t cosserat, double *y_out) {
     problem_t p = {0, 0, 0, 0, 0, 0, 0, fd, binv, cinv, (int)cosserat};
@@ -449,7 +447,7 @@ int64_t rod_advance(const double *y0, double h, const double *fd, const double *
     return 0;
 }
 
-/* Complex arithmetic written out as numba evaluates it (CPython's algorithms). */
+/* Complex arithmetic written out in CPython's algorithms (a fixed order of operations). */
 typedef struct {
     double re, im;
 } cplx;
@@ -492,7 +490,7 @@ static cplx c_div(cplx a, cplx b) { /* CPython's _Py_c_quot (the caller excludes
     return r;
 }
 
-/* As _kernels.cayley_phase: phase (count) unwrapped arg det Omega from the tip; returns the
+/* As _native.cayley_phase: phase (count) unwrapped arg det Omega from the tip; returns the
  * largest step between neighbouring nodes [rad] (infinity, and NaN phases from there on, where
  * Y + iZ is singular at a node). */
 double rod_cayley_phase(const double *ys, const double *zs, int64_t count, double zscale,
@@ -570,7 +568,7 @@ static void exp_rotation(const double *phi, double *out) {
         }
 }
 
-/* As _kernels.shoot_segments: res (n), jac (n, n), n = 6 + 9 (S - 1). */
+/* As _native.shoot_segments: res (n), jac (n, n), n = 6 + 9 (S - 1). */
 static void shoot_segments(const int64_t *bounds, int64_t S, const double *rotations,
                            const double *wrenches, const double *nodes, int64_t n_nodes,
                            const problem_t *p, double *res, double *jac, double *traj,
@@ -709,7 +707,7 @@ int64_t rod_shoot_segments(const int64_t *bounds, int64_t S, const double *rotat
     return 0;
 }
 
-/* As _kernels.newton_segments (status 4: a spurious root, frames half a turn apart);
+/* As _native.newton_segments (status 4: a spurious root, frames half a turn apart);
  * out[0] = iterations, out[1] = scaled residual norm; status -1: out of memory. */
 int64_t rod_newton_segments(const int64_t *bounds, int64_t S, double *rotations,
                             double *wrenches, const double *nodes, int64_t n_nodes,

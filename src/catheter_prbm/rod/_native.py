@@ -1,23 +1,35 @@
-"""The rod's kernels compiled from C (``_native.c``), with the numba kernels' signatures.
+"""The rod's compiled kernels: ``_native.c``, built into the extension ``_rodlib`` when the
+package is installed (-O3 with strict IEEE arithmetic, no fused multiply-adds, so every CPU
+gives the same bits) and loaded with ctypes. Calls release the GIL and keep no state: threads
+may call concurrently.
 
-A first run used to spend ~15 s on one core compiling the rod's numba kernels before its first
-solve. The same kernels in C compile in ~0.4 s, once per machine, into the cache the
-PRBM statics use (:func:`catheter_prbm.prbm._compile.cache_directory`, keyed by the code, the
-compiler, its flags and the CPU; written whole, one compiler per library across processes).
-They follow the numba kernels' operation order under strict IEEE flags (no fused
-multiply-adds), so every kernel gives the same bits as its numba version (tested, and fuzzed
-on 63,000 cases).
+State vector ``y`` (18,), all in the world frame:
 
-:func:`backend` returns this module, or :mod:`catheter_prbm.rod._kernels` (numba) when there
-is no C compiler, ``CATHETER_PRBM_COMPILE=0`` is set or ``CATHETER_PRBM_ROD_KERNELS=numba``
-asks for it. Calls release the GIL (ctypes) and keep no state: threads may call concurrently.
+    y[0:3]   p   position of the centreline [m]
+    y[3:12]  R   rotation of the cross-section frame, row-major, R[i, j] = y[3 + 3 i + j]
+    y[12:15] n   internal force: exerted by the distal part (s+) on the proximal part [N]
+    y[15:18] m   internal moment, same convention [N m]
+
+Equilibrium (Antman, *Nonlinear Problems of Elasticity*, 2nd ed., ch. 8; Rucker & Webster,
+IEEE T-RO 27(6), 2011, eq. (1)-(4)) with a world-fixed distributed force f per unit length
+(the tube's weight, rho A g; zero without it) and no distributed moment:
+
+    p' = R v,  R' = R u^,  n' = -f,  m' = -p' x n
+    u = B^-1 R^T m,  B = diag(E I, E I, G J)
+    v = e3 (Kirchhoff)  or  v = e3 + C^-1 R^T n,  C = diag(k G A, k G A, E A) (Cosserat)
+
+A point load (F, M) at s_i (world components, plus body components turned by R(s_i)) makes the
+internal wrench jump: n(s_i+) = n(s_i-) - F, m(s_i+) = m(s_i-) - M.
+
+Tangents ``T`` (18, nd) are carried through the same RK4 steps, so that they are the exact
+derivatives of the discrete flow (explicit RK commutes with linearisation).
 """
 
 from __future__ import annotations
 
 import ctypes
-import os
-import tempfile
+import importlib.util
+import sys
 import threading
 from pathlib import Path
 from types import ModuleType
@@ -25,9 +37,6 @@ from typing import Any
 
 import numpy as np
 
-from ..prbm import _compile
-
-_SOURCE = Path(__file__).with_name("_native.c")
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
 _D = ctypes.c_double
@@ -42,43 +51,23 @@ _SIGNATURES: dict[str, tuple[list[Any], Any]] = {
     "rod_newton_segments": ([_P, _I, _P, _P, *_PROBLEM, _P, _D, _I, _P, _P], _I),
 }
 
-# Compiler flags. -O1 compiles in ~0.4 s where -O3 -march=native takes ~1.7 s, for solves
-# ~1.4x slower (Table II's 30 rod solves: 76 against 55 ms, measured; -O2 is no faster than
-# -O1): the first run of a command waits on the compile, and the rod solves of a command take
-# tens of milliseconds. Strict IEEE as the statics' (no fused multiply-adds), so every flag set
-# gives the same bits (measured for -O1, -O2, -O3 -march=native, each with
-# -ffp-contract=off). $CATHETER_PRBM_CFLAGS replaces the optimisation flags, as for the statics.
-# -ffp-contract=off is added to any flags ($CATHETER_PRBM_CFLAGS, the portable fallback): a
-# compiler that fuses multiply-adds (clang by default, gcc with -march on FMA CPUs) would give
-# other bits than numba (measured with "-O3 -march=native" alone).
-_STRICT = "-ffp-contract=off"
-_ROD_FLAGS: tuple[str, ...] = ("-O1", _STRICT, "-fPIC", "-shared")
-
 _lock = threading.Lock()
 _state: dict[str, Any] = {}
-# What the rod runs on when its library cannot be built (the compile warning says so).
-_FALLBACK = "the rod runs on its numba kernels (the same equilibria, slower to start)"
+# The extension module the build compiles _native.c into (plain C: loaded with ctypes, never
+# imported).
+_LIBRARY = "catheter_prbm.rod._rodlib"
 
 
-def _load() -> ctypes.CDLL | None:
-    """The compiled library (built into the cache on first use), or None without a compiler
-    or when it fails to build (after one warning)."""
-    compiler = _compile._compiler()
-    if compiler is None:
-        return None
-    with tempfile.TemporaryDirectory() as scratch:
-        source = Path(scratch) / _SOURCE.name  # the compiler writes next to its source
-        source.write_text(_SOURCE.read_text())
-        flags = _ROD_FLAGS
-        if os.environ.get("CATHETER_PRBM_CFLAGS"):
-            flags = (*_compile._flags(), _STRICT)
-        path = _compile._cached_library("rod_kernels", source, compiler, flags, _FALLBACK)
-        portable = (*_compile._PORTABLE_FLAGS, _STRICT)
-        if path is None and flags != portable:
-            path = _compile._cached_library("rod_kernels", source, compiler, portable, _FALLBACK)
-    if path is None:
-        return None
-    library = _compile.load_library(path)
+def _load() -> ctypes.CDLL:
+    """The installed kernels' library, with the argument types of every entry point."""
+    spec = importlib.util.find_spec(_LIBRARY)
+    if spec is None or not spec.origin or not Path(spec.origin).is_file():
+        raise ImportError(
+            f"the rod's compiled kernels ({_LIBRARY}) are not installed: install catheter-prbm "
+            "with pip (pip install . or pip install -e . builds them; a C compiler is needed "
+            "at install time only)"
+        )
+    library = ctypes.CDLL(spec.origin)
     for name, (argtypes, restype) in _SIGNATURES.items():
         function = getattr(library, name)
         function.argtypes = argtypes
@@ -86,45 +75,18 @@ def _load() -> ctypes.CDLL | None:
     return library
 
 
-def library() -> ctypes.CDLL | None:
-    """The compiled kernels' library (loaded once per process), None if unavailable."""
+def library() -> ctypes.CDLL:
+    """The compiled kernels' library (loaded once per process)."""
     with _lock:
         if "library" not in _state:
             _state["library"] = _load()
         return _state["library"]
 
 
-def uses_numba() -> bool:
-    """Whether the rod will solve with the numba kernels, as far as is known without building
-    the C library: they are asked for, or there is no C compiler."""
-    return (
-        os.environ.get("CATHETER_PRBM_ROD_KERNELS", "c") == "numba" or _compile._compiler() is None
-    )
-
-
-# The settings the choice of kernels depends on (read on each call, so that a change takes
-# effect), and the choice made for each: finding the compiler costs ~25 us (shutil.which),
-# ten times a kernel call's own overhead.
-_CHOICE_ENVIRONMENT = ("CATHETER_PRBM_ROD_KERNELS", "CATHETER_PRBM_COMPILE", "CC", "PATH")
-_choices: dict[tuple[str | None, ...], ModuleType] = {}
-
-
 def backend() -> ModuleType:
-    """The kernels the rod solves with: this module when its C library is available, else the
-    numba kernels (``CATHETER_PRBM_ROD_KERNELS=numba`` chooses them)."""
-    key = tuple(os.environ.get(name) for name in _CHOICE_ENVIRONMENT)
-    choice = _choices.get(key)
-    if choice is None:
-        if uses_numba() or library() is None:
-            from . import _kernels
-
-            choice = _kernels
-        else:
-            import sys
-
-            choice = sys.modules[__name__]
-        _choices[key] = choice
-    return choice
+    """The kernels the rod solves with: this module (its library loaded)."""
+    library()
+    return sys.modules[__name__]
 
 
 def _address(array: np.ndarray) -> int:
@@ -198,9 +160,35 @@ def _problem(
 
 
 def shoot(w, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat, res, jac, traj):  # type: ignore[no-untyped-def]
-    """As :func:`catheter_prbm.rod._kernels.shoot`."""
+    """Integrate from the clamped base with base wrench ``w`` = (n(0), m(0)) to the tip.
+
+    Parameters
+    ----------
+    w : ndarray, shape (6,)
+        Internal force [N] and moment [N m] at s = 0 (world frame).
+    nodes : ndarray, shape (N+1,)
+        Step nodes, increasing from 0 to L [m]; every load point is a node.
+    load_index : ndarray of int64, shape (N+1,)
+        Row of the load arrays acting at each node, -1 for none. The last node is the tip.
+    Fw, Mw, Fb, Mb, Db : ndarray, shape (n_loads, 3)
+        World force [N], world moment [N m], body force [N], body moment [N m], magnetic dipole
+        in the cross-section frame [A m^2] of each load.
+    Bf : ndarray, shape (3,)
+        Uniform magnetic field, world frame [T].
+    fd : ndarray, shape (3,)
+        Distributed force per unit length, world frame [N/m] (world-fixed: no tangent).
+    binv, cinv : ndarray, shape (3,)
+        Inverse bending/torsion stiffnesses [1/(N m^2)] and inverse shear/axial stiffnesses [1/N].
+    cosserat : bool
+        Include extension and shear.
+    res : ndarray, shape (6,)
+        Out: tip residual n(L-) - F_tip, m(L-) - M_tip [N, N m].
+    jac : ndarray, shape (6, 6)
+        Out: d res / d w.
+    traj : ndarray, shape (N+1, 18) or (0, 18)
+        Out, if not empty: the state at each node, after the jump of a load there.
+    """
     lib = library()
-    assert lib is not None
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
     w = _vector(w, 6, "w")
     out = [_output(res, "res"), _output(jac, "jac"), traj]
@@ -229,9 +217,20 @@ def newton(  # type: ignore[no-untyped-def]
     max_iter,
     traj,
 ):
-    """As :func:`catheter_prbm.rod._kernels.newton` (``w`` updated in place)."""
+    """Undamped Newton iterations on the base wrench ``w`` (updated in place).
+
+    The residual is scaled component-wise by ``scale`` (6,) before its norm is taken. ``traj``
+    ((N+1, 18) or empty) receives the node states of the last evaluation, the converged one.
+
+    Returns
+    -------
+    status : int
+        0 converged, 1 iteration limit, 2 singular Jacobian, 3 non-finite residual.
+    iterations : int
+    residual : float
+        Scaled residual norm at return.
+    """
     lib = library()
-    assert lib is not None
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
     if _output(w, "w").shape != (6,):
         raise ValueError("w: shape (6,) expected")
@@ -254,9 +253,28 @@ def newton(  # type: ignore[no-untyped-def]
 def jacobi_fields(  # type: ignore[no-untyped-def]
     y_tip, nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat, ys, zs
 ):
-    """As :func:`catheter_prbm.rod._kernels.jacobi_fields`: 0, or 1 if the fields overflowed."""
+    """Jacobi fields of the equilibrium, integrated from the free tip to the base.
+
+    Three fields start at the tip with a rotation variation dphi(L) = e_j (world frame) and the
+    natural boundary condition of the free end (the variation of the tip wrench equals the
+    variation of the applied tip load, zero for world-fixed loads); loads are linearised as they
+    act (world-fixed: no variation; body-fixed: turned with dR). Along the way each field's
+    rotation part y = vee(dR R^T) and its conjugate z = dm + m x y / 2 are recorded (see
+    ``docs/rod.md``, stability).
+
+    Parameters
+    ----------
+    y_tip : ndarray, shape (18,)
+        State at the tip (before the tip load is applied, i.e. n(L-), m(L-)).
+    ys, zs : ndarray, shape (N+1, 3, 3)
+        Out: y and z at each node (node index as in ``nodes``), column j for field j.
+
+    Returns
+    -------
+    status : int
+        0, or 1 if the fields overflowed (no test to read).
+    """
     lib = library()
-    assert lib is not None
     arrays, problem = _problem(nodes, load_index, Fw, Mw, Fb, Mb, Db, Bf, fd, binv, cinv, cosserat)
     y_tip = _vector(y_tip, 18, "y_tip")
     for array, name in ((ys, "ys"), (zs, "zs")):
@@ -266,9 +284,8 @@ def jacobi_fields(  # type: ignore[no-untyped-def]
 
 
 def advance(y0, h, fd, binv, cinv, cosserat):  # type: ignore[no-untyped-def]
-    """As :func:`catheter_prbm.rod._kernels.advance`."""
+    """The state after one RK4 step of size ``h`` [m] from ``y0`` (18,), without tangents."""
     lib = library()
-    assert lib is not None
     arrays = [_vector(y0, 18, "y0"), *(_vector(a, 3, "fd, binv, cinv") for a in (fd, binv, cinv))]
     y = np.empty(18)
     lib.rod_advance(
@@ -282,9 +299,26 @@ def advance(y0, h, fd, binv, cinv, cosserat):  # type: ignore[no-untyped-def]
 
 
 def cayley_phase(ys, zs, zscale):  # type: ignore[no-untyped-def]
-    """As :func:`catheter_prbm.rod._kernels.cayley_phase`."""
+    """Winding of arg det Omega, Omega = (Y + iZ)(Y - iZ)^-1, from the tip to each node.
+
+    For real Y, Z, det Omega = d / conj(d) with d = det(Y + i zscale Z), so arg det Omega =
+    2 arg d; it is unwrapped node by node from the tip (last node, d = 1).
+
+    Parameters
+    ----------
+    ys, zs : ndarray, shape (N+1, 3, 3)
+        Lagrangian frame at the nodes.
+    zscale : float
+        Scale making Z dimensionless (L / (E I)) [1/(N m)].
+
+    Returns
+    -------
+    phase : ndarray, shape (N+1,)
+        Unwrapped arg det Omega at each node [rad], 0 at the tip.
+    max_step : float
+        Largest change of the phase between neighbouring nodes [rad].
+    """
     lib = library()
-    assert lib is not None
     ys = _input(ys)
     zs = _input(zs)
     if ys.shape != zs.shape or ys.ndim != 3 or ys.shape[1:] != (3, 3):
@@ -340,9 +374,12 @@ def shoot_segments(  # type: ignore[no-untyped-def]
     jac,
     traj,
 ):
-    """As :func:`catheter_prbm.rod._kernels.shoot_segments`."""
+    """Residual ``res`` (6 + 9 (S - 1),) and its Jacobian ``jac`` (square) of the multiple
+    shooting unknowns, unscaled, in the layout of :func:`newton_segments`: rows per inner
+    boundary (rotation, force, moment mismatch), then the tip; columns the base wrench, then
+    per further segment (phi, n, m). ``traj`` as in :func:`shoot`.
+    """
     lib = library()
-    assert lib is not None
     rotations = _input(rotations)
     wrenches = _input(wrenches)
     bounds, count = _segments(bounds, rotations, wrenches, nodes)
@@ -385,10 +422,39 @@ def newton_segments(  # type: ignore[no-untyped-def]
     max_iter,
     traj,
 ):
-    """As :func:`catheter_prbm.rod._kernels.newton_segments` (``rotations`` and ``wrenches``
-    updated in place)."""
+    """Multiple shooting: undamped Newton on the base wrench and on the state at the start of
+    every further segment, for loads whose single shooting map is too ill-conditioned.
+
+    Segment ``i`` runs from node ``bounds[i]`` to node ``bounds[i + 1]``. Its start is the
+    clamp for i = 0 (unknown: the base wrench) and otherwise an unknown rotation, internal force
+    and internal moment (the position carries over: nothing depends on it). Rotations are
+    updated on SO(3), R <- R exp(phi^), with phi the Newton step of the start's body-frame
+    rotation. Equations: at every inner boundary, the previous segment's end state (after a
+    load's jump there) equals the next start, the rotation by the axial vector of
+    R_start^T R_end's skew part; at the tip, the wrench balance of :func:`shoot`. Rows and
+    unknowns are scaled like :func:`newton`'s (forces by L^2 / (E I), moments by L / (E I),
+    rotations by 1).
+
+    Parameters
+    ----------
+    bounds : ndarray of int64, shape (S+1,)
+        Node index of each segment start, and the last node; increasing, bounds[0] = 0.
+    rotations : ndarray, shape (S, 9)
+        Start rotations, row-major (row 0 unused: the clamp is I). Updated in place.
+    wrenches : ndarray, shape (S, 6)
+        Start internal force [N] and moment [N m], world frame; row 0 is the base wrench.
+        Updated in place.
+    Others
+        As :func:`newton`.
+
+    Returns
+    -------
+    status, iterations, residual
+        As :func:`newton`, and 4: a spurious root (two frames at a boundary more than 90 deg
+        apart). ``traj`` must not be empty. ``rotations`` and ``wrenches`` are updated in
+        place.
+    """
     lib = library()
-    assert lib is not None
     _output(rotations, "rotations")
     _output(wrenches, "wrenches")
     bounds, count = _segments(bounds, rotations, wrenches, nodes)

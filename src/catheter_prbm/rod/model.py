@@ -1,8 +1,8 @@
 """Static rod reference: Kirchhoff or Cosserat rod of the tube, clamped at the base, free tip.
 
 Solved by shooting on the base wrench with fixed-step RK4 and jump conditions at the load points
-(kernels in C, :mod:`catheter_prbm.rod._native`, or numba, :mod:`catheter_prbm.rod._kernels`,
-without a compiler), Newton's method with the exact Jacobian of the
+(kernels in C, :mod:`catheter_prbm.rod._native`, built when the package is installed),
+Newton's method with the exact Jacobian of the
 discrete flow, continuation in load from the unloaded state, and a conjugate-point stability
 check so that only stable equilibria are returned. See ``docs/rod.md`` for the equations.
 """
@@ -135,7 +135,7 @@ class _Layout:
 @dataclass(frozen=True)
 class _Unknowns:
     """Shooting unknowns: the state at the start of every segment (see
-    :func:`~catheter_prbm.rod._kernels.newton_segments`); one segment is single shooting on
+    :func:`~catheter_prbm.rod._native.newton_segments`); one segment is single shooting on
     the base wrench ``wrenches[0]``."""
 
     bounds: np.ndarray  # (S+1,) int64 node indices of the segment starts, and the last node
