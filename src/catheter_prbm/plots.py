@@ -131,23 +131,7 @@ def plot_deflection(
                 else f"{key}s (largest {largest:.3g} {'N' if key == 'force' else 'N m'})",
             )
             labelled = True
-    cloud = 1e3 * np.vstack(drawn)
-    centre = 0.5 * (cloud.max(axis=0) + cloud.min(axis=0))
-    half = max(0.5 * float((cloud.max(axis=0) - cloud.min(axis=0)).max()), 1.0)
-    for setter, c in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), centre, strict=True):
-        setter(c - half, c + half)
-    axes.set_box_aspect((1.0, 1.0, 1.0))
-    axes.set_xlabel("x [mm]")
-    axes.set_ylabel("y [mm]")
-    axes.set_zlabel("z [mm]")
-    axes.legend(loc="upper left", fontsize=8)
-    if title:
-        axes.set_title(title, fontsize=10)
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=DPI)
-    plt.close(figure)
-    write_bytes_atomic(path, buffer.getvalue(), "plot")
-    return figure
+    return _finish(path, figure, axes, 1e3 * np.vstack(drawn), title)
 
 
 def plot_workspace(path: str | Path, config: CatheterConfig, result: Any, title: str = "") -> Any:
@@ -212,8 +196,16 @@ def plot_workspace(path: str | Path, config: CatheterConfig, result: Any, title:
             depthshade=False,
         )
     everything = np.vstack([tips, [[0, 0, 0], [0, 0, length]]])
-    centre = 0.5 * (everything.max(axis=0) + everything.min(axis=0))
-    half = max(0.5 * float((everything.max(axis=0) - everything.min(axis=0)).max()), 1.0)
+    return _finish(path, figure, axes, everything, title)
+
+
+def _finish(path: str | Path, figure: Any, axes: Any, cloud_mm: np.ndarray, title: str) -> Any:
+    """Equal axes around the drawn points ``cloud_mm`` (M, 3) [mm], labels, legend and title;
+    the PNG written whole; the figure closed and returned."""
+    import matplotlib.pyplot as plt
+
+    centre = 0.5 * (cloud_mm.max(axis=0) + cloud_mm.min(axis=0))
+    half = max(0.5 * float((cloud_mm.max(axis=0) - cloud_mm.min(axis=0)).max()), 1.0)
     for setter, c in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), centre, strict=True):
         setter(c - half, c + half)
     axes.set_box_aspect((1.0, 1.0, 1.0))

@@ -600,14 +600,19 @@ _SHARED: dict[tuple[object, ...], _Shared] = {}
 _SHARED_LOCK = threading.Lock()
 
 
+def _once(cache: dict[Any, Any], lock: threading.Lock, key: Any, build: Any) -> Any:
+    """``cache[key]``, built by ``build()`` once, whichever thread asks first."""
+    value = cache.get(key)
+    if value is None:
+        with lock:  # one build (and compilation) per key
+            value = cache.get(key)
+            if value is None:
+                value = cache[key] = build()
+    return value
+
+
 def _shared_for(chain: PrbmChain) -> _Shared:
-    key = structure_key(chain)
-    shared = _SHARED.get(key)
-    if shared is None:
-        with _SHARED_LOCK:  # one build (and compilation) per structure, whichever thread asks
-            shared = _SHARED.get(key)
-            if shared is None:
-                shared = _SHARED[key] = _Shared(chain)
+    shared: _Shared = _once(_SHARED, _SHARED_LOCK, structure_key(chain), lambda: _Shared(chain))
     return shared
 
 
@@ -1239,12 +1244,7 @@ def statics_for(chain: PrbmChain) -> PrbmStatics:
         chain.torsional_stiffness,
         tuple((p.name, p.s, p.joints_before) for p in chain.points),
     )
-    statics = _CACHE.get(key)
-    if statics is None:
-        with _CACHE_LOCK:  # one build (and compilation) per structure, whichever thread asks
-            statics = _CACHE.get(key)
-            if statics is None:
-                statics = _CACHE[key] = PrbmStatics(chain)
+    statics: PrbmStatics = _once(_CACHE, _CACHE_LOCK, key, lambda: PrbmStatics(chain))
     return statics
 
 
