@@ -1,7 +1,7 @@
 """First runs: the PRBM statics' C is built once, into its cache, and reused by later
 processes; the rod's kernels come built with the package (no compile, no numba, no run-time
-compiler); the background warm-up compiles the validation's statics; a compile in progress is
-announced. Each check runs fresh processes on temporary caches."""
+compiler); `catheter-prbm compile` builds the statics ahead. Each check runs fresh processes on
+temporary caches."""
 
 from __future__ import annotations
 
@@ -9,9 +9,7 @@ import json
 import os
 import subprocess
 import sys
-import time
-
-from catheter_prbm import _warmup
+from pathlib import Path
 
 PRBM_PROBE = """
 import json
@@ -79,56 +77,31 @@ def test_the_rod_runs_on_the_installed_kernels_without_a_compiler(tmp_path):
     assert not list((tmp_path / "cache").glob("rod_*"))
 
 
-def test_warmup_has_nothing_to_do_for_the_rod(monkeypatch):
-    monkeypatch.setenv("CATHETER_PRBM_WARMUP", "1")
-    assert _warmup.start(None, ["rod", "segments"]) is None  # built at install time
+def test_compile_builds_ahead_what_the_commands_then_load(tmp_path):
+    """`catheter-prbm compile` on an empty cache builds the statics; `validate` afterwards
+    compiles nothing (its kernels are in the cache)."""
+    import shutil
 
-
-def test_compile_notice_speaks_only_while_compiling(monkeypatch):
-    monkeypatch.setattr(_warmup, "NOTICE_AFTER", 0.05)
-    said: list[str] = []
-    with _warmup.compile_notice(said.append, compiling=lambda: True):
-        time.sleep(0.3)
-    assert len(said) == 1 and "first run" in said[0]
-    said.clear()
-    with _warmup.compile_notice(said.append, compiling=lambda: False):
-        time.sleep(0.3)
-    with _warmup.compile_notice(said.append, compiling=lambda: True):
-        pass  # done before the notice is due
-    time.sleep(0.2)
-    assert said == []
-
-
-def test_warmup_compiles_the_validation_statics_and_can_be_turned_off(tmp_path, monkeypatch):
-    """The background warm-up builds the validation's statics into an empty cache (so the
-    command's process loads them) and exits 0; CATHETER_PRBM_WARMUP=0 starts nothing."""
-    monkeypatch.setenv("CATHETER_PRBM_WARMUP", "1")
-    monkeypatch.setenv("CATHETER_PRBM_CACHE", str(tmp_path))
-    process = _warmup.start(None, ["validation"])
-    assert process is not None
-    assert process.wait(timeout=600) == 0
-    assert len(list(tmp_path.glob("prbm_*.so"))) >= 4  # spatial chains, two joint models
-    monkeypatch.setenv("CATHETER_PRBM_WARMUP", "0")
-    assert _warmup.start(None, ["validation"]) is None
-
-
-def test_a_c_compile_counts_as_compiling_for_the_notice(tmp_path, monkeypatch):
-    """While this process compiles a library (or waits on another's compile), the notice's
-    default test says so; before and after, it does not."""
-    from catheter_prbm.prbm import _compile
-
-    monkeypatch.setenv("CATHETER_PRBM_CACHE", str(tmp_path))
-    seen: list[bool] = []
-    original = _compile._run_compiler
-    monkeypatch.setattr(
-        _compile,
-        "_run_compiler",
-        lambda command: (seen.append(_warmup._compiling()), original(command))[1],
-    )
-    source = tmp_path / "probe.c"
-    source.write_text("double probe(double x) { return 2.0 * x; }\n")
-    assert not _warmup._compiling()
-    compiler = _compile._compiler()
-    assert compiler is not None
-    assert _compile._cached_library("probe", source, compiler, _compile._PORTABLE_FLAGS)
-    assert seen == [True] and not _warmup._compiling()
+    env = {**os.environ, "CATHETER_PRBM_CACHE": str(tmp_path)}
+    command = shutil.which("catheter-prbm")
+    argv = [command] if command else [sys.executable, "-m", "catheter_prbm.cli"]
+    built = subprocess.run([*argv, "compile"], env=env, capture_output=True, text=True, timeout=900)
+    assert built.returncode == 0, built.stderr
+    assert "compiled" in built.stdout and "statics of 4 joints (planar)" in built.stderr
+    libraries = sorted(p.name for p in tmp_path.glob("prbm_*.so"))
+    assert len(libraries) >= 8
+    probe = """
+import json
+import catheter_prbm.prbm._compile as C
+from catheter_prbm import default_config
+from catheter_prbm.identify.validate import validate_currents, validate_planes
+from catheter_prbm.prbm import load_params
+from catheter_prbm.rod import RodModel
+config = default_config()
+parameters, topology = load_params("%s")
+rod = RodModel(config)
+validate_planes(config, parameters, topology, rod)
+validate_currents(config, parameters, topology, rod, "rotation-vector")
+print(json.dumps({"compiled": len(C.builds())}))
+""" % (Path(__file__).resolve().parents[1] / "urdf" / "catheter_prbm.params.json")
+    assert _run(probe, CATHETER_PRBM_CACHE=str(tmp_path))["compiled"] == 0

@@ -22,7 +22,6 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from . import _warmup
 from ._signals import interrupt_guard
 from ._version import __version__
 from .config import DATA_LOSSES, LAYOUTS, MAX_JOINTS, MAX_SEED, CatheterConfig
@@ -318,6 +317,19 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "(light; its row in results.csv carries the figures)",
     )
     sweep.set_defaults(handler=_sweep)
+
+    build = commands.add_parser(
+        "compile",
+        help="build the PRBM statics a catheter's commands use, ahead of them",
+        description="Compile (into the cache, ~/.cache/catheter-prbm or $CATHETER_PRBM_CACHE) "
+        "the PRBM statics that identify, validate, deflect, reach and workspace use for the "
+        "catheter's joint count: the planar chain of the identification, the spatial chains of "
+        "the validation (both joint models) and the actuated chain with torsion. Optional: "
+        "every command compiles what it needs on first use.",
+    )
+    build.add_argument("--config", metavar="FILE", help="catheter TOML (default: embedded)")
+    build.add_argument("--joints", metavar="N", help="number of joints (default: identify.joints)")
+    build.set_defaults(handler=_compile_ahead)
 
     check = commands.add_parser(
         "validate",
@@ -865,18 +877,16 @@ def _identify(args: argparse.Namespace) -> int:
 
         data = DataSet.read(args.data, config)
     check_output_directory(args.out, OUTPUTS)  # before the work, not after it
-    _warmup.start(args.config, ["validation"])  # compile on the other core
     rod = RodModel(config)
-    with _warmup.compile_notice(_stderr):
-        result = identify(
-            config,
-            seed=seed,
-            joints=joints,
-            progress=_stderr,
-            rod=rod,
-            data=data,
-            with_model=args.with_model,
-        )
+    result = identify(
+        config,
+        seed=seed,
+        joints=joints,
+        progress=_stderr,
+        rod=rod,
+        data=data,
+        with_model=args.with_model,
+    )
     _stderr("validation: rod reference and PRBM under the validation loads")
     clock = time.perf_counter()
     validation, baseline = validate_with_baseline(config, result.parameters, result.topology, rod)
@@ -946,13 +956,42 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compile_ahead(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    joints = _count("--joints", args.joints, 1, MAX_JOINTS) or config.identify.joints
+    from .identify.plan import initial_parameters, topology_for
+    from .prbm import PrbmChain, statics_for
+    from .prbm._compile import builds
+
+    topology = topology_for(config, joints)
+    parameters = initial_parameters(config, topology, joints)
+    wanted = [(False, False, "rotation-vector", "world"), (False, False, "rotation-vector", "full")]
+    for joint_type in ("rotation-vector", "gimbal"):
+        wanted += [(True, False, joint_type, "world"), (True, True, joint_type, "magnetic")]
+    before = len(builds())
+    clock = time.perf_counter()
+    for spatial, torsion, joint_type, layout in wanted:
+        chain = PrbmChain.from_config(
+            config, parameters, spatial, torsion, topology, joint_type=joint_type
+        )
+        kind = "planar" if not spatial else f"{joint_type}{', torsion' if torsion else ''}"
+        _stderr(f"statics of {joints} joints ({kind}), {layout} loads")
+        statics_for(chain).kernel(layout)
+    from .prbm._compile import cache_directory
+
+    print(
+        f"compiled {len(builds()) - before} libraries in {time.perf_counter() - clock:.1f} s "
+        f"(the others were in the cache: {cache_directory()})"
+    )
+    return 0
+
+
 def _validate(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     from .identify.validate import validate_currents, validate_planes
     from .rod import RodModel
 
     parameters, topology = _parameters(config, args.params)
-    _warmup.start(args.config, ["validation"])
     rod = RodModel(config)
     kind = args.joint_type
     planes = validate_planes(config, parameters, topology or None, rod, joint_types=(kind,))
@@ -1036,7 +1075,7 @@ def _check_paths(args: argparse.Namespace) -> None:
 
 
 # The commands that may compile kernels (PRBM statics, NLPs, the rod).
-_COMPILING = {_deflect, _identify, _validate, _reach, _workspace}
+_COMPILING = {_deflect, _identify, _validate, _reach, _workspace, _compile_ahead}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

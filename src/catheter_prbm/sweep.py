@@ -286,7 +286,6 @@ def run_design(design: Design, out: str, outputs: str = "full") -> dict[str, Any
     workspace figures (:data:`WORKSPACE_COLUMNS`, prefixed ``workspace_``). A failure of the
     design (no stable fit, a plan the identification refuses) is returned as a row with
     ``status`` ``failed`` and the error, never raised."""
-    os.environ["CATHETER_PRBM_WARMUP"] = "0"  # the workers compile for themselves
     from .actuation import Catheter
     from .identify import identify
     from .identify.report import params_document, write_outputs

@@ -240,7 +240,7 @@ def compiling() -> bool:
 @contextlib.contextmanager
 def _compile_lock(path: Path) -> Iterator[None]:
     """Hold an exclusive lock on ``path`` (POSIX ``flock``; a no-op elsewhere) so that
-    processes sharing the cache (a sweep's workers, the warm-up and its command) compile each
+    processes sharing the cache (a sweep's workers, commands run side by side) compile each
     library once: the others wait, then load it. The kernel drops the lock when its holder
     dies, however it dies."""
     try:
