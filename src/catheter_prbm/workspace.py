@@ -76,13 +76,17 @@ class Workspace:
 
     def extreme(self, figure: str) -> int:
         """Index of the sample at the extreme of ``"lateral_reach"`` or ``"max_bend_angle"``."""
-        if figure == "lateral_reach":
-            values = np.hypot(self.tips[:, 0], self.tips[:, 1])
-        elif figure == "max_bend_angle":
-            values = np.arccos(np.clip(self.directions[:, 2], -1.0, 1.0))
-        else:
-            raise ConfigError(f"figure = {figure!r}: expected lateral_reach or max_bend_angle")
-        return int(np.nanargmax(np.where(self.converged, values, np.nan)))
+        return _extreme(figure, self.tips, self.directions, self.converged)
+
+
+def _extreme(figure: str, tips: np.ndarray, directions: np.ndarray, converged: np.ndarray) -> int:
+    if figure == "lateral_reach":
+        values = np.hypot(tips[:, 0], tips[:, 1])
+    elif figure == "max_bend_angle":
+        values = np.arccos(np.clip(directions[:, 2], -1.0, 1.0))
+    else:
+        raise ConfigError(f"figure = {figure!r}: expected lateral_reach or max_bend_angle")
+    return int(np.nanargmax(np.where(converged, values, np.nan)))
 
 
 def current_samples(limits: np.ndarray, samples: int, seed: int = 0) -> np.ndarray:
@@ -171,17 +175,7 @@ def workspace(
         name: float(column_norms[3 * c : 3 * c + 3].max()) for c, name in enumerate(catheter.coils)
     }
     stiffness = _lateral_stiffness(catheter, straight)
-    result = Workspace(
-        currents=currents,
-        tips=tips,
-        directions=directions,
-        converged=converged,
-        figures={},
-        per_coil_set=per_coil_set,
-        rod_cases=np.zeros(0, dtype=int),
-        rod_errors=np.zeros(0),
-    )
-    cases = _rod_cases(result, rod_samples, seed)
+    cases = _rod_cases(tips, directions, converged, rod_samples, seed)
     errors = np.zeros(len(cases))
     if len(cases):
         say(f"comparing {len(cases)} samples with the rod")
@@ -226,12 +220,17 @@ def _lateral_stiffness(catheter: Catheter, straight: Any) -> float:
     return float(np.mean(values))
 
 
-def _rod_cases(result: Workspace, count: int, seed: int) -> np.ndarray:
+def _rod_cases(
+    tips: np.ndarray, directions: np.ndarray, converged: np.ndarray, count: int, seed: int
+) -> np.ndarray:
     """The samples compared with the rod: the extremes of reach and bend, then random ones."""
     if count == 0:
         return np.zeros(0, dtype=int)
-    chosen = [result.extreme("lateral_reach"), result.extreme("max_bend_angle")][:count]
-    pool = np.setdiff1d(np.flatnonzero(result.converged), chosen)
+    chosen = [
+        _extreme(figure, tips, directions, converged)
+        for figure in ("lateral_reach", "max_bend_angle")
+    ][:count]
+    pool = np.setdiff1d(np.flatnonzero(converged), chosen)
     rng = np.random.default_rng(seed + 1 if seed < 2**32 - 1 else 0)
     extra = rng.choice(pool, min(count - len(set(chosen)), len(pool)), replace=False)
     return np.array(sorted(set(chosen)) + sorted(extra.tolist()), dtype=int)
