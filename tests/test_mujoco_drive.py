@@ -13,7 +13,7 @@ import pytest
 from catheter_prbm import PointLoad, default_config
 from catheter_prbm.actuation import Catheter
 from catheter_prbm.errors import ConfigError
-from catheter_prbm.prbm.mjcf import TWIST_LOCK, chain_mjcf
+from catheter_prbm.prbm.mjcf import chain_mjcf
 
 mujoco = pytest.importorskip("mujoco")
 from catheter_prbm.mujoco import CoilDrive  # noqa: E402
@@ -110,7 +110,6 @@ def test_chain_without_torsion_has_a_locked_twist(gravity_config):
         theta = np.zeros(3)
         mujoco.mju_quat2Vel(theta, data.qpos[address : address + 4], 1.0)
         assert abs(theta[2]) < 1e-4  # the lock's twist, against 0.15 rad for the bare ball
-    assert TWIST_LOCK >= 1e4
 
 
 def test_passive_callback_drives_plain_mj_step(torsion_catheter):
@@ -160,7 +159,8 @@ def test_drive_refuses_foreign_models_and_bad_currents():
         ({"coil1": (0, 0)}, "3 real numbers"),
         ({"coil1": (0, 0, float("nan"))}, "finite"),
         ({"coil1": (0, 0, 2.0)}, "beyond the limit"),
-        (np.zeros(5), "6 real numbers"),
+        (np.zeros(5), r"expected \(6,\)"),
+        ("0.3", "6 real numbers"),
     ]:
         with pytest.raises(ConfigError, match=match):
             drive.current_vector(bad)

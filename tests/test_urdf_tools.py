@@ -795,3 +795,21 @@ def test_gazebo_conversion_of_the_z_up_export_keeps_named_frames(exported_z_up, 
         pose = plant.GetBodyByName(name).EvalPoseInWorld(context)
         np.testing.assert_allclose(pose.translation(), rotation @ [0.0, 0.0, s], atol=1e-15)
         np.testing.assert_allclose(pose.rotation().matrix(), rotation, atol=1e-15)
+
+
+def test_the_stated_gimbal_gap_is_the_default_catheters():
+    """The export's notice gives the gap between the rotation-vector model and the gimbal chain
+    URDF tools simulate, for the default catheter (5 mN tip force at 45 deg): it must stay
+    true when the default parameters change."""
+    from catheter_prbm import default_config
+    from catheter_prbm.prbm.urdf import GIMBAL_NOTICE
+
+    config = default_config()
+    force = 5e-3 * np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0])
+    tips = [
+        PrbmModel(config, spatial=True, joint_type=kind)
+        .solve([PointLoad.at(config, "tip", force=tuple(force))])
+        .position("tip")
+        for kind in ("rotation-vector", "gimbal")
+    ]
+    assert f"{1e3 * np.linalg.norm(tips[0] - tips[1]):.2f} mm" in GIMBAL_NOTICE

@@ -32,6 +32,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ._currents import check_limits, current_vector, real_numbers
 from ._signals import check_interrupt
 from .config import MAX_MAGNITUDE, CatheterConfig, default_config
 from .errors import ConfigError, ConvergenceError
@@ -45,7 +46,6 @@ from .prbm.statics import DIPOLE_BODY, FIELD, LOAD_WIDTH, residual_expression
 __all__ = ["ActuatedState", "Catheter", "Reach", "default_parameters", "world_wrenches"]
 
 MODELS = ("prbm", "rod")
-AXES = "xyz"
 # currents_for: a target counts as reached when the forward solve of the returned currents puts
 # the tip within this of it [m] (IPOPT's own tolerance is far tighter; the forward solve is the
 # honest check, since it re-derives the equilibrium from the currents alone).
@@ -61,18 +61,9 @@ GAUSS_NEWTON_ITERATIONS = 20
 Currents = Mapping[str, Sequence[float] | np.ndarray] | np.ndarray
 
 
-def _real_numbers(value: object) -> np.ndarray | None:
-    """``value`` as a float array if it holds real numbers (not text, complex, bool or
-    objects), else None."""
-    if isinstance(value, (str, bytes)):
-        return None
-    raw = np.asarray(value)
-    return raw.astype(float) if raw.dtype.kind in "fiu" else None
-
-
 def _real_vector(name: str, value: object, unit: str) -> np.ndarray:
     """``value`` as 3 finite real numbers, or a :class:`ConfigError` naming ``name``."""
-    vector = _real_numbers(value)
+    vector = real_numbers(value)
     if vector is None or vector.size != 3 or not np.isfinite(vector).all():
         raise ConfigError(f"{name} = {value!r}: expected 3 finite real numbers [{unit}]")
     return vector.reshape(3)
@@ -323,7 +314,6 @@ class Catheter:
                 column = index * LOAD_WIDTH + DIPOLE_BODY.start + axis
                 self._per_ampere[3 * c + axis, column] = coil.moment_per_ampere[axis]
         self._limits = np.repeat([coil.max_current for coil in self.config.coils], 3)
-        self._coil_index = {name: c for c, name in enumerate(self.coils)}
         self._parameter_vector = self.prbm.parameters.to_vector()
         self._point_names = [point.name for point in chain.points]
         self._build_lock = threading.Lock()
@@ -366,47 +356,7 @@ class Catheter:
             Unknown coil set, not three finite numbers, or beyond the limit.
         """
         limits = self._limits if limits is None else limits
-        if currents is not None and not isinstance(currents, Mapping):
-            # one vector (3 per coil set, config order): the fast path for control loops
-            vector = _real_numbers(currents)
-            if vector is None:
-                raise ConfigError(
-                    f"currents = {currents!r}: expected a mapping of coil set to 3 currents or "
-                    f"{3 * len(self.coils)} real numbers [A] (complex, text or objects are not)"
-                )
-            if vector.shape != (3 * len(self.coils),):
-                raise ConfigError(
-                    f"currents: array of shape {vector.shape}: expected ({3 * len(self.coils)},)"
-                    " (x, y, z of each coil set in config order) [A]"
-                )
-            return self._check_limits(vector, limits)
-        vector = np.zeros(3 * len(self.coils))
-        if not currents:
-            return vector
-        for name, values in currents.items():
-            c = self._coil_index.get(name)
-            if c is None:
-                raise ConfigError(
-                    f"currents: unknown coil set {name!r}; expected one of {', '.join(self.coils)}"
-                )
-            triple = _real_numbers(values)
-            if triple is None or triple.size != 3:
-                raise ConfigError(
-                    f"currents[{name!r}] = {values!r}: expected 3 real numbers (x, y, z coils) [A]"
-                )
-            vector[3 * c : 3 * c + 3] = triple.reshape(3)
-        return self._check_limits(vector, limits)
-
-    def _check_limits(self, vector: np.ndarray, limits: np.ndarray) -> np.ndarray:
-        bad = ~np.isfinite(vector) | (np.abs(vector) > limits * (1 + 1e-12))
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            name, axis, value = self.coils[i // 3], AXES[i % 3], float(vector[i])
-            label = f"currents[{name!r}][{axis}] = {value!r}"
-            if not math.isfinite(value):
-                raise ConfigError(f"{label}: expected a finite current [A]")
-            raise ConfigError(f"{label}: beyond the limit {limits[i]:g} A of coil set {name}")
-        return vector
+        return current_vector(currents, self.coils, limits)
 
     def dipoles(self, currents: Currents | None) -> list[DipoleLoad]:
         """The coil sets' dipoles for ``currents`` [A]: m = sum N A I e_axis (coil frame)."""
@@ -483,7 +433,7 @@ class Catheter:
             raise ConfigError("solve_batch: needs model = 'prbm' (the rod solves one case a time)")
         if on_failure not in ("raise", "mask"):
             raise ConfigError(f"on_failure = {on_failure!r}: expected 'raise' or 'mask'")
-        array = _real_numbers(currents)
+        array = real_numbers(currents)
         width = 3 * len(self.coils)
         if array is None or array.ndim != 2 or array.shape[1] != width:
             shape = None if array is None else array.shape
@@ -492,7 +442,7 @@ class Catheter:
                 "coil set in config order [A]"
             )
         for row in array:
-            self._check_limits(row, self._limits)
+            check_limits(row, self.coils, self._limits)
         statics = self.prbm.statics
         loads = self._base_loads + array @ self._per_ampere
         result = statics.solve_arrays(loads, self._parameter_vector, warm_start)

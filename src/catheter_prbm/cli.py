@@ -639,25 +639,12 @@ def _reach(args: argparse.Namespace) -> int:
 
 def _workspace(args: argparse.Namespace) -> int:
     config = load_config(args.config)
-    counts = {}
-    for option, text, low, high in (
-        ("--samples", args.samples, 10, 10**6),
-        ("--rod-samples", args.rod_samples, 0, 10**6),
-        ("--seed", args.seed, 0, 2**32 - 1),
-    ):
-        try:
-            value = int(text)
-        except ValueError:
-            raise CatheterPrbmError(
-                f"{option} {text!r}: expected an integer in [{low}, {high}]"
-            ) from None
-        if not low <= value <= high:
-            raise CatheterPrbmError(f"{option} {text!r}: expected an integer in [{low}, {high}]")
-        counts[option] = value
-    if counts["--rod-samples"] > counts["--samples"]:
-        raise CatheterPrbmError(
-            f"--rod-samples {counts['--rod-samples']}: at most --samples ({counts['--samples']})"
-        )
+    # the defaults are given as text: _count returns a number for each
+    samples = int(_count("--samples", args.samples, 10, 10**6) or 0)
+    rod_samples = int(_count("--rod-samples", args.rod_samples, 0, 10**6) or 0)
+    seed = int(_count("--seed", args.seed, 0, MAX_SEED) or 0)
+    if rod_samples > samples:
+        raise CatheterPrbmError(f"--rod-samples {rod_samples}: at most --samples ({samples})")
     if args.plot:
         from ._io import check_output_file
 
@@ -670,13 +657,7 @@ def _workspace(args: argparse.Namespace) -> int:
         catheter = Catheter(config, parameters, topology or None)
     else:
         catheter = Catheter(config)
-    result = workspace(
-        catheter,
-        counts["--samples"],
-        counts["--rod-samples"],
-        counts["--seed"],
-        progress=_stderr,
-    )
+    result = workspace(catheter, samples, rod_samples, seed, progress=_stderr)
     figures = result.figures
     if args.plot:
         from .plots import plot_workspace

@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from ._currents import current_vector
 from .errors import ConfigError, ConvergenceError
 from .prbm.mjcf import METADATA_NAME, METADATA_VERSION
 
@@ -63,8 +64,8 @@ except ImportError as error:  # pragma: no cover - exercised only without mujoco
 CurrentsLike = Mapping[str, Sequence[float] | np.ndarray] | Sequence[float] | np.ndarray | None
 Schedule = CurrentsLike | Callable[[float], CurrentsLike]
 
-# Below this |theta|^2 [rad^2] the ratios b and c of J_l take their Taylor series (error below
-# 1e-17 there): (1 - cos t) / t^2 and (t - sin t) / t^3 lose all digits to cancellation near 0.
+# Below this |theta|^2 [rad^2] the ratio e of J_l^-1 takes its Taylor series (error below 1e-17
+# there): its closed form loses its digits to cancellation near 0.
 _SERIES_BELOW = 1e-4
 
 
@@ -93,13 +94,10 @@ class CoilDrive:
         self.prefix: str = str(meta.get("prefix", ""))
         self.metadata: dict[str, Any] = meta
         self.coils: tuple[str, ...] = tuple(coil["name"] for coil in meta["coils"])
-        self._bodies = np.array(
-            [
-                _id(model, _mujoco.mjtObj.mjOBJ_BODY, self.prefix + coil["body"])
-                for coil in meta["coils"]
-            ],
-            dtype=int,
-        )
+        self._bodies = [
+            _id(model, _mujoco.mjtObj.mjOBJ_BODY, self.prefix + coil["body"])
+            for coil in meta["coils"]
+        ]
         self._moments = np.array(
             [coil["moment_per_ampere"] for coil in meta["coils"]], dtype=float
         ).reshape(-1, 3)
@@ -119,7 +117,6 @@ class CoilDrive:
                 dofs.append(int(model.jnt_dofadr[joint]))
                 extra.append(difference)
         self._balls = tuple(zip(qpos, dofs, extra, strict=True))
-        self._body_list = [int(body) for body in self._bodies]
         self._field = tuple(float(v) for v in self.field)
 
     # ------------------------------------------------------------------------------------------
@@ -137,40 +134,7 @@ class CoilDrive:
         ConfigError
             Unknown coil set, not 3 finite real numbers, or beyond the set's ``max_current``.
         """
-        n = 3 * len(self.coils)
-        vector = np.zeros(n)
-        if currents is None:
-            return vector
-        if isinstance(currents, Mapping):
-            for name, values in currents.items():
-                if name not in self.coils:
-                    raise ConfigError(
-                        f"currents: unknown coil set {name!r}; expected one of "
-                        f"{', '.join(self.coils)}"
-                    )
-                triple = _reals(values)
-                if triple is None or triple.size != 3:
-                    raise ConfigError(
-                        f"currents[{name!r}] = {values!r}: expected 3 real numbers (x, y, z) [A]"
-                    )
-                c = self.coils.index(name)
-                vector[3 * c : 3 * c + 3] = triple.reshape(3)
-        else:
-            flat = _reals(currents)
-            if flat is None or flat.shape != (n,):
-                raise ConfigError(
-                    f"currents = {currents!r}: expected a mapping of coil set to 3 currents or "
-                    f"{n} real numbers (x, y, z of each coil set in order) [A]"
-                )
-            vector[:] = flat
-        bad = ~np.isfinite(vector) | (np.abs(vector) > self._limits * (1 + 1e-12))
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            label = f"currents[{self.coils[i // 3]!r}][{'xyz'[i % 3]}] = {float(vector[i])!r}"
-            if not math.isfinite(vector[i]):
-                raise ConfigError(f"{label}: expected a finite current [A]")
-            raise ConfigError(f"{label}: beyond the limit {self._limits[i]:g} A of the coil set")
-        return vector
+        return current_vector(currents, self.coils, self._limits)
 
     def coil_torques(self, data: Any, currents: CurrentsLike) -> np.ndarray:
         """World torques ``(R m) x B`` on the coil bodies, shape (n_coils, 3) [N m], at the
@@ -179,7 +143,7 @@ class CoilDrive:
         moments = (self._moments * self.current_vector(currents).reshape(-1, 3)).tolist()
         bx, by, bz = self._field
         torques = []
-        for body, (mx, my, mz) in zip(self._body_list, moments, strict=True):
+        for body, (mx, my, mz) in zip(self._bodies, moments, strict=True):
             r = data.xmat[body].tolist()  # row-major R of the coil frame
             x = r[0] * mx + r[1] * my + r[2] * mz
             y = r[3] * mx + r[4] * my + r[5] * mz
@@ -196,9 +160,8 @@ class CoilDrive:
             w, x, y, z = qpos[address : address + 4].tolist()
             if w < 0.0:  # the short way round
                 w, x, y, z = -w, -x, -y, -z
-            sine = math.sqrt(x * x + y * y + z * z)
-            norm = math.sqrt(w * w + sine * sine)
-            scale = 2.0 * math.atan2(sine, w) / sine if sine > 0.0 else 2.0 / norm
+            sine = math.sqrt(x * x + y * y + z * z)  # |q| sin(t / 2): no need to normalise
+            scale = 2.0 * math.atan2(sine, w) / sine if sine > 0.0 else 0.0
             x, y, z = scale * x, scale * y, scale * z  # theta, the rotation vector [rad]
             out[dof : dof + 3] = _twist_force(x, y, z, extra)
         return out
@@ -223,7 +186,7 @@ class CoilDrive:
         model = self.model
         out = self.twist_forces(data)
         zero = np.zeros(3)
-        for body, torque in zip(self._body_list, self.coil_torques(data, currents), strict=True):
+        for body, torque in zip(self._bodies, self.coil_torques(data, currents), strict=True):
             if torque.any():
                 _mujoco.mj_applyFT(model, data, zero, torque, data.xpos[body], body, out)
         for name, force, moment in point_loads:
@@ -379,13 +342,6 @@ def _twist_force(x: float, y: float, z: float, extra: float) -> tuple[float, flo
         e = (1.0 - t * math.sin(t) / (2.0 * (1.0 - math.cos(t)))) / s
     f = -extra * z
     return (f * (-0.5 * y + e * z * x), f * (0.5 * x + e * z * y), f * (1.0 + e * z * z - e * s))
-
-
-def _reals(value: object) -> np.ndarray | None:
-    if isinstance(value, (str, bytes)):
-        return None
-    raw = np.asarray(value)
-    return raw.astype(float) if raw.dtype.kind in "fiu" else None
 
 
 def _id(model: Any, kind: Any, name: str) -> int:

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from .actuation import Catheter
+from .config import MAX_SEED, _integer
 from .errors import ConfigError, ConvergenceError
 from .loads import PointLoad
 
@@ -144,7 +145,7 @@ def workspace(
         raise ConfigError("workspace: needs a PRBM catheter (model = 'prbm')")
     samples = _count("samples", samples, 10, _MAX_SAMPLES)
     rod_samples = _count("rod_samples", rod_samples, 0, samples)
-    seed = _count("seed", seed, 0, 2**32 - 1)
+    seed = _count("seed", seed, 0, MAX_SEED)
     say = progress or (lambda _line: None)
     config = catheter.config
     limits = np.repeat([coil.max_current for coil in config.coils], 3)
@@ -231,14 +232,11 @@ def _rod_cases(
         for figure in ("lateral_reach", "max_bend_angle")
     ][:count]
     pool = np.setdiff1d(np.flatnonzero(converged), chosen)
-    rng = np.random.default_rng(seed + 1 if seed < 2**32 - 1 else 0)
+    rng = np.random.default_rng([seed, 1])  # a stream apart from the sampling's
     extra = rng.choice(pool, min(count - len(set(chosen)), len(pool)), replace=False)
     return np.array(sorted(set(chosen)) + sorted(extra.tolist()), dtype=int)
 
 
 def _count(name: str, value: Any, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ConfigError(f"{name} = {value!r}: expected an integer in [{low}, {high}]")
-    if not low <= int(value) <= high:
-        raise ConfigError(f"{name} = {value!r}: expected an integer in [{low}, {high}]")
-    return int(value)
+    """``value`` if an integer (NumPy's too) in [low, high], else the configuration's error."""
+    return _integer(name, int(value) if isinstance(value, np.integer) else value, low, high)

@@ -46,10 +46,16 @@ def world_from_package(config: CatheterConfig, frame: str) -> np.ndarray:
     if cosine < -1.0 + 1e-12:
         return np.diag([1.0, -1.0, -1.0])  # gravity along +z: a half turn about x
     # Rodrigues with v = g x down (|v| = sin, g . down = cos): R = I + v^ + v^2 / (1 + cos),
-    # exact for axis-aligned directions
+    # exact for axis-aligned directions; for turns beyond 90 deg, where 1 / (1 + cos) would
+    # amplify rounding, R = I + sin k^ + (1 - cos) k^2 with the unit axis k = v / |v|.
     v = np.cross(g, down)
-    hat = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + hat + hat @ hat / (1.0 + cosine)
+    if cosine >= 0.0:
+        hat = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+        return np.eye(3) + hat + hat @ hat / (1.0 + cosine)
+    sine = float(np.linalg.norm(v))
+    k = v / sine
+    hat = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + sine * hat + (1.0 - cosine) * hat @ hat
 
 
 def rpy(rotation: np.ndarray) -> tuple[float, float, float]:

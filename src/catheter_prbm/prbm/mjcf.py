@@ -113,25 +113,20 @@ def joint_springs(chain: PrbmChain) -> list[dict[str, Any]]:
         values = stiffness[(j - 1) * width : j * width]
         if chain.joint_model.kind != "rotation-vector":
             for component, value in zip(chain.joint_model.coordinates, values, strict=True):
-                springs.append(
-                    {"name": f"joint_{j}_{'xyz'[component]}", "type": "hinge", "stiffness": value}
-                )
+                name = f"joint_{j}_{'xyz'[component]}"
+                springs.append({"name": name, "type": "hinge", "stiffness": float(value)})
             continue
         bend = float(values[0])
         twist = float(values[2]) if chain.torsion else TWIST_LOCK * bend
         springs.append(
             {"name": f"joint_{j}", "type": "ball", "stiffness": bend, "twist_stiffness": twist}
         )
-    for spring in springs:
-        spring["stiffness"] = float(spring["stiffness"])
     return springs
 
 
-def _armature(chain: PrbmChain) -> float:
-    stiffest = max(
-        max(spring["stiffness"], spring.get("twist_stiffness", 0.0))
-        for spring in joint_springs(chain)
-    )
+def _armature(springs: list[dict[str, Any]]) -> float:
+    """Every joint's armature [kg m^2]: the stiffest spring times the step squared."""
+    stiffest = max(max(s["stiffness"], s.get("twist_stiffness", 0.0)) for s in springs)
     return max(_MIN_ARMATURE, stiffest * TIMESTEP**2)
 
 
@@ -206,7 +201,6 @@ def chain_mjcf(
     rotation = world_from_package(config, frame)
     lengths = chain.physical_link_lengths()
     starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
-    stiffness = chain.physical_stiffness()
     coils = {coil.name for coil in config.coils}
     root = ET.Element("mujoco", model=model_name)
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
@@ -236,7 +230,10 @@ def chain_mjcf(
         dir="0 0 -1",
         directional="true",
     )
-    width = chain.joint_model.n_coordinates
+    springs = joint_springs(chain)
+    armature = _armature(springs)
+    model = chain.joint_model
+    per_joint = 1 if model.kind == "rotation-vector" else model.n_coordinates  # MJCF joints
     # the tube's weight: MuJoCo's, unless the statics leave it out (gravity.tube false)
     gravcomp = "0" if config.gravity.tube else "1"
     site_size = _number(_SITE_RADIUS_FACTOR * tube.outer_radius)
@@ -249,8 +246,9 @@ def chain_mjcf(
         if j == 0 and frame != "package":
             attributes["quat"] = _vector(quaternion(rotation))
         body = ET.SubElement(parent, "body", attrib=attributes)
-        if j:
-            _joints(body, chain, j, stiffness[(j - 1) * width : j * width], tube.joint_damping)
+        for spring in springs[(j - 1) * per_joint : j * per_joint] if j else []:
+            axis = "" if spring["type"] == "ball" else spring["name"][-1]
+            _joint(body, spring, tube.joint_damping, armature, axis)
         length = float(lengths[j])
         mass = tube.density * tube.area * length
         ET.SubElement(
@@ -301,37 +299,18 @@ def chain_mjcf(
 
 
 def _joint(
-    body: ET.Element,
-    name: str,
-    kind: str,
-    stiffness: float,
-    damping: float,
-    armature: float,
-    axis: str = "",
+    body: ET.Element, spring: dict[str, Any], damping: float, armature: float, axis: str
 ) -> None:
-    attributes = {"name": name, "type": kind}
+    """One MJCF joint of :func:`joint_springs` (a hinge about ``axis``, or a ball)."""
+    attributes = {"name": spring["name"], "type": spring["type"]}
     if axis:
-        attributes["axis"] = axis
+        attributes["axis"] = {"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}[axis]
     attributes |= {
-        "stiffness": _number(stiffness),
+        "stiffness": _number(spring["stiffness"]),
         "damping": _number(damping),
         "armature": _number(armature),
     }
     ET.SubElement(body, "joint", attrib=attributes)
-
-
-def _joints(
-    body: ET.Element, chain: PrbmChain, j: int, stiffness: np.ndarray, damping: float
-) -> None:
-    """Add joint ``j``'s MJCF joints to ``body``."""
-    model = chain.joint_model
-    armature = _armature(chain)
-    if model.kind != "rotation-vector":
-        for component, value in zip(model.coordinates, stiffness, strict=True):
-            axis = _vector([1.0 if i == component else 0.0 for i in range(3)])
-            _joint(body, f"joint_{j}_{'xyz'[component]}", "hinge", value, damping, armature, axis)
-        return
-    _joint(body, f"joint_{j}", "ball", float(stiffness[0]), damping, armature)
 
 
 def _coil(body: ET.Element, name: str, offset: float, mass: float, tube_radius: float) -> None:
@@ -379,44 +358,30 @@ def joint_values(chain: PrbmChain, angles: np.ndarray) -> dict[str, Any]:
         with torsion (the x-y-z angles of ``R_x(a) R_y(b) R_z(c) = exp(theta^)``), else None:
         two revolutes ``R_x R_y`` cannot express ``exp(theta^)`` with ``theta_z = 0``.
     """
+    from ..errors import ConfigError
+    from .pinocchio_view import PinocchioChain
+
     angles = np.asarray(angles, dtype=float).reshape(chain.n_dofs)
     model = chain.joint_model
     width = model.n_coordinates
     mjcf: dict[str, Any] = {}
-    qpos: list[float] = []
-    urdf: dict[str, float] | None = {}
     for j in range(1, chain.n_joints + 1):
         values = angles[(j - 1) * width : j * width]
         if model.kind != "rotation-vector":
             for component, value in zip(model.coordinates, values, strict=True):
-                name = f"joint_{j}_{'xyz'[component]}"
-                mjcf[name] = float(value)
-                qpos.append(float(value))
-                if urdf is not None:
-                    urdf[name] = float(value)
+                mjcf[f"joint_{j}_{'xyz'[component]}"] = float(value)
             continue
         theta = np.zeros(3)
         theta[list(model.coordinates)] = values
         t = float(np.linalg.norm(theta))
         half = 0.5 if t < 1e-8 else math.sin(0.5 * t) / t
-        quat = [math.cos(0.5 * t), *(half * theta).tolist()]
-        mjcf[f"joint_{j}"] = quat
-        qpos.extend(quat)
-        if chain.torsion and urdf is not None:
-            r = _exp(theta)
-            urdf[f"joint_{j}_x"] = math.atan2(-r[1, 2], r[2, 2])
-            urdf[f"joint_{j}_y"] = math.asin(max(-1.0, min(1.0, r[0, 2])))
-            urdf[f"joint_{j}_z"] = math.atan2(-r[0, 1], r[0, 0])
-        else:
-            urdf = None
+        mjcf[f"joint_{j}"] = [math.cos(0.5 * t), *(half * theta).tolist()]
+    qpos = [v for value in mjcf.values() for v in (value if isinstance(value, list) else [value])]
+    try:  # the URDF's revolute angles, where they express the pose exactly
+        revolutes = PinocchioChain(chain).revolute_angles(angles)
+        urdf: dict[str, float] | None = {
+            name: float(value) for name, value in zip(chain.dof_names(), revolutes, strict=True)
+        }
+    except ConfigError:
+        urdf = None
     return {"mjcf": mjcf, "qpos": qpos, "urdf": urdf}
-
-
-def _exp(theta: np.ndarray) -> np.ndarray:
-    """``exp(theta^)``, shape (3, 3) (Rodrigues)."""
-    t = float(np.linalg.norm(theta))
-    x, y, z = theta
-    hat = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    if t < 1e-8:
-        return np.eye(3) + hat + 0.5 * hat @ hat
-    return np.eye(3) + math.sin(t) / t * hat + (1.0 - math.cos(t)) / t**2 * hat @ hat

@@ -315,6 +315,7 @@ class BatchResult:
 
 
 GEOMETRY_SCALARS = 3  # L, L / E I, G J / E I; then the points' arc lengths
+_RATIO = 2  # where G J / E I sits in the geometry vector
 
 
 def geometry_vector(chain: PrbmChain) -> np.ndarray:
@@ -370,18 +371,17 @@ def _residual_symbols(symbolic: _Symbolic, layout: str) -> tuple[ca.SX, ca.SX, c
     """(q, p, rho) of a load layout: joint angles, p = [r, k, (geometry,) loads] and the
     normalised residual, with the load columns the layout leaves out set to zero (see
     :class:`_Kernel`)."""
-    statics = symbolic
     chain, kin = symbolic.chain, symbolic.kinematics
     k = ca.SX.sym("k", chain.n_joints)
-    w = ca.SX.sym("w", statics.n_loads)
+    w = ca.SX.sym("w", symbolic.n_loads)
     used = w
     if layout != "full":
         keep_columns = [FORCE_WORLD, MOMENT_WORLD]
         if layout == "magnetic":
             keep_columns += [DIPOLE_BODY, FIELD]
-        mask = np.zeros(statics.n_loads, dtype=bool)
-        mask[statics.n_point_loads :] = True  # the distributed force is world-fixed
-        for i in range(statics.n_points):
+        mask = np.zeros(symbolic.n_loads, dtype=bool)
+        mask[symbolic.n_point_loads :] = True  # the distributed force is world-fixed
+        for i in range(symbolic.n_points):
             for columns in keep_columns:
                 mask[LOAD_WIDTH * i + columns.start : LOAD_WIDTH * i + columns.stop] = True
         used = ca.vertcat(*[w[i] if keep else 0 for i, keep in enumerate(mask)])
@@ -538,7 +538,7 @@ class _Kernel:
     def _ratio(statics: _Symbolic, pm: ca.MX) -> Any:
         """G J / E I inside a function of p: its geometry entry, or the chain's number."""
         if statics.geometry.numel():
-            return pm[2 * statics.chain.n_joints + 1 + 2]
+            return pm[2 * statics.chain.n_joints + 1 + _RATIO]
         return statics.ratio
 
 
@@ -555,33 +555,27 @@ class _Shared:
             f"prbm_{chain.n_joints}_{chain.structure_name}_poses", [symbolic.poses.map(_BATCH)]
         )
         self.pose_batch = compiled[f"map{_BATCH}_poses"]
-        self.kernels: dict[str, _Kernel] = {}
-        self.jacobian_buffers: ThreadBuffers | None = None
+        self.built: dict[str, Any] = {}  # kernels by layout, and the parameter Jacobians
 
     def kernel(self, layout: str) -> _Kernel:
-        kernel = self.kernels.get(layout)
-        if kernel is None:
-            with self.lock:
-                kernel = self.kernels.get(layout)
-                if kernel is None:
-                    kernel = self.kernels[layout] = _Kernel(self.symbolic, layout)
+        kernel: _Kernel = _once(
+            self.built, self.lock, layout, lambda: _Kernel(self.symbolic, layout)
+        )
         return kernel
 
     def parameter_jacobian(self) -> ThreadBuffers:
         """The compiled residual Jacobians (built on first use: control code needs them,
-        the identification does not)."""
-        buffers = self.jacobian_buffers
-        if buffers is None:
-            with self.lock:
-                if self.jacobian_buffers is None:
-                    # only the residual's Jacobians: not the full kernel's rootfinder
-                    chain = self.symbolic.chain
-                    compiled = compile_buffers(
-                        f"prbm_{chain.n_joints}_{chain.structure_name}_jacobians",
-                        [_parameter_jacobian(self.symbolic)],
-                    )
-                    self.jacobian_buffers = compiled["parameter_jacobian"]
-                buffers = self.jacobian_buffers
+        the identification does not; only the residual's Jacobians, not a rootfinder)."""
+        chain = self.symbolic.chain
+
+        def build() -> ThreadBuffers:
+            compiled = compile_buffers(
+                f"prbm_{chain.n_joints}_{chain.structure_name}_jacobians",
+                [_parameter_jacobian(self.symbolic)],
+            )
+            return compiled["parameter_jacobian"]
+
+        buffers: ThreadBuffers = _once(self.built, self.lock, "parameter_jacobian", build)
         return buffers
 
 
@@ -600,7 +594,7 @@ _SHARED: dict[tuple[object, ...], _Shared] = {}
 _SHARED_LOCK = threading.Lock()
 
 
-def _once(cache: dict[Any, Any], lock: threading.Lock, key: Any, build: Any) -> Any:
+def _once(cache: dict[Any, Any], lock: Any, key: Any, build: Any) -> Any:
     """``cache[key]``, built by ``build()`` once, whichever thread asks first."""
     value = cache.get(key)
     if value is None:
@@ -675,13 +669,12 @@ class PrbmStatics:
         name = "full" if layout is True else "world" if layout is False else str(layout)
         if name not in ("world", "magnetic", "full"):
             raise ValueError(f"kernel layout {layout!r}: expected world, magnetic or full")
-        kernel = self._kernels.get(name)
-        if kernel is None:
-            with self._lock:
-                kernel = self._kernels.get(name)
-                if kernel is None:
-                    compiled = self._shared.kernel(name)
-                    kernel = self._kernels[name] = _Kernel(self._symbolic, name, compiled)
+        kernel: _Kernel = _once(
+            self._kernels,
+            self._lock,
+            name,
+            lambda: _Kernel(self._symbolic, name, self._shared.kernel(name)),
+        )
         return kernel
 
     @property
