@@ -373,9 +373,9 @@ def test_corrupt_compile_cache_is_rebuilt(tmp_path):
     assert third.stdout == first.stdout
 
 
-def test_a_cache_entry_swapped_with_its_checksum_is_rebuilt(tmp_path):
-    """Another entry's library copied over one, its checksum file too (which the SHA-256 alone
-    accepts): the entry lacks the cache key of its name, so it is rebuilt, not loaded."""
+def test_a_cache_entry_swapped_for_another_is_rebuilt(tmp_path):
+    """Another entry's library copied over one (a whole, valid library, but not the one its
+    name promises): it lacks the cache key of its name, so it is rebuilt, not loaded."""
     cache = tmp_path / "cache"
     env = {**os.environ, "CATHETER_PRBM_CACHE": str(cache)}
     args = ["deflect", "--model", "prbm", "--force", "tip", "2e-3", "0", "0", "--json"]
@@ -387,7 +387,6 @@ def test_a_cache_entry_swapped_with_its_checksum_is_rebuilt(tmp_path):
     original = victim.read_bytes()
     assert victim.stem.rpartition("_")[2].encode() in original  # its key is in it
     victim.write_bytes(other.read_bytes())
-    victim.with_suffix(".sha256").write_text(other.with_suffix(".sha256").read_text())
     again = cli(*args, env=env)
     assert again.returncode == 0, again.stderr
     assert again.stdout == first.stdout
@@ -517,19 +516,6 @@ def test_identify_with_gravity_on_the_default(tmp_path):
     assert result.returncode == 0, result.stderr
     validation = json.loads((tmp_path / "out" / "params.json").read_text())["validation"]
     assert validation["tip"]["position_rms"] < 2e-3  # [m]; without the weights in the PRBM: 47 mm
-
-
-def test_compile_cache_is_bounded(tmp_path, monkeypatch):
-    from catheter_prbm.prbm import _compile
-
-    for i in range(7):
-        (tmp_path / f"lib{i}.so").write_bytes(b"x")
-        (tmp_path / f"lib{i}.sha256").write_text("y")
-        os.utime(tmp_path / f"lib{i}.so", (1000 + i, 1000 + i))
-    monkeypatch.setattr(_compile, "MAX_CACHE_ENTRIES", 3)
-    _compile._evict(tmp_path)
-    assert sorted(p.name for p in tmp_path.glob("*.so")) == ["lib4.so", "lib5.so", "lib6.so"]
-    assert len(list(tmp_path.glob("*.sha256"))) == 3
 
 
 def test_validate_takes_the_paper_parameters_by_name_and_survives_a_closed_pipe():

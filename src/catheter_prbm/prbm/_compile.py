@@ -3,9 +3,17 @@
 CasADi's virtual machine evaluates the PRBM equilibrium in ~15 us (planar) to ~140 us
 (spatial) per load case, and converting NumPy arrays to ``DM`` costs ~70 ns per number: both
 dwarf the arithmetic. So the hot functions are code-generated, compiled once with the system C
-compiler into a cache directory (keyed by a hash of the generated code), and evaluated on NumPy
-arrays in place: the statics through their C entry points (:class:`NativeCall`), other
-functions through ``Function.buffer`` (:class:`BufferCall`).
+compiler into a cache directory, and evaluated on NumPy arrays in place: the statics through
+their C entry points (:class:`NativeCall`), other functions through ``Function.buffer``
+(:class:`BufferCall`).
+
+The cache is a directory of shared libraries named by a key: a hash of the generated code, the
+compiler, its flags, the CPU and CasADi's version, so a changed function never loads a stale
+library. A library is compiled to a temporary file in the cache and renamed into place, so a
+reader sees a whole library or none; processes that race to build the same key write the same
+bytes, and the last rename wins. Each library carries its key as a string constant, checked
+before it is loaded, with the length its ELF header states: an entry that was truncated,
+overwritten or replaced by another one is rebuilt, not loaded.
 
 Without a working C compiler, or with ``CATHETER_PRBM_COMPILE=0``, the same functions run in the
 virtual machine (same results, slower); a warning says so once.
@@ -20,7 +28,6 @@ threads at once: every such call holds :data:`CASADI_LOCK`.
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import functools
 import hashlib
@@ -30,12 +37,12 @@ import platform
 import shutil
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
-from collections.abc import Callable, Iterator, Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -72,9 +79,6 @@ def _cpu_signature() -> str:
         return f"{platform.machine()} {platform.processor()}"
 
 
-# Compiled libraries kept in the cache (least recently used removed first): one per chain
-# structure, load layout and set of point positions, ~50-500 kB each.
-MAX_CACHE_ENTRIES = 200
 # The fallbacks already announced (one warning each per process): the statics' and NLPs'
 # (CasADi's virtual machine).
 _warned: set[str] = set()
@@ -86,10 +90,18 @@ CASADI_LOCK = threading.RLock()
 # The libraries loaded through ctypes, by path (loaded once, kept for the process).
 _LOADED: dict[str, ctypes.CDLL] = {}
 _LOADED_LOCK = threading.Lock()
+# A temporary file of the cache older than this was left by a compile that did not finish (its
+# process was killed): the next compile in that directory removes it. Compiles take seconds.
+STALE_AFTER = 3600.0  # [s]
 
 
 def cache_directory() -> Path:
-    """Where compiled functions are kept: ``$CATHETER_PRBM_CACHE`` or the user cache dir."""
+    """Where compiled functions are kept: ``$CATHETER_PRBM_CACHE`` or the user cache dir.
+
+    The directory holds one library per compiled set of functions (~50-500 kB each: one per
+    chain structure and load layout, and per identification NLP); it may be deleted at any time
+    (what is needed is compiled again).
+    """
     explicit = os.environ.get("CATHETER_PRBM_CACHE")
     if explicit:
         return Path(explicit)
@@ -115,13 +127,8 @@ def _warn_once(message: str, fallback: str = VIRTUAL_MACHINE) -> None:
     logger.warning(message)
 
 
-def _digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-# Every cached library carries its own cache key as a string constant (``_key_marker``): an
-# entry whose file and sidecar were both replaced by another entry's, which the SHA-256 alone
-# accepts, lacks its name's key and is rebuilt.
+# Every cached library carries its own cache key as a string constant (``_key_marker``), so an
+# entry is loaded only if it is the library its name promises.
 _KEY_SYMBOL = "catheter_prbm_cache_key"
 
 
@@ -140,34 +147,31 @@ def _keyed_source(source: Path, key: str) -> Path:
     return keyed
 
 
+def _elf_is_whole(content: bytes) -> bool:
+    """Whether an ELF file's section header table, which linkers write last, lies within
+    ``content`` (a truncated library fails; a file in another format passes: the key check
+    alone judges it)."""
+    if content[:4] != b"\x7fELF" or len(content) < 64:
+        return content[:4] != b"\x7fELF"
+    if content[4] != 2:  # 32-bit ELF: header fields at other offsets
+        return True
+    order: Literal["little", "big"] = "little" if content[5] == 1 else "big"
+    offset = int.from_bytes(content[0x28:0x30], order)
+    size = int.from_bytes(content[0x3A:0x3C], order) * int.from_bytes(content[0x3C:0x3E], order)
+    return offset + size <= len(content)
+
+
 def _valid_entry(library: Path) -> bool:
-    """A cached library is used only if it is a regular file whose SHA-256 matches the sidecar
-    written with it and that carries the cache key of its name (a truncated, overwritten or
-    replaced entry is rebuilt, even one replaced together with its sidecar)."""
-    sidecar = library.with_suffix(".sha256")
+    """A cached library is used only if it is a regular file that carries the cache key of its
+    name and is whole (a truncated, overwritten or replaced entry is rebuilt)."""
     key = library.stem.rpartition("_")[2]
     try:
-        if not (library.is_file() and not library.is_symlink() and sidecar.is_file()):
+        if not library.is_file() or library.is_symlink():
             return False
         content = library.read_bytes()
-        return (
-            sidecar.read_text().strip() == hashlib.sha256(content).hexdigest()
-            and _key_marker(key) in content
-        )
-    except (OSError, UnicodeDecodeError):
-        return False
-
-
-def _evict(directory: Path) -> None:
-    """Keep at most :data:`MAX_CACHE_ENTRIES` libraries: remove the least recently used."""
-    try:
-        entries = [(p.stat().st_atime, p) for p in directory.glob("*.so") if p.is_file()]
     except OSError:
-        return
-    entries.sort()
-    for _, path in entries[: max(0, len(entries) - MAX_CACHE_ENTRIES)]:
-        for stale in (path, path.with_suffix(".sha256"), path.with_name(f".{path.name}.lock")):
-            stale.unlink(missing_ok=True)
+        return False
+    return _key_marker(key) in content and _elf_is_whole(content)
 
 
 def _cached_library(
@@ -178,13 +182,8 @@ def _cached_library(
     fallback: str = VIRTUAL_MACHINE,
 ) -> Path | None:
     """The shared library built from ``source`` (generated C), from the cache or compiled into
-    it; None (after one warning, naming ``fallback``, what runs instead) if compilation fails.
-
-    The cache key hashes the CasADi version, the compiler, the flags and the code, so a changed
-    function never loads a stale library. The library is compiled in the scratch directory and
-    moved into the cache whole, with a SHA-256 sidecar (concurrent processes may race to the
-    same file; a corrupt entry fails the check and is rebuilt). The cache keeps the
-    :data:`MAX_CACHE_ENTRIES` most recently used libraries.
+    it (see the module); None (after one warning, naming ``fallback``, what runs instead) if
+    compilation fails.
     """
     code = source.read_text()
     key = hashlib.sha256(
@@ -193,17 +192,10 @@ def _cached_library(
     directory = cache_directory()
     library = directory / f"{name}_{key}.so"
     if _valid_entry(library):
-        try:
-            os.utime(library)  # recently used
-        except OSError:
-            pass
         return library
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        with _busy(), _compile_lock(directory / f".{library.name}.lock"):
-            if _valid_entry(library):  # another process compiled it while this one waited
-                return library
-            _build(library, _keyed_source(source, key), compiler, flags, directory)
+        _build(library, _keyed_source(source, key), compiler, flags, directory)
     except (OSError, subprocess.CalledProcessError) as error:
         detail = getattr(error, "stderr", "") or str(error)
         _warn_once(
@@ -212,48 +204,6 @@ def _cached_library(
         )
         return None
     return library
-
-
-_busy_count = [0]
-_busy_lock = threading.Lock()
-
-
-@contextlib.contextmanager
-def _busy() -> Iterator[None]:
-    """Count this process's compiles in progress (and waits on another's), for
-    :func:`compiling`."""
-    with _busy_lock:
-        _busy_count[0] += 1
-    try:
-        yield
-    finally:
-        with _busy_lock:
-            _busy_count[0] -= 1
-
-
-def compiling() -> bool:
-    """Whether a thread of this process compiles a library now, or waits on another process
-    compiling it (the first-run notice's test)."""
-    return _busy_count[0] > 0
-
-
-@contextlib.contextmanager
-def _compile_lock(path: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``path`` (POSIX ``flock``; a no-op elsewhere) so that
-    processes sharing the cache (a sweep's workers, commands run side by side) compile each
-    library once: the others wait, then load it. The kernel drops the lock when its holder
-    dies, however it dies."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX
-        yield
-        return
-    with open(path, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 # Libraries this process has compiled (not loaded from the cache): the evidence, for tests and
@@ -280,12 +230,28 @@ def announce_builds(say: Callable[[str], None]) -> None:
         _LISTENERS.append(say)
 
 
+# The suffix of a library being written (never loaded: names of libraries end in ".so").
+_PARTIAL = ".partial"
+
+
+def _remove_stale_partials(directory: Path) -> None:
+    """Remove temporary files that compiles killed midway left in ``directory``."""
+    now = time.time()
+    for partial in directory.glob(f".*{_PARTIAL}"):
+        try:
+            if now - partial.stat().st_mtime > STALE_AFTER:
+                partial.unlink()
+        except OSError:
+            continue
+
+
 def _build(
     library: Path, source: Path, compiler: str, flags: Sequence[str], directory: Path
 ) -> None:
-    """Compile ``source`` and move the library into the cache whole, with its sidecar."""
+    """Compile ``source`` to a temporary file in the cache and rename it to ``library``."""
     _BUILDS.append(library.name)
     stem = library.name.rsplit("_", 1)[0]
+    _remove_stale_partials(directory)
 
     def announce() -> None:
         for say in list(_LISTENERS):
@@ -297,48 +263,25 @@ def _build(
         timer.start()
     if library.is_dir() and not library.is_symlink():
         shutil.rmtree(library)
-    partial = source.parent / library.name
+    partial = directory / f".{library.name}.{os.getpid()}.{threading.get_ident()}{_PARTIAL}"
     try:
         _run_compiler([compiler, *flags, str(source), "-o", str(partial), "-lm"])
+        os.replace(partial, library)
     finally:
         timer.cancel()
-    staged = directory / f".{library.name}.{os.getpid()}.{threading.get_ident()}"
-    shutil.copyfile(partial, staged)
-    sidecar = staged.with_name(staged.name + ".sha256")
-    sidecar.write_text(_digest(staged) + "\n")
-    os.replace(staged, library)
-    os.replace(sidecar, library.with_suffix(".sha256"))
-    _evict(directory)
-
-
-# Runs the compiler in a session of its own and kills that whole session (the driver, cc1, as,
-# ld) when this process dies, however it dies: the kernel sends SIGTERM to the guard when its
-# parent exits (Linux PR_SET_PDEATHSIG, checked against a parent that died before it was set).
-_GUARD = """
-import ctypes, os, signal, subprocess, sys
-def stop(*_):
-    os.killpg(0, signal.SIGKILL)
-signal.signal(signal.SIGTERM, stop)
-ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-if os.getppid() != int(sys.argv[1]):
-    stop()
-sys.exit(subprocess.run(sys.argv[2:]).returncode)
-"""
+        partial.unlink(missing_ok=True)
 
 
 def _run_compiler(command: list[str]) -> None:
     """Run the C compiler; raise CalledProcessError (with its stderr) if it fails.
 
-    On Linux it runs under a guard (:data:`_GUARD`) so that no compiler process outlives this
-    one: neither if this process is killed (SIGKILL included) nor if the call is interrupted
-    (the guard's session is killed before the exception propagates).
+    The compiler runs in a session of its own; an exception in this process while it runs
+    (Ctrl-C included) kills that whole session (driver, ``cc1``, ``as``, ``ld``) before it
+    propagates. A process killed outright (SIGKILL) cannot do that: its compile then runs to
+    its end (seconds) and leaves a temporary file, which a later compile removes.
     """
-    if platform.system() != "Linux":
-        subprocess.run(command, check=True, capture_output=True, text=True)
-        return
-    guarded = [sys.executable, "-c", _GUARD, str(os.getpid()), *command]
     process = subprocess.Popen(
-        guarded,
+        command,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
