@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _floor
 from catheter_prbm import default_config, table_ii
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import Planar
 from prbm_speed import median_s, random_cases
 
 
@@ -55,7 +56,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
     config = default_config()
-    model = PrbmModel(config, spatial=False)
+    model = PrbmModel(config, joint=Planar())
     cases = random_cases(config, table_ii(config), args.cases, False, seed=1, seed_force=1e-3)
     table = table_ii(config).cases(config)
     print(f"planar PRBM, {model.chain.n_joints} joints; package vs floor, same run")

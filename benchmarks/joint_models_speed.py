@@ -26,6 +26,7 @@ from catheter_prbm import Catheter, default_config, table_iv
 from catheter_prbm.actuation import default_parameters
 from catheter_prbm.identify.validate import turned
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import joint_model
 from prbm_speed import median_s, random_cases
 
 
@@ -49,7 +50,9 @@ def main() -> None:
     solve_work = {}
     for joint_type in ("gimbal", "rotation-vector"):
         for torsion in (False, True):
-            model = PrbmModel(config, parameters, True, torsion, topology, joint_type=joint_type)
+            model = PrbmModel(
+                config, parameters, topology=topology, joint=joint_model(True, torsion, joint_type)
+            )
             arrays = np.array([model.loads_array(case).ravel() for case in cases])
             p = model.parameters.to_vector()
             model.statics.solve_arrays(arrays[:64], p)  # compile / load first
@@ -60,7 +63,7 @@ def main() -> None:
             pass_work[joint_type, torsion] = partial(
                 statics._evaluate, statics.kernel("world"), zero, inputs
             )
-        catheter = Catheter(joint_type=joint_type)
+        catheter = Catheter(joint=joint_model(True, True, joint_type))
         catheter.solve(currents[0])
         solve_work[joint_type] = lambda c=catheter: [c.solve(vector) for vector in currents]
     batch_samples: dict[tuple[str, bool], list[float]] = {key: [] for key in batch_work}

@@ -27,6 +27,7 @@ import numpy as np
 
 from catheter_prbm import LoadGrid, PointLoad, RodModel, default_config, table_ii, table_iv
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import joint_model
 
 
 def median_s(function: Callable[[], object], repeats: int) -> float:
@@ -107,7 +108,13 @@ def main() -> None:
         ("spatial", True, table_iv(config), True),
     ):
         cases = random_cases(config, grid, args.cases, both, seed=1, seed_force=1e-3)
-        bench(label, PrbmModel(config, spatial=spatial), rod, cases, args.repeats)
+        bench(
+            label,
+            PrbmModel(config, joint=joint_model(spatial, False, "rotation-vector")),
+            rod,
+            cases,
+            args.repeats,
+        )
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ from catheter_prbm import RodModel, default_config
 from catheter_prbm.config import CatheterConfig
 from catheter_prbm.identify import identify
 from catheter_prbm.identify.validate import current_cases, validate_currents
+from catheter_prbm.prbm.joints import RotationVector
 
 # Poisson ratio limit of TubeSpec: nu < 0.5 [unitless].
 NU_MAX = 0.5 - 1e-9
@@ -68,7 +69,7 @@ def main() -> None:
             scaled(config, fit.x), result.parameters, result.topology, rod
         ),
         "no torsion coordinate": validate_currents(
-            config, result.parameters, result.topology, rod, torsion=False
+            config, result.parameters, result.topology, rod, joint=RotationVector()
         ),
     }
     for label, validation in choices.items():

@@ -30,6 +30,7 @@ from catheter_prbm.identify.objective import pose_errors, rod_reference
 from catheter_prbm.identify.plan import turned, validation_ranges
 from catheter_prbm.identify.validate import plane_references, validate_currents, validate_planes
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import RotationVector
 
 
 def held_out_combined(config: CatheterConfig, count: int = 40, seed: int = 99) -> list:
@@ -90,7 +91,9 @@ def main() -> None:
             .max(axis=0)
         )
         currents = validate_currents(config, result.parameters, result.topology, rod).metrics()
-        model = PrbmModel(config, result.parameters, spatial=True, topology=result.topology)
+        model = PrbmModel(
+            config, result.parameters, joint=RotationVector(), topology=result.topology
+        )
         solved = model.solve_batch(combined_cases, on_failure="mask")
         e_x, _ = pose_errors(
             solved.positions, solved.rotations[..., 2], combined_reference, config.length

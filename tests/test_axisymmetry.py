@@ -12,6 +12,7 @@ from catheter_prbm.actuation import default_parameters
 from catheter_prbm.identify.validate import turned, validate
 from catheter_prbm.loads import table_ii
 from catheter_prbm.prbm import PrbmModel, PrbmParameters
+from catheter_prbm.prbm.joints import Gimbal, RotationVector, joint_model
 
 # Turned solutions: both are Newton roots to |rho| <= 1e-12 of O(1)-conditioned tangents, so
 # their poses agree to ~1e-13 m; 1e-9 m is the issue's bound.
@@ -46,7 +47,9 @@ def assert_turned(poses, turned_poses, rotation):
 @pytest.mark.parametrize("phi", ANGLES)
 def test_turned_loads_turn_the_prbm_solution(config, phi, torsion):
     parameters, topology = default_parameters()
-    model = PrbmModel(config, parameters, spatial=True, torsion=torsion, topology=topology)
+    model = PrbmModel(
+        config, parameters, joint=joint_model(True, torsion, "rotation-vector"), topology=topology
+    )
     base = model.solve(loads_3d(config))
     other = model.solve(turned(loads_3d(config), phi))
     names = [p.name for p in model.chain.points]
@@ -104,10 +107,8 @@ def test_table_iv_errors_are_the_same_at_45_and_0_degrees(config, rod):
 def test_gimbal_chain_is_not_axisymmetric(config, rod):
     """The earlier gimbal joints: at 45 deg the tip's RMS error is several times that at 0."""
     parameters, topology = default_parameters()
-    flat = validate(config, parameters, topology, rod, joint_type="gimbal").metrics()
-    diagonal = validate(
-        config, parameters, topology, rod, joint_type="gimbal", azimuth=45.0
-    ).metrics()
+    flat = validate(config, parameters, topology, rod, joint=Gimbal()).metrics()
+    diagonal = validate(config, parameters, topology, rod, joint=Gimbal(), azimuth=45.0).metrics()
     assert diagonal["tip"]["position_rms"] > 5 * flat["tip"]["position_rms"]
 
 
@@ -115,7 +116,7 @@ def test_gimbal_chain_is_not_axisymmetric(config, rod):
 def test_planar_loads_give_the_planar_chain(config, torsion):
     parameters = PrbmParameters.table_iii()
     planar = PrbmModel(config, parameters)
-    spatial = PrbmModel(config, parameters, spatial=True, torsion=torsion)
+    spatial = PrbmModel(config, parameters, joint=joint_model(True, torsion, "rotation-vector"))
     cases = table_ii(config).cases(config)
     flat = planar.solve_batch(cases)
     full = spatial.solve_batch(cases)
@@ -131,7 +132,7 @@ def test_end_moment_bends_a_circular_arc_in_any_plane(config, phi):
     """Tip moment M about the in-plane axis (-sin phi, cos phi, 0): every joint turns by M / k_j
     about that axis, so the tip turns by M sum(1 / k_j) in the plane at azimuth phi."""
     parameters = PrbmParameters.table_iii()
-    model = PrbmModel(config, parameters, spatial=True)
+    model = PrbmModel(config, parameters, joint=RotationVector())
     moment = 1.2e-4  # [N m], ~1.2 rad of bending
     axis = np.array([-math.sin(math.radians(phi)), math.cos(math.radians(phi)), 0.0])
     solution = model.solve([PointLoad.at(config, "tip", moment=tuple(moment * axis))])
@@ -150,7 +151,7 @@ def test_euler_buckling_in_any_plane(config, phi):
     """Compression at twice the Euler load with a lateral seed at azimuth phi: the solution is
     the planar post-buckled one turned to phi, stable by the energy test, and the straight
     chain's critical load does not depend on the plane."""
-    model = PrbmModel(config, PrbmParameters.hencky(8), spatial=True)
+    model = PrbmModel(config, PrbmParameters.hencky(8), joint=RotationVector())
     euler = config.tube.euler_load
     seed = 1e-3 * np.array([math.cos(math.radians(phi)), math.sin(math.radians(phi)), 0.0])
     force = tuple(seed + np.array([0.0, 0.0, -2 * euler]))
@@ -181,7 +182,7 @@ def test_torsion_stiffness_twists_the_tip_by_t_sum_l_over_k_gj(config):
     """End torque T about the axis: joint j twists by T L / (k_j G J) (the joint's bending and
     twist stiffness in the tube's ratio E I : G J)."""
     parameters, topology = default_parameters()
-    model = PrbmModel(config, parameters, spatial=True, torsion=True, topology=topology)
+    model = PrbmModel(config, parameters, joint=RotationVector(torsion=True), topology=topology)
     torque = 2e-5  # [N m]
     solution = model.solve([PointLoad.at(config, "tip", moment=(0.0, 0.0, torque))])
     twist = solution.angles.reshape(-1, 3)

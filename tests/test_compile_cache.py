@@ -23,8 +23,9 @@ pytestmark = pytest.mark.skipif(
 _BUILD = (
     "from catheter_prbm import PointLoad, default_config\n"
     "from catheter_prbm.prbm import PrbmModel\n"
+    "from catheter_prbm.prbm.joints import RotationVector\n"
     "config = default_config()\n"
-    "model = PrbmModel(config, spatial=True, torsion=True)\n"
+    "model = PrbmModel(config, joint=RotationVector(torsion=True))\n"
     "model.solve([PointLoad.at(config, 'tip', force=(1e-3, 0.0, 0.0))])\n"
 )
 

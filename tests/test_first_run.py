@@ -19,8 +19,9 @@ original = C._run_compiler
 C._run_compiler = lambda command: (calls.append(command[-3]), original(command))[1]
 from catheter_prbm import PointLoad, default_config
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import Planar
 config = default_config()
-model = PrbmModel(config, spatial=False)
+model = PrbmModel(config, joint=Planar())
 angles = model.solve([PointLoad.at(config, "tip", force=(5e-3, 0.0, -2e-3))]).angles
 print(json.dumps({"compiled": len(calls), "angles": angles.tolist()}))
 """

@@ -12,6 +12,7 @@ import pytest
 
 from catheter_prbm import ConfigError, GravitySpec, PointLoad, default_config, load_config
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import RotationVector, joint_model
 from catheter_prbm.prbm.statics import coordinate_stiffness
 from catheter_prbm.prbm.urdf import urdf_from_chain
 from catheter_prbm.rod import RodModel
@@ -42,7 +43,7 @@ def test_link_weights_equal_pinocchios_generalized_gravity_of_the_urdf(spatial, 
 
     direction = OBLIQUE if spatial else (-0.8, 0.0, -0.6)
     config = _with_gravity(default_config(), direction)
-    model = PrbmModel(config, spatial=spatial, torsion=torsion, joint_type="gimbal")
+    model = PrbmModel(config, joint=joint_model(spatial, torsion, "gimbal"))
     robot = pin.buildModelFromXML(urdf_from_chain(model.chain, config))
     robot.gravity.linear = np.array(config.gravity.acceleration)
     data = robot.createData()
@@ -78,7 +79,7 @@ def test_tube_weight_is_axisymmetric_and_matches_the_rod_in_every_plane():
         a = np.radians(azimuth)
         heavy = _with_gravity(config, (-np.cos(a), -np.sin(a), 0.0), coil_mass=0.0)
         rod = RodModel(heavy).solve([]).position("tip")
-        prbm = PrbmModel(heavy, spatial=True).solve([]).position("tip")
+        prbm = PrbmModel(heavy, joint=RotationVector()).solve([]).position("tip")
         assert np.linalg.norm(prbm - rod) < 5e-6 * config.tube.length
         tips[azimuth] = prbm
     for azimuth, tip in tips.items():
@@ -90,19 +91,19 @@ def test_tube_weight_is_axisymmetric_and_matches_the_rod_in_every_plane():
 def test_tube_false_gives_the_papers_loads_and_true_adds_the_link_weights():
     config = default_config()
     g = 9.81 * np.array(OBLIQUE) / np.linalg.norm(OBLIQUE)
-    paper = PrbmModel(_with_gravity(config, tube=False), spatial=True)
+    paper = PrbmModel(_with_gravity(config, tube=False), joint=RotationVector())
     assert paper.distributed() is None
     weights = [PointLoad.at(config, coil.name, force=tuple(coil.mass * g)) for coil in config.coils]
-    explicit = PrbmModel(config, spatial=True).solve(weights)
+    explicit = PrbmModel(config, joint=RotationVector()).solve(weights)
     np.testing.assert_allclose(paper.solve([]).angles, explicit.angles, atol=1e-14)
-    heavy = PrbmModel(_with_gravity(config), spatial=True)
+    heavy = PrbmModel(_with_gravity(config), joint=RotationVector())
     tube = config.tube
     np.testing.assert_allclose(heavy.distributed(), tube.density * tube.area * g, rtol=1e-15)
     assert np.abs(heavy.solve([]).angles - explicit.angles).max() > 1e-3
 
 
 def test_batch_and_derivatives_carry_the_tube_weight():
-    model = PrbmModel(_with_gravity(default_config()), spatial=True)
+    model = PrbmModel(_with_gravity(default_config()), joint=RotationVector())
     single = model.solve([])
     batch = model.solve_batch([[], []])
     np.testing.assert_allclose(batch.angles[1], single.angles, atol=1e-12)

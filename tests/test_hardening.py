@@ -13,6 +13,8 @@ import time
 import numpy as np
 import pytest
 
+from catheter_prbm.prbm.joints import Planar, RotationVector
+
 # the installed command, next to this interpreter first (a venv that is not activated), or its
 # entry point module
 COMMAND = (
@@ -222,7 +224,11 @@ def test_prbm_post_buckling_follows_the_imperfection(config, parameters, phi):
     c, s = math.cos(math.radians(phi)), math.sin(math.radians(phi))
     force = (1e-4 * c, 1e-4 * s, -0.00485946678727121)
     loads = [PointLoad.at(config, "tip", force=force)]
-    prbm = PrbmModel(config, parameters, spatial=phi != 0.0).solve(loads).position("tip")
+    prbm = (
+        PrbmModel(config, parameters, joint=RotationVector() if phi != 0.0 else Planar())
+        .solve(loads)
+        .position("tip")
+    )
     rod = RodModel(config).solve(loads).position("tip")
     seed = np.array([c, s, 0.0])
     assert prbm @ seed > 0.03 and rod @ seed > 0.03
@@ -403,7 +409,9 @@ def test_malformed_urdf_raises_config_errors_only():
     from catheter_prbm import ConfigError, default_config
     from catheter_prbm.prbm import PrbmChain, chain_from_urdf, urdf_from_chain
 
-    base = urdf_from_chain(PrbmChain.from_config(default_config(), spatial=True, torsion=True))
+    base = urdf_from_chain(
+        PrbmChain.from_config(default_config(), joint=RotationVector(torsion=True))
+    )
     rng = random.Random(0)
     values = ["", "x", "nan", "-1", "0", "1e999", "1 2", "0 0 0 0", "true", "1e-300"]
     for _ in range(800):

@@ -21,6 +21,7 @@ from catheter_prbm.identify.objective import (
 )
 from catheter_prbm.identify.validate import validate_with_baseline
 from catheter_prbm.prbm import PrbmModel, PrbmParameters, load_params
+from catheter_prbm.prbm.joints import RotationVector
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -297,7 +298,7 @@ def test_committed_default_urdf_is_the_identified_chain(config):
     from catheter_prbm.prbm import PrbmChain, urdf_from_chain
 
     parameters, topology = load_params(ROOT / "urdf" / "catheter_prbm.params.json")
-    chain = PrbmChain.from_config(config, parameters, spatial=True, topology=topology)
+    chain = PrbmChain.from_config(config, parameters, joint=RotationVector(), topology=topology)
     written = urdf_from_chain(chain, config, frame="z-up")
     assert (ROOT / "urdf" / "catheter_prbm.urdf").read_text() == written
     document = json.loads((ROOT / "urdf" / "catheter_prbm.params.json").read_text())
@@ -334,7 +335,7 @@ def test_combined_training_in_other_planes_is_fitted_on_the_spatial_chain(norm):
     cases = final.cases(config)
     assert result.stages[-1].cases == len(cases) == 30 + 4
     assert any(load.force[1] or load.moment[0] for case in final.combined for load in case)
-    model = PrbmModel(config, result.parameters, spatial=True, topology=result.topology)
+    model = PrbmModel(config, result.parameters, joint=RotationVector(), topology=result.topology)
     solved = model.solve_batch(cases)
     points = [point.s for point in model.chain.points]
     reference = rod_reference(rod, cases, points)

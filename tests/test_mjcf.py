@@ -10,6 +10,7 @@ import pytest
 
 from catheter_prbm import PointLoad
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import Gimbal, RotationVector, joint_model
 from catheter_prbm.prbm.mjcf import chain_mjcf
 from test_cli import run
 
@@ -101,7 +102,7 @@ def test_mjcf_rest_matches_the_statics_under_a_tip_force_and_gravity(
     """Hinges (planar, gimbal: R_x R_y) and ball joints express those models exactly; the
     ball's twist is not excited by loads in a plane through the axis, whichever plane."""
     config = gravity_config
-    model = PrbmModel(config, spatial=spatial, joint_type=joint_type)
+    model = PrbmModel(config, joint=joint_model(spatial, False, joint_type))
     ours = model.solve([PointLoad.at(config, "tip", force=force)])  # with the coil weights
     assert np.abs(ours.angles).max() > 0.1
     compiled = mujoco.MjModel.from_xml_string(chain_mjcf(model.chain, config))
@@ -124,7 +125,7 @@ def test_mjcf_without_the_tube_weight_compensates_it(gravity_config):
     for tube in (False, True):
         gravity = dataclasses.replace(gravity_config.gravity, tube=tube)
         config = dataclasses.replace(gravity_config, gravity=gravity)
-        model = PrbmModel(config, spatial=True, joint_type="gimbal")
+        model = PrbmModel(config, joint=Gimbal())
         text = chain_mjcf(model.chain, config)
         assert ('gravcomp="1"' in text) is not tube
         ours = model.solve([PointLoad.at(config, "tip", force=force)])
@@ -141,7 +142,7 @@ def test_mjcf_with_the_drive_gives_the_torsion_stiffness(config):
     k G J / L: an axial tip moment twists the tip as the statics do."""
     from catheter_prbm.mujoco import CoilDrive
 
-    model = PrbmModel(config, spatial=True, torsion=True)
+    model = PrbmModel(config, joint=RotationVector(torsion=True))
     moment = (0.0, 0.0, 2e-5)
     ours = model.solve([PointLoad.at(config, "tip", moment=moment)])
     compiled = mujoco.MjModel.from_xml_string(chain_mjcf(model.chain, config))
@@ -157,7 +158,7 @@ def test_mjcf_rotation_vector_with_torsion_under_combined_loads(config):
     rotation-vector statics with torsion (the drive's correction is exact, not second order)."""
     from catheter_prbm.mujoco import CoilDrive
 
-    model = PrbmModel(config, spatial=True, torsion=True)
+    model = PrbmModel(config, joint=RotationVector(torsion=True))
     rng = np.random.default_rng(1)
     compiled = mujoco.MjModel.from_xml_string(chain_mjcf(model.chain, config))
     drive = CoilDrive(compiled)

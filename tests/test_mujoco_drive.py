@@ -13,6 +13,7 @@ import pytest
 from catheter_prbm import PointLoad, default_config
 from catheter_prbm.actuation import Catheter
 from catheter_prbm.errors import ConfigError
+from catheter_prbm.prbm.joints import RotationVector
 from catheter_prbm.prbm.mjcf import chain_mjcf
 
 mujoco = pytest.importorskip("mujoco")
@@ -41,7 +42,7 @@ def gravity_config():
 
 @pytest.fixture(scope="module")
 def torsion_catheter(gravity_config):
-    return Catheter(gravity_config, torsion=True)
+    return Catheter(gravity_config, joint=RotationVector(torsion=True))
 
 
 def _case(degrees):
@@ -84,7 +85,7 @@ def test_chain_without_torsion_has_a_locked_twist(gravity_config):
     """The torsion-free model cannot twist: MuJoCo's balls twist against TWIST_LOCK k (with
     the drive), under an axial coil moment that MuJoCo's bare ball would let twist."""
     config = gravity_config
-    catheter = Catheter(config, torsion=False)
+    catheter = Catheter(config, joint=RotationVector())
     model = mujoco.MjModel.from_xml_string(chain_mjcf(catheter.prbm.chain, config, frame="z-up"))
     drive = CoilDrive(model)
     rotation = drive.world_from_package
@@ -116,7 +117,7 @@ def test_passive_callback_drives_plain_mj_step(torsion_catheter):
     """Inside ``installed()``, plain ``mj_step`` (as mujoco.viewer calls it) simulates the
     actuated catheter; on exit the previous callback is back."""
     config = default_config()
-    catheter = Catheter(config, torsion=True)
+    catheter = Catheter(config, joint=RotationVector(torsion=True))
     model = mujoco.MjModel.from_xml_string(chain_mjcf(catheter.prbm.chain, config))
     drive = CoilDrive(model)
     currents = {"coil1": (0.2, -0.1, 0.3), "coil2": (0.0, 0.3, 0.0)}
@@ -137,7 +138,7 @@ def test_passive_callback_drives_plain_mj_step(torsion_catheter):
 
 def test_current_schedule_is_a_function_of_time():
     config = default_config()
-    catheter = Catheter(config, torsion=True)
+    catheter = Catheter(config, joint=RotationVector(torsion=True))
     model = mujoco.MjModel.from_xml_string(chain_mjcf(catheter.prbm.chain, config))
     drive = CoilDrive(model)
     data = mujoco.MjData(model)
@@ -152,7 +153,7 @@ def test_drive_refuses_foreign_models_and_bad_currents():
     with pytest.raises(ConfigError, match="catheter_prbm"):
         CoilDrive(mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>"))
     config = default_config()
-    catheter = Catheter(config, torsion=True)
+    catheter = Catheter(config, joint=RotationVector(torsion=True))
     drive = CoilDrive(mujoco.MjModel.from_xml_string(chain_mjcf(catheter.prbm.chain, config)))
     for bad, match in [
         ({"coil9": (0, 0, 0)}, "unknown coil set"),
@@ -168,7 +169,7 @@ def test_drive_refuses_foreign_models_and_bad_currents():
 
 def test_mjcf_renders_off_screen_at_its_buffer_size():
     config = default_config()
-    catheter = Catheter(config, torsion=True)
+    catheter = Catheter(config, joint=RotationVector(torsion=True))
     model = mujoco.MjModel.from_xml_string(chain_mjcf(catheter.prbm.chain, config))
     assert (model.vis.global_.offwidth, model.vis.global_.offheight) == (1280, 960)
     assert model.nlight >= 1

@@ -11,6 +11,7 @@ import pytest
 from catheter_prbm import PointLoad, RodModel
 from catheter_prbm.plots import FIGURE_PIXELS, centreline, plot_deflection
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import RotationVector
 from test_cli import run
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -61,7 +62,7 @@ def test_plotted_centrelines_are_the_solutions(config, tmp_path):
     polyline passes through the PRBM's own reference points (computed by the statics, not by
     the Pinocchio view that gives the joints)."""
     loads = [PointLoad.at(config, "tip", force=(3e-3, -2e-3, 1e-3))]
-    prbm = PrbmModel(config, spatial=True).solve(loads)
+    prbm = PrbmModel(config, joint=RotationVector()).solve(loads)
     rod = RodModel(config).solve(loads)
     figure = plot_deflection(tmp_path / "x.png", config, [("PRBM", prbm), ("rod", rod)])
     lines = figure.axes[0].lines

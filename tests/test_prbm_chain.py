@@ -19,6 +19,7 @@ from catheter_prbm.prbm import (
     urdf_from_chain,
 )
 from catheter_prbm.prbm.casadi_view import ChainKinematics
+from catheter_prbm.prbm.joints import Gimbal, Planar, RotationVector, joint_model
 from catheter_prbm.prbm.pinocchio_view import PinocchioChain
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,10 +49,8 @@ def test_pinocchio_and_casadi_views_agree(config, spatial, torsion, n, joint_typ
         chain = PrbmChain.from_config(
             config,
             random_parameters(rng, n),
-            spatial,
-            torsion,
             extra_points=[0.01, 0.05],
-            joint_type=joint_type,
+            joint=joint_model(spatial, torsion, joint_type),
         )
         pin_view = PinocchioChain(chain)
         kin = ChainKinematics(chain)
@@ -74,7 +73,7 @@ def test_pinocchio_and_casadi_views_agree(config, spatial, torsion, n, joint_typ
 
 
 def test_unloaded_chain_is_straight(config):
-    chain = PrbmChain.from_config(config, spatial=True)
+    chain = PrbmChain.from_config(config, joint=RotationVector())
     placements = PinocchioChain(chain).placements(np.zeros(chain.n_dofs))
     for point in chain.points:
         rotation, position = placements[point.name]
@@ -87,7 +86,7 @@ def test_unloaded_chain_is_straight(config):
 def test_urdf_round_trip(config, spatial, torsion, joint_type):
     rng = np.random.default_rng(3)
     chain = PrbmChain.from_config(
-        config, random_parameters(rng, 6), spatial, torsion, joint_type=joint_type
+        config, random_parameters(rng, 6), joint=joint_model(spatial, torsion, joint_type)
     )
     back = chain_from_urdf(urdf_from_chain(chain))
     # Lengths are read back from joint offsets, so the last one is L minus a rounded sum.
@@ -104,7 +103,7 @@ def test_urdf_round_trip(config, spatial, torsion, joint_type):
 
 def test_version_1_urdf_reads_as_gimbal(config):
     """Files written before joint_type existed described revolute (gimbal) joints."""
-    chain = PrbmChain.from_config(config, spatial=True, joint_type="gimbal")
+    chain = PrbmChain.from_config(config, joint=Gimbal())
     text = (
         urdf_from_chain(chain)
         .replace(' joint_type="gimbal"', "")
@@ -114,7 +113,7 @@ def test_version_1_urdf_reads_as_gimbal(config):
 
 
 def test_urdf_layout(config):
-    chain = PrbmChain.from_config(config, spatial=True)
+    chain = PrbmChain.from_config(config, joint=RotationVector())
     root = parse_urdf(urdf_from_chain(chain))
     links = {link.attrib["name"] for link in root.findall("link")}
     assert {f"link_{i}" for i in range(chain.n_joints + 1)} | {"coil1", "coil2", "tip"} <= links
@@ -156,7 +155,7 @@ def test_yourdfpy_loads_the_urdf(config, tmp_path, joint_type):
     (for rotation-vector joints: the x-y-z angles of each joint's exponential)."""
     import yourdfpy
 
-    chain = PrbmChain.from_config(config, spatial=True, torsion=True, joint_type=joint_type)
+    chain = PrbmChain.from_config(config, joint=joint_model(True, True, joint_type))
     path = tmp_path / "chain.urdf"
     path.write_text(urdf_from_chain(chain))
     robot = yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=True)
@@ -172,7 +171,7 @@ def test_yourdfpy_loads_the_urdf(config, tmp_path, joint_type):
 
 
 def test_revolute_angles_need_torsion_for_rotation_vectors(config):
-    chain = PrbmChain.from_config(config, spatial=True)
+    chain = PrbmChain.from_config(config, joint=RotationVector())
     with pytest.raises(ConfigError, match="no exact revolute form"):
         PinocchioChain(chain).revolute_angles(np.full(chain.n_dofs, 0.1))
 
@@ -248,8 +247,8 @@ def test_topology_is_enforced(config):
         PrbmChain.from_config(config, topology={"coil1": 7})
     with pytest.raises(ConfigError, match="topology names"):
         PrbmChain.from_config(config, topology={"coil9": 1})
-    with pytest.raises(ConfigError, match="torsion = True: expected spatial"):
-        PrbmChain.from_config(config, torsion=True)
+    with pytest.raises(ConfigError, match="torsion = True: a planar joint has no twist"):
+        PrbmChain.from_config(config, joint=Planar(torsion=True))
 
 
 def test_params_json_validation():

@@ -16,6 +16,7 @@ import pytest
 
 from catheter_prbm import PointLoad
 from catheter_prbm.prbm import PrbmChain, PrbmModel, PrbmParameters, statics_for
+from catheter_prbm.prbm.joints import RotationVector, joint_model
 from catheter_prbm.prbm.statics import loads_array
 
 mujoco = pytest.importorskip("mujoco")
@@ -89,7 +90,7 @@ def run_to_rest(compiled, chain, loads, max_steps=200_000):
     ids=["planar", "gimbal", "gimbal-torsion"],
 )
 def test_mujoco_rest_state_matches_our_statics(config, spatial, torsion):
-    model = PrbmModel(config, spatial=spatial, torsion=torsion, joint_type="gimbal")
+    model = PrbmModel(config, joint=joint_model(spatial, torsion, "gimbal"))
     out = 1.0 if spatial else 0.0
     loads = [
         PointLoad.at(config, "tip", force=(3e-3, 2e-3 * out, -1e-3)),
@@ -134,7 +135,7 @@ def test_mujoco_ball_joints_match_the_rotation_vector_statics(config):
     rng = np.random.default_rng(5)
     r = rng.uniform(0.1, 1.0, 5)
     parameters = PrbmParameters(tuple(r / r.sum()), tuple(rng.uniform(3.0, 6.0, 4)))
-    chain = PrbmChain.from_config(config, parameters, spatial=True, torsion=True)
+    chain = PrbmChain.from_config(config, parameters, joint=RotationVector(torsion=True))
     chain = dataclasses.replace(chain, torsional_stiffness=chain.bending_stiffness)
     loads = [
         PointLoad.at(config, "tip", force=(3e-3, 2e-3, -1e-3)),

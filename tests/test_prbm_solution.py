@@ -11,6 +11,7 @@ import pytest
 
 from catheter_prbm import PointLoad, default_config
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import Planar, RotationVector
 
 CASES = [
     [PointLoad(s=0.06, force=(0.005, 0.0, 0.0))],  # direct
@@ -21,7 +22,7 @@ CASES = [
 
 @pytest.fixture(scope="module")
 def model():
-    return PrbmModel(default_config(), spatial=False)
+    return PrbmModel(default_config(), joint=Planar())
 
 
 @pytest.mark.parametrize("index", range(len(CASES)))
@@ -45,7 +46,7 @@ def test_driver_solution_equals_the_eager_one(model, index):
 def test_spatial_driver_solution_equals_the_eager_one():
     """The rotation-vector chain under a tip force turned 45 deg about the tube axis and a
     coil moment in another plane: the lazy and the eager solution agree bit for bit."""
-    spatial = PrbmModel(default_config(), spatial=True)
+    spatial = PrbmModel(default_config(), joint=RotationVector())
     f = 0.005 / math.sqrt(2.0)
     loads = [
         PointLoad(s=0.06, force=(f, f, 0.0)),

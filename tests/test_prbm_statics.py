@@ -8,6 +8,7 @@ import pytest
 
 from catheter_prbm import ConfigError, ConvergenceError, PointLoad
 from catheter_prbm.prbm import LOAD_WIDTH, PrbmModel, PrbmParameters
+from catheter_prbm.prbm.joints import RotationVector, joint_model
 
 # A Newton root to |rho| <= 1e-10 of a chain whose tangent eigenvalues are O(1): angles good to
 # ~1e-10 rad, so "exact" closed forms are checked to 1e-10 [rad, fraction of L].
@@ -22,7 +23,7 @@ def tip(config, force=(0, 0, 0), moment=(0, 0, 0), frame="world"):
 def test_end_moment_tip_angle_is_moment_times_compliance(config, spatial):
     """Pure end moment: every joint carries M, so the tip turns by M * sum(1 / k_phys)."""
     parameters = PrbmParameters.table_iii()
-    model = PrbmModel(config, parameters, spatial=spatial)
+    model = PrbmModel(config, parameters, joint=joint_model(spatial, False, "rotation-vector"))
     moment = 1.2e-4  # [N m], ~1.2 rad of bending
     compliance = sum(
         config.length / (k * config.tube.bending_stiffness) for k in parameters.stiffness
@@ -125,7 +126,7 @@ def test_follower_load_is_body_fixed(config):
 
 
 def test_batch_matches_single_solves_and_reports_failures(config):
-    model = PrbmModel(config, spatial=True)
+    model = PrbmModel(config, joint=RotationVector())
     rng = np.random.default_rng(4)
     # Within the Euler load: proportional loading beyond it can meet a fold (snap-through),
     # where continuation rightly stops.
@@ -151,7 +152,7 @@ def test_batch_matches_single_solves_and_reports_failures(config):
 
 
 def test_warm_start_reaches_the_same_equilibrium(config):
-    model = PrbmModel(config, spatial=True)
+    model = PrbmModel(config, joint=RotationVector())
     loads = tip(config, force=(4e-3, -2e-3, -1e-3))
     cold = model.solve(loads)
     warm = model.solve(loads, warm_start=cold.angles + 0.01)
@@ -174,7 +175,7 @@ def test_implicit_derivatives_match_finite_differences(config, spatial, torsion)
     Step 1e-6 (relative for r, k; absolute in N and N m scaled to the loads): truncation
     ~1e-12, rounding ~1e-10 / 1e-6 = 1e-4 of a unit derivative at worst; tolerance 1e-5 rel."""
     parameters = PrbmParameters.table_iii()
-    model = PrbmModel(config, parameters, spatial=spatial, torsion=torsion)
+    model = PrbmModel(config, parameters, joint=joint_model(spatial, torsion, "rotation-vector"))
     loads = [
         PointLoad.at(config, "tip", force=(3e-3, 1e-3 if spatial else 0, -1e-3)),
         PointLoad.at(config, "coil1", moment=(2e-5 if spatial else 0, -5e-5, 0)),
@@ -254,8 +255,9 @@ def test_virtual_machine_fallback_gives_the_same_equilibria(config, tmp_path):
         "import json, numpy as np\n"
         "from catheter_prbm import default_config, PointLoad\n"
         "from catheter_prbm.prbm import PrbmModel\n"
+        "from catheter_prbm.prbm.joints import RotationVector\n"
         "c = default_config()\n"
-        "m = PrbmModel(c, spatial=True)\n"
+        "m = PrbmModel(c, joint=RotationVector())\n"
         "cases = [[PointLoad.at(c, 'tip', force=(3e-3, 1e-3, -1e-3))],\n"
         "         [PointLoad.at(c, 'tip', force=(1e-3, 0, -8e-3))]]\n"
         "b = m.solve_batch(cases)\n"
@@ -266,7 +268,7 @@ def test_virtual_machine_fallback_gives_the_same_equilibria(config, tmp_path):
         [sys.executable, "-c", script], capture_output=True, text=True, env=env, check=True
     )
     angles, continued = json.loads(out.stdout)
-    model = PrbmModel(config, spatial=True)
+    model = PrbmModel(config, joint=RotationVector())
     compiled = model.solve_batch(
         [
             [PointLoad.at(config, "tip", force=(3e-3, 1e-3, -1e-3))],
@@ -289,7 +291,7 @@ def test_c_driver_gives_the_python_loop(config, spatial, torsion, kind, monkeypa
     continued cases and failures, the same angles to 1e-12 rad, on random loads that need
     continuation (compressions beyond buckling with a seed, large moments), batched and one by
     one."""
-    model = PrbmModel(config, spatial=spatial, torsion=torsion)
+    model = PrbmModel(config, joint=joint_model(spatial, torsion, "rotation-vector"))
     statics = model.statics
     rng = np.random.default_rng(11)
     cases = []

@@ -15,6 +15,7 @@ from catheter_prbm import Catheter, default_config
 from catheter_prbm.identify import identify
 from catheter_prbm.prbm import PrbmChain, statics_for
 from catheter_prbm.prbm._compile import builds
+from catheter_prbm.prbm.joints import Planar
 from catheter_prbm.prbm.statics import geometry_vector, shared_structures, structure_key
 from catheter_prbm.workspace import workspace
 
@@ -71,7 +72,7 @@ def test_shared_statics_solve_each_chain_with_its_own_geometry(config):
     from catheter_prbm.prbm import PrbmModel
 
     designs = [_design(0.5e-3, 0.036), _design(0.6e-3, 0.039)]
-    models = [PrbmModel(c, "table-iii", spatial=False) for c in designs]
+    models = [PrbmModel(c, "table-iii", joint=Planar()) for c in designs]
     assert structure_key(models[0].chain) == structure_key(models[1].chain)
     assert statics_for(models[0].chain) is not statics_for(models[1].chain)
     assert not np.array_equal(geometry_vector(models[0].chain), geometry_vector(models[1].chain))
@@ -82,7 +83,7 @@ def test_shared_statics_solve_each_chain_with_its_own_geometry(config):
         cantilever = force * tube.length**3 / (3 * tube.bending_stiffness)
         # the chain's own tip compliance (its identified stiffness, normalised by E I / L)
         assert 0.8 < solution.position("tip")[0] / cantilever < 1.2
-        chain = PrbmChain.from_config(config, model.parameters, spatial=False)
+        chain = PrbmChain.from_config(config, model.parameters, joint=Planar())
         assert [p.s for p in chain.points] == [
             config.coil(n).position for n in ("coil1", "coil2")
         ] + [tube.length]

@@ -13,6 +13,7 @@ import pytest
 
 from catheter_prbm import Catheter, PointLoad
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import RotationVector
 
 THREADS = 4
 REPETITIONS = 3
@@ -58,7 +59,7 @@ def test_prbm_solve_from_threads(config):
 
 
 def test_prbm_solve_batch_and_derivatives_from_threads(config):
-    model = PrbmModel(config, spatial=True, torsion=True)
+    model = PrbmModel(config, joint=RotationVector(torsion=True))
     rng = np.random.default_rng(2)
     cases = [
         [PointLoad.at(config, "tip", force=tuple(rng.uniform(-4e-3, 4e-3, 3)))] for _ in range(48)

@@ -16,6 +16,7 @@ import pytest
 
 from catheter_prbm import PointLoad
 from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm.joints import Gimbal, joint_model
 from test_cli import run
 
 # A tip force in the xz-plane: the URDF's per-revolute springs (the gimbal chain) and the
@@ -52,7 +53,7 @@ def _statics(force, joint_type="rotation-vector"):
     from catheter_prbm import default_config
 
     config = default_config()
-    model = PrbmModel(config, spatial=True, joint_type=joint_type)
+    model = PrbmModel(config, joint=joint_model(True, False, joint_type))
     solution = model.solve([PointLoad.at(config, "tip", force=force)])
     assert np.abs(solution.angles).max() > 0.1
     return model, solution
@@ -299,7 +300,7 @@ def _gravity_statics(direction, joint_type):
     gravity = dataclasses.replace(config.gravity, enabled=True, direction=direction)
     config = dataclasses.replace(config, gravity=gravity)
     assert config.gravity.tube  # the default: the file's tube masses weigh too
-    model = PrbmModel(config, spatial=True, joint_type=joint_type)
+    model = PrbmModel(config, joint=joint_model(True, False, joint_type))
     solution = model.solve([])
     assert np.abs(solution.angles).max() > 0.1
     return model, solution, np.array(config.gravity.acceleration)
@@ -559,7 +560,7 @@ def gimbal_catheter():
 
     config = default_config()
     config = dataclasses.replace(config, gravity=dataclasses.replace(config.gravity, enabled=True))
-    return Catheter(config, torsion=False, joint_type="gimbal")
+    return Catheter(config, joint=Gimbal())
 
 
 def _turned_case(catheter, degrees):
@@ -807,7 +808,7 @@ def test_the_stated_gimbal_gap_is_the_default_catheters():
     config = default_config()
     force = 5e-3 * np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0])
     tips = [
-        PrbmModel(config, spatial=True, joint_type=kind)
+        PrbmModel(config, joint=joint_model(True, False, kind))
         .solve([PointLoad.at(config, "tip", force=tuple(force))])
         .position("tip")
         for kind in ("rotation-vector", "gimbal")

@@ -41,11 +41,14 @@ from .prbm import PrbmModel, PrbmParameters
 from .prbm._compile import CASADI_LOCK
 from .prbm.casadi_view import ChainKinematics
 from .prbm.chain import default_parameters, parameters_for
+from .prbm.joints import JointModel, RotationVector, resolve_joint
 from .prbm.statics import DIPOLE_BODY, FIELD, LOAD_WIDTH, residual_expression
 
 __all__ = ["ActuatedState", "Catheter", "Reach", "default_parameters", "world_wrenches"]
 
 MODELS = ("prbm", "rod")
+# The actuated catheter's joints unless told otherwise: axisymmetric, twisting under coil torques.
+DEFAULT_JOINT = RotationVector(torsion=True)
 # currents_for: a target counts as reached when the forward solve of the returned currents puts
 # the tip within this of it [m] (IPOPT's own tolerance is far tighter; the forward solve is the
 # honest check, since it re-derives the equilibrium from the currents alone).
@@ -243,14 +246,17 @@ class Catheter:
         Joints before each reference point (default from the parameters).
     model : {"prbm", "rod"}
         Which model :meth:`solve` uses.
-    torsion : bool
-        Spatial PRBM with a torsion revolute per joint (default True: coil torques about the
-        tube axis twist it, as they twist the rod).
+    torsion : bool, optional
+        Deprecated (use ``joint``).
     extra_points : sequence of float
         More arc lengths [m] for PRBM frames (loads or reports away from the coils and tip).
-    joint_type : {"rotation-vector", "gimbal"}
-        PRBM joint model (default: the axisymmetric rotation-vector joints; see
-        :mod:`catheter_prbm.prbm.joints`).
+    joint_type : {"rotation-vector", "gimbal"}, optional
+        Deprecated (use ``joint``).
+    joint : JointModel, optional
+        The PRBM's spatial joints (:mod:`catheter_prbm.prbm.joints`); default
+        ``RotationVector(torsion=True)``: axisymmetric, with a twist coordinate per joint (coil
+        torques about the tube axis twist it, as they twist the rod). ``Gimbal(...)`` gives the
+        earlier, non-axisymmetric joints; a planar chain cannot carry coil torques.
 
     Thread safety: a Catheter may be shared between threads and every method called from any
     of them (the statics give each thread its own buffers, Pinocchio its own data; IPOPT in
@@ -264,12 +270,20 @@ class Catheter:
         parameters: PrbmParameters | None = None,
         topology: Mapping[str, int] | None = None,
         model: str = "prbm",
-        torsion: bool = True,
+        torsion: bool | None = None,
         extra_points: Sequence[float] = (),
-        joint_type: str = "rotation-vector",
+        joint_type: str | None = None,
+        *,
+        joint: JointModel | None = None,
     ) -> None:
         if model not in MODELS:
             raise ConfigError(f"model = {model!r}: expected one of {', '.join(MODELS)}")
+        joint = resolve_joint("Catheter", joint, DEFAULT_JOINT, None, torsion, joint_type)
+        if not joint.spatial:
+            raise ConfigError(
+                f"joint = {joint!r}: coil torques turn the tube out of any plane; expected a "
+                "spatial joint model (RotationVector(...) or Gimbal(...))"
+            )
         self.config = config or default_config()
         if parameters is None and model == "rod" and config is not None:
             # The rod needs no PRBM; a placeholder chain that fits this catheter keeps the API
@@ -285,11 +299,9 @@ class Catheter:
         self.prbm = PrbmModel(
             self.config,
             parameters,
-            spatial=True,
-            torsion=torsion,
             topology=topology or None,
             extra_points=extra_points,
-            joint_type=joint_type,
+            joint=joint,
         )
         self.coils = [coil.name for coil in self.config.coils]
         if not self.coils:
@@ -325,21 +337,20 @@ class Catheter:
         path: str | Path,
         config: CatheterConfig | None = None,
         model: str = "prbm",
-        torsion: bool = True,
-        joint_type: str = "rotation-vector",
+        torsion: bool | None = None,
+        joint_type: str | None = None,
+        *,
+        joint: JointModel | None = None,
     ) -> Catheter:
-        """The catheter of a ``params.json`` (from ``catheter-prbm identify``)."""
+        """The catheter of a ``params.json`` (from ``catheter-prbm identify``); the other
+        arguments as the class's."""
         from .prbm import load_params
 
-        parameters, topology = load_params(path)
-        return cls(
-            config or default_config(),
-            parameters,
-            topology or None,
-            model,
-            torsion,
-            joint_type=joint_type,
+        joint = resolve_joint(
+            "Catheter.from_params", joint, DEFAULT_JOINT, None, torsion, joint_type
         )
+        parameters, topology = load_params(path)
+        return cls(config or default_config(), parameters, topology or None, model, joint=joint)
 
     # ------------------------------------------------------------------------------------------
     # currents

@@ -27,7 +27,15 @@ from ._version import __version__
 from .config import DATA_LOSSES, LAYOUTS, MAX_JOINTS, MAX_SEED, CatheterConfig
 from .errors import CatheterPrbmError, ConfigError, ConvergenceError
 from .loads import PointLoad, gravity_loads, tube_weight
-from .prbm.joints import JOINT_TYPES
+from .prbm.joints import (
+    JOINT_TYPES,
+    Gimbal,
+    JointModel,
+    Planar,
+    RotationVector,
+    joint_model,
+    joint_named,
+)
 
 PROG = "catheter-prbm"
 PARAMS_HELP = (
@@ -437,7 +445,7 @@ def _deflect(args: argparse.Namespace) -> int:
     if args.plot:
         from .plots import plot_deflection
 
-        label = "rod" if args.model == "rod" else f"PRBM ({solution.chain.joint_model.kind})"
+        label = "rod" if args.model == "rod" else f"PRBM ({solution.chain.joint.name})"
         curves: list[tuple[str, Any]] = [(label, solution)]
         if args.compare:
             if currents:
@@ -514,9 +522,8 @@ def _deflect_solve(
                 parameters,
                 topology or None,
                 "prbm",
-                torsion=True,
                 extra_points=extra,
-                joint_type=args.joint_type,
+                joint=joint_named(args.joint_type, torsion=True),
             )
             state = catheter.solve(currents, loads=loads)
             solution: Any = state.solution
@@ -525,11 +532,9 @@ def _deflect_solve(
             model = PrbmModel(
                 config,
                 parameters,
-                spatial=args.spatial,
-                torsion=args.torsion,
                 topology=topology or None,
                 extra_points=extra,
-                joint_type=args.joint_type,
+                joint=joint_model(args.spatial, args.torsion, args.joint_type),
             )
             solution = model.solve(loads)
             applied = [*loads, *gravity_loads(config)]
@@ -727,10 +732,8 @@ def _export_chain(args: argparse.Namespace) -> tuple[CatheterConfig, Any]:
     chain = PrbmChain.from_config(
         config,
         parameters,
-        spatial=not args.planar,
-        torsion=args.torsion,
         topology=topology or None,
-        joint_type=args.joint_type,
+        joint=joint_model(not args.planar, args.torsion, args.joint_type),
     )
     return config, chain
 
@@ -761,7 +764,7 @@ def _export_urdf(args: argparse.Namespace) -> int:
         text,
         f"wrote {label}: {chain.n_joints} joints, {chain.n_dofs} revolutes, {args.frame} world",
     )
-    if chain.spatial and chain.joint_type == "rotation-vector":
+    if not chain.joint.urdf_exact:
         _stderr(f"note: {GIMBAL_NOTICE}")
     return 0
 
@@ -770,8 +773,8 @@ def _export_mjcf(args: argparse.Namespace) -> int:
     from .prbm.mjcf import chain_mjcf
 
     config, chain = _export_chain(args)
-    kind = chain.joint_model.kind
-    joints = "ball" if kind == "rotation-vector" else "hinge"
+    kind = chain.joint.name
+    joints = "ball" if isinstance(chain.joint, RotationVector) else "hinge"
     label = "stdout" if args.output == "-" else args.output
     summary = (
         f"wrote {label}: {chain.n_joints} joints ({kind}, {joints} joints in MJCF), "
@@ -946,16 +949,14 @@ def _compile_ahead(args: argparse.Namespace) -> int:
 
     topology = topology_for(config, joints)
     parameters = initial_parameters(config, topology, joints)
-    wanted = [(False, False, "rotation-vector", "world"), (False, False, "rotation-vector", "full")]
-    for joint_type in ("rotation-vector", "gimbal"):
-        wanted += [(True, False, joint_type, "world"), (True, True, joint_type, "magnetic")]
+    wanted: list[tuple[JointModel, str]] = [(Planar(), "world"), (Planar(), "full")]
+    for spatial in (RotationVector, Gimbal):
+        wanted += [(spatial(), "world"), (spatial(torsion=True), "magnetic")]
     before = len(builds())
     clock = time.perf_counter()
-    for spatial, torsion, joint_type, layout in wanted:
-        chain = PrbmChain.from_config(
-            config, parameters, spatial, torsion, topology, joint_type=joint_type
-        )
-        kind = "planar" if not spatial else f"{joint_type}{', torsion' if torsion else ''}"
+    for joint, layout in wanted:
+        chain = PrbmChain.from_config(config, parameters, topology=topology, joint=joint)
+        kind = f"{joint.name}{', torsion' if joint.torsion else ''}"
         _stderr(f"statics of {joints} joints ({kind}), {layout} loads")
         statics_for(chain).kernel(layout)
     from .prbm._compile import cache_directory
@@ -975,10 +976,12 @@ def _validate(args: argparse.Namespace) -> int:
     parameters, topology = _parameters(config, args.params)
     rod = RodModel(config)
     kind = args.joint_type
-    planes = validate_planes(config, parameters, topology or None, rod, joint_types=(kind,))
+    planes = validate_planes(config, parameters, topology or None, rod, joints=(joint_named(kind),))
     result = planes.validations[kind][0]  # azimuth 0: the validation loads as given
     metrics = result.metrics()
-    currents = validate_currents(config, parameters, topology or None, rod, kind)
+    currents = validate_currents(
+        config, parameters, topology or None, rod, joint=joint_named(kind, torsion=True)
+    )
     plane_rms = planes.rms(kind)
     if args.json:
         document = {

@@ -54,14 +54,15 @@ def generate() -> tuple[str, str]:
     the embedded default catheter."""
     from .config import default_config
     from .prbm import PrbmChain, load_params, urdf_from_chain
+    from .prbm.joints import RotationVector
     from .prbm.mjcf import chain_mjcf
 
     config = default_config()
     parameters, topology = load_params(str(files("catheter_prbm") / "data" / "default_params.json"))
-    urdf = PrbmChain.from_config(config, parameters, spatial=True, topology=topology or None)
-    mjcf = PrbmChain.from_config(
-        config, parameters, spatial=True, torsion=True, topology=topology or None
+    urdf = PrbmChain.from_config(
+        config, parameters, topology=topology or None, joint=RotationVector()
     )
+    mjcf = urdf.with_joint(RotationVector(torsion=True))
     return (
         urdf_from_chain(urdf, config, frame="z-up"),
         chain_mjcf(mjcf, config, frame="z-up"),

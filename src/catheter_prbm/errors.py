@@ -18,6 +18,11 @@ class ConfigError(CatheterPrbmError, ValueError):
     """
 
 
+class CatheterPrbmDeprecationWarning(DeprecationWarning):
+    """A name or argument that still works in this release and is removed in the next; the
+    message names what replaces it."""
+
+
 class ConvergenceError(CatheterPrbmError, RuntimeError):
     """A solver did not reach a (stable) solution.
 

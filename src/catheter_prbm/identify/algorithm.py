@@ -16,6 +16,7 @@ from ..errors import ConfigError, ConvergenceError
 from ..loads import AnyLoad, LoadCase, gravity_loads, tube_weight
 from ..prbm import PrbmChain, PrbmParameters
 from ..prbm.chain import TOPOLOGY_TOLERANCE
+from ..prbm.joints import JointModel, Planar, RotationVector
 from ..rod import RodModel
 from .data import DataCase, DataReference, DataSet, case_loads, check_scales, data_stages
 from .data import model_cases as rod_cases
@@ -280,11 +281,11 @@ class _Runner:
         # Training loads out of the xz-plane need the spatial chain (rotation-vector joints,
         # the bending stiffness shared by both axes: the same variables).
         combined = config.identify.combined
-        self.spatial = bool(combined.cases and combined.planes)
+        spatial = bool(combined.cases and combined.planes) or bool(data and data.spatial)
         # Measured currents turn the coils out of any plane and twist the tube: the spatial
         # chain with its torsion (G J, as the actuated Catheter).
-        self.torsion = bool(data and data.coils)
-        self.spatial = self.spatial or bool(data and data.spatial)
+        torsion = bool(data and data.coils)
+        self.joint: JointModel = RotationVector(torsion=torsion) if spatial else Planar()
 
     def _rod_reference(self, stages: list[Stage], arc_lengths: list[float]) -> ReferenceData:
         if self.reference is None:
@@ -317,9 +318,8 @@ class _Runner:
         chain = PrbmChain.from_config(
             config,
             initial_parameters(config, topology, n),
-            spatial=self.spatial,
-            torsion=self.torsion,
             topology=topology,
+            joint=self.joint,
         )
         arc_lengths = [point.s for point in chain.points]
         plan: list[tuple[Stage, list[int] | None]]
@@ -753,7 +753,7 @@ def identify(
         )
         for result, problem, x in zip(run.stages, run.problems, run.solutions, strict=True)
     ]
-    final_chain = PrbmChain.from_config(config, parameters, spatial=False, topology=topology)
+    final_chain = PrbmChain.from_config(config, parameters, topology=topology, joint=Planar())
     stages = stages_for(config, n, topology)
     settings = {
         "joints": n,

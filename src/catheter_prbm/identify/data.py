@@ -515,12 +515,14 @@ def data_residuals(
         ``moment:<coil>`` and ``modulus`` [unitless]; missing ones are 1.
     """
     from ..prbm import PrbmModel
+    from ..prbm.joints import RotationVector
 
     modulus = scales.get("modulus", 1.0)
     if modulus != 1.0:
         stiffness = tuple(modulus * k for k in parameters.stiffness)
         parameters = PrbmParameters(parameters.link_lengths, stiffness)
-    model = PrbmModel(config, parameters, spatial=True, torsion=bool(data.coils), topology=topology)
+    joint = RotationVector(torsion=bool(data.coils))
+    model = PrbmModel(config, parameters, topology=topology, joint=joint)
     moments = {
         name.split(":", 1)[1]: value for name, value in scales.items() if name.startswith("moment:")
     }

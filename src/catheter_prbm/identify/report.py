@@ -17,6 +17,7 @@ from ..config import CatheterConfig
 from ..errors import ConvergenceError
 from ..loads import PointLoad
 from ..prbm import PrbmChain, PrbmModel, PrbmParameters, params_to_dict, urdf_from_chain
+from ..prbm.joints import RotationVector, joint_named
 from ..rod import RodModel
 from .algorithm import Identification, LayoutChoice
 from .data import DataResiduals, Residual, data_residuals
@@ -532,7 +533,7 @@ def draw_figures(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    model = PrbmModel(config, parameters, spatial=True, topology=topology)
+    model = PrbmModel(config, parameters, topology=topology, joint=RotationVector())
     L = config.length
     figure = plt.figure(figsize=(9, 7))
     axes = figure.add_subplot(projection="3d")
@@ -642,14 +643,16 @@ def write_outputs(
 
     def fill(staging: Path) -> None:
         spatial = PrbmChain.from_config(
-            config, result.parameters, spatial=True, topology=result.topology
+            config, result.parameters, topology=result.topology, joint=RotationVector()
         )
         document = params_document(result, validation, baseline)
         (staging / "params.json").write_text(json.dumps(document, indent=2) + "\n")
         (staging / "prbm.urdf").write_text(urdf_from_chain(spatial, config, frame="z-up"))
         planes = validate_planes(config, result.parameters, result.topology, rod)
         currents = {
-            kind: validate_currents(config, result.parameters, result.topology, rod, kind)
+            kind: validate_currents(
+                config, result.parameters, result.topology, rod, joint=joint_named(kind, True)
+            )
             for kind in planes.validations
         }
         text = report_markdown(config, result, validation, baseline)

@@ -20,6 +20,7 @@ from ..config import CatheterConfig
 from ..errors import ConvergenceError
 from ..loads import DipoleLoad, LoadCase
 from ..prbm import PrbmModel, PrbmParameters
+from ..prbm.joints import Gimbal, JointModel, RotationVector, resolve_joint
 from ..rod import RodModel
 from .objective import ReferenceData, pose_errors, rod_reference
 from .plan import turned, validation_ranges
@@ -122,9 +123,11 @@ def validate(
     topology: dict[str, int] | None = None,
     rod: RodModel | None = None,
     reference: ReferenceData | None = None,
-    joint_type: str = "rotation-vector",
+    joint_type: str | None = None,
     azimuth: float = 0.0,
-    torsion: bool = False,
+    torsion: bool | None = None,
+    *,
+    joint: JointModel | None = None,
 ) -> Validation:
     """Compare the spatial PRBM of ``parameters`` with the rod under the validation loads.
 
@@ -138,17 +141,18 @@ def validate(
     reference : ReferenceData, optional
         Rod poses for :func:`validation_cases` at this azimuth (computed if omitted; pass it to
         compare many parameter sets on one reference).
-    joint_type : {"rotation-vector", "gimbal"}
-        The PRBM's spatial joints.
+    joint_type : {"rotation-vector", "gimbal"}, optional
+        Deprecated (use ``joint``).
     azimuth : float
         Turn every validation load by this about the base axis [deg].
-    torsion : bool
-        A twist coordinate per joint.
+    torsion : bool, optional
+        Deprecated (use ``joint``).
+    joint : JointModel, optional
+        The PRBM's spatial joints (default ``RotationVector()``).
     """
+    joint = resolve_joint("validate", joint, RotationVector(), None, torsion, joint_type)
     cases, labels = validation_cases(config, azimuth)
-    model = PrbmModel(
-        config, parameters, spatial=True, torsion=torsion, topology=topology, joint_type=joint_type
-    )
+    model = PrbmModel(config, parameters, topology=topology, joint=joint)
     points = tuple(point.name for point in model.chain.points)
     if reference is None:
         reference = rod_reference(
@@ -237,32 +241,45 @@ def validate_planes(
     parameters: PrbmParameters,
     topology: dict[str, int] | None = None,
     rod: RodModel | None = None,
-    joint_types: Sequence[str] = ("rotation-vector", "gimbal"),
+    joint_types: Sequence[str] | None = None,
     azimuths: Sequence[float] = AZIMUTHS,
-    torsion: bool = False,
+    torsion: bool | None = None,
     references: Mapping[float, ReferenceData] | None = None,
+    *,
+    joints: Sequence[JointModel] = (RotationVector(), Gimbal()),
 ) -> PlaneSweep:
-    """The validation loads turned to each azimuth [deg], for each joint type, on one rod
+    """The validation loads turned to each azimuth [deg], for each joint model, on one rod
     reference per azimuth (the rod is solved at every azimuth, not rotated).
 
     Parameters
     ----------
+    joint_types : sequence of {"rotation-vector", "gimbal"}, optional
+        Deprecated (use ``joints``).
+    torsion : bool, optional
+        Deprecated (use ``joints``).
     references : mapping of float to ReferenceData, optional
         Rod poses of the chain's points for :func:`validation_cases` at each azimuth [deg]
         (:func:`plane_references`; pass them to compare many parameter sets on one reference).
+    joints : sequence of JointModel
+        The spatial joint models compared (results keyed by their names); default
+        ``RotationVector()`` and ``Gimbal()``.
     """
+    if joint_types is not None or torsion is not None:
+        flags = bool(torsion)
+        joints = [
+            resolve_joint("validate_planes", None, RotationVector(torsion=flags), None, None, kind)
+            for kind in (joint_types or [joint.name for joint in joints])
+        ]
     rod = rod or RodModel(config)
-    points = PrbmModel(config, parameters, spatial=True, topology=topology).chain.points
+    points = PrbmModel(config, parameters, topology=topology, joint=joints[0]).chain.points
     if references is None:
         references = plane_references(config, rod, [point.s for point in points], azimuths)
-    results: dict[str, list[Validation]] = {kind: [] for kind in joint_types}
+    results: dict[str, list[Validation]] = {joint.name: [] for joint in joints}
     for azimuth in azimuths:
         reference = references[azimuth]
-        for kind in joint_types:
-            results[kind].append(
-                validate(
-                    config, parameters, topology, rod, reference, kind, azimuth, torsion=torsion
-                )
+        for joint in joints:
+            results[joint.name].append(
+                validate(config, parameters, topology, rod, reference, azimuth=azimuth, joint=joint)
             )
     return PlaneSweep(tuple(float(a) for a in azimuths), results)
 
@@ -292,22 +309,31 @@ def validate_currents(
     parameters: PrbmParameters,
     topology: dict[str, int] | None = None,
     rod: RodModel | None = None,
-    joint_type: str = "rotation-vector",
-    torsion: bool = True,
+    joint_type: str | None = None,
+    torsion: bool | None = None,
     currents: np.ndarray | None = None,
+    *,
+    joint: JointModel | None = None,
 ) -> Validation:
     """PRBM vs rod under coil currents (:func:`current_cases` by default; coil torques
     (R m) x B in the configured field, the loads control code applies).
 
     Parameters
     ----------
+    joint_type, torsion : optional
+        Deprecated (use ``joint``).
     currents : ndarray, shape (C, 3 n_coils), optional
         Currents [A], coil sets in config order.
+    joint : JointModel, optional
+        The actuated PRBM's joints (default ``RotationVector(torsion=True)``, as
+        :class:`~catheter_prbm.actuation.Catheter`'s).
     """
-    from ..actuation import Catheter
+    from ..actuation import DEFAULT_JOINT, Catheter
+
+    joint = resolve_joint("validate_currents", joint, DEFAULT_JOINT, None, torsion, joint_type)
 
     currents = current_cases(config) if currents is None else np.asarray(currents, dtype=float)
-    catheter = Catheter(config, parameters, topology, torsion=torsion, joint_type=joint_type)
+    catheter = Catheter(config, parameters, topology, joint=joint)
     rod = rod or RodModel(config)
     names = [point.name for point in catheter.prbm.chain.points]
     positions = np.zeros((len(currents), len(names)))

@@ -96,7 +96,7 @@ class ChainKinematics:
         # per PRBM joint: (parent link rotation (3, 3), its coordinates, the joint point)
         self.joints: list[tuple[ca.SX, ca.SX, ca.SX]] = []
         dof = 0
-        joint = chain.joint_model
+        joint = chain.joint
         width = joint.n_coordinates
         for j in range(chain.n_joints):
             position = position + rotation[:, 2] * (self.r[j] * length)

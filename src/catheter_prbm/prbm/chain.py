@@ -24,7 +24,7 @@ from .._io import parse_json, read_text
 from .._io import write_text_atomic as write_text_atomic  # re-exported: prbm.write_text_atomic
 from ..config import MAX_JOINTS, CatheterConfig
 from ..errors import ConfigError
-from .joints import JOINT_TYPES, JointModel, joint_model
+from .joints import JointModel, Planar, resolve_joint
 
 # |sum(r) - 1| accepted for the normalised link lengths [unitless]. Loose enough for values that
 # went through a text file with 10 significant digits, tight enough that a rounded published
@@ -162,9 +162,9 @@ class ReferencePoint:
     mass: float = 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class PrbmChain:
-    """A PRBM of one catheter: parameters, tube constants, joint axes and reference points.
+    """A PRBM of one catheter: parameters, tube constants, joint model and reference points.
 
     Parameters
     ----------
@@ -175,43 +175,55 @@ class PrbmChain:
     bending_stiffness : float
         E I [N m^2].
     torsional_stiffness : float
-        G J [N m^2] (used by the torsion revolutes only).
-    spatial : bool
-        False: one revolute about y per joint (bending in the xz-plane). True: two bending
-        coordinates (x, y) per joint, with the same stiffness ``k_j E I / L``.
-    torsion : bool
-        With ``spatial``: a third (twist) coordinate about z per joint, stiffness
-        ``k_j G J / L``.
+        G J [N m^2] (used by torsion coordinates only).
+    joint : JointModel
+        The kinematics of every joint (:mod:`~catheter_prbm.prbm.joints`): ``Planar()`` (one
+        revolute about y: bending in the xz-plane; the default), ``RotationVector(torsion=...)``
+        (two bending coordinates with the same stiffness ``k_j E I / L``, axisymmetric; with
+        ``torsion`` a twist about z of stiffness ``k_j G J / L``) or ``Gimbal(torsion=...)``
+        (revolutes x, y (, z) in sequence, not axisymmetric).
     points : tuple of ReferencePoint
         Reference frames, in increasing arc length; names unique.
-    joint_type : {"rotation-vector", "gimbal"}
-        Spatial joint model (:mod:`~catheter_prbm.prbm.joints`): rotation-vector coordinates of
-        the relative rotation (axisymmetric, the default) or revolutes x, y (, z) in sequence
-        (the earlier model, not axisymmetric). Ignored by planar chains.
+    spatial, torsion : bool, optional
+        Deprecated (use ``joint``): the joint model's flags.
+    joint_type : {"rotation-vector", "gimbal"}, optional
+        Deprecated (use ``joint``): the spatial joint model's name.
     """
 
     parameters: PrbmParameters
     length: float
     bending_stiffness: float
     torsional_stiffness: float
-    spatial: bool = False
-    torsion: bool = False
-    points: tuple[ReferencePoint, ...] = ()
-    joint_type: str = "rotation-vector"
+    joint: JointModel
+    points: tuple[ReferencePoint, ...]
 
-    def __post_init__(self) -> None:
-        if self.joint_type not in JOINT_TYPES:
-            raise ConfigError(
-                f"joint_type = {self.joint_type!r}: expected one of {', '.join(JOINT_TYPES)}"
-            )
-        if self.torsion and not self.spatial:
-            raise ConfigError(
-                "torsion = True: expected spatial = True (a planar chain has no twist)"
-            )
-        names = [point.name for point in self.points]
+    def __init__(
+        self,
+        parameters: PrbmParameters,
+        length: float,
+        bending_stiffness: float,
+        torsional_stiffness: float,
+        joint: JointModel | None = None,
+        points: Iterable[ReferencePoint] = (),
+        *,
+        spatial: bool | None = None,
+        torsion: bool | None = None,
+        joint_type: str | None = None,
+    ) -> None:
+        joint = resolve_joint("PrbmChain", joint, Planar(), spatial, torsion, joint_type)
+        for name, value in (
+            ("parameters", parameters),
+            ("length", length),
+            ("bending_stiffness", bending_stiffness),
+            ("torsional_stiffness", torsional_stiffness),
+            ("joint", joint),
+        ):
+            object.__setattr__(self, name, value)
+        points = tuple(points)
+        names = [point.name for point in points]
         if len(set(names)) != len(names):
             raise ConfigError(f"reference points {names!r}: expected distinct names")
-        object.__setattr__(self, "points", tuple(sorted(self.points, key=lambda p: p.s)))
+        object.__setattr__(self, "points", tuple(sorted(points, key=lambda p: p.s)))
         check_topology(self.parameters, self.length, self.points)
 
     # ------------------------------------------------------------------------------------------
@@ -223,11 +235,13 @@ class PrbmChain:
         cls,
         config: CatheterConfig,
         parameters: PrbmParameters | str | None = None,
-        spatial: bool = False,
-        torsion: bool = False,
+        spatial: bool | None = None,
+        torsion: bool | None = None,
         topology: Mapping[str, int] | None = None,
         extra_points: Iterable[float] = (),
-        joint_type: str = "rotation-vector",
+        joint_type: str | None = None,
+        *,
+        joint: JointModel | None = None,
     ) -> PrbmChain:
         """The chain of a configured catheter.
 
@@ -238,16 +252,21 @@ class PrbmChain:
         parameters : PrbmParameters or "table-iii", optional
             Default: the default catheter's identified PRBM (:func:`parameters_for`), with its
             topology unless ``topology`` is given.
-        spatial, torsion : bool
-            Joint axes, see the class.
+        spatial, torsion : bool, optional
+            Deprecated (use ``joint``).
         topology : mapping of str to int, optional
             Joints preceding each named point. Default: as the parameters place them.
         extra_points : iterable of float
             More arc lengths [m] to carry frames (load or report points), named ``s_<mm>mm``
             unless they coincide with a named point.
-        joint_type : {"rotation-vector", "gimbal"}
-            Spatial joint model, see the class.
+        joint_type : {"rotation-vector", "gimbal"}, optional
+            Deprecated (use ``joint``).
+        joint : JointModel, optional
+            The joint model, see the class (default ``Planar()``).
         """
+        joint = resolve_joint(
+            "PrbmChain.from_config", joint, Planar(), spatial, torsion, joint_type
+        )
         parameters, default_topology = parameters_for(config, parameters)
         topology = dict(topology or default_topology)
         named = config.named_points
@@ -268,27 +287,35 @@ class PrbmChain:
             name = f"s_{1e3 * s:.6g}mm".replace(".", "p").replace("-", "m")
             points.append(ReferencePoint(name, s, joints_before(parameters, config.length, s)))
         return cls(
-            parameters=parameters,
-            length=config.length,
-            bending_stiffness=config.tube.bending_stiffness,
-            torsional_stiffness=config.tube.torsional_stiffness,
-            spatial=spatial,
-            torsion=torsion,
-            points=tuple(points),
-            joint_type=joint_type,
+            parameters,
+            config.length,
+            config.tube.bending_stiffness,
+            config.tube.torsional_stiffness,
+            joint,
+            tuple(points),
         )
 
     def with_parameters(self, parameters: PrbmParameters) -> PrbmChain:
-        """The same chain (axes, points, topology) with other parameters; checks the topology."""
+        """The same chain (joint model, points, topology) with other parameters; checks the
+        topology."""
         return PrbmChain(
             parameters,
             self.length,
             self.bending_stiffness,
             self.torsional_stiffness,
-            self.spatial,
-            self.torsion,
+            self.joint,
             self.points,
-            self.joint_type,
+        )
+
+    def with_joint(self, joint: JointModel) -> PrbmChain:
+        """The same chain (parameters, points) with another joint model."""
+        return PrbmChain(
+            self.parameters,
+            self.length,
+            self.bending_stiffness,
+            self.torsional_stiffness,
+            joint,
+            self.points,
         )
 
     # ------------------------------------------------------------------------------------------
@@ -300,20 +327,31 @@ class PrbmChain:
         """Number of PRBM joints n."""
         return self.parameters.n_joints
 
-    @cached_property
+    @property
+    def spatial(self) -> bool:
+        """Whether the joints bend about x and y (``joint.spatial``)."""
+        return self.joint.spatial
+
+    @property
+    def torsion(self) -> bool:
+        """Whether the joints twist about z (``joint.torsion``)."""
+        return self.joint.torsion
+
+    @property
+    def joint_type(self) -> str:
+        """The joint model's name: ``"planar"``, ``"rotation-vector"`` or ``"gimbal"``."""
+        return self.joint.name
+
+    @property
     def joint_model(self) -> JointModel:
-        """Kinematics of every joint (:mod:`~catheter_prbm.prbm.joints`); made once (hot paths
-        ask for it, and for ``axes`` and ``n_dofs``, on every call)."""
-        return joint_model(self.spatial, self.torsion, self.joint_type)
+        """The joint model (as :attr:`joint`)."""
+        return self.joint
 
     @property
     def structure_name(self) -> str:
         """Short name of the joint structure, e.g. ``planar``, ``rotvec_xyz``, ``gimbal_xy``
         (a C identifier stem for compiled functions)."""
-        if not self.spatial:
-            return "planar"
-        kind = "rotvec" if self.joint_type == "rotation-vector" else "gimbal"
-        return f"{kind}_{''.join('xyz'[a] for a in self.axes)}"
+        return self.joint.structure_name
 
     @property
     def axes(self) -> tuple[int, ...]:

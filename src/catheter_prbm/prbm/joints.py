@@ -13,11 +13,14 @@ things of it, both in the parent link's frame:
 Its spring energy is ``1/2 sum_c k_c theta_c^2``: the bending stiffness ``k_j E I / L`` on the x
 and y coordinates, the torsion stiffness on z.
 
-Three models (:data:`JOINT_TYPES`):
+Three models, each a type (:class:`Planar`, :class:`RotationVector`, :class:`Gimbal`, all
+:class:`JointModel`) that owns its CasADi kinematics, the Pinocchio joint it maps to, and what
+the URDF and MJCF writers put in a file for it. A chain takes one instance for all its joints,
+``PrbmChain.from_config(config, joint=RotationVector(torsion=True))``:
 
-``planar``
+``planar`` (:class:`Planar`)
     One revolute about y: ``E = R_y(theta)``, ``A = e_y``. Bending in the xz-plane only.
-``rotation-vector`` (default spatial joint)
+``rotation-vector`` (:class:`RotationVector`, the default spatial joint)
     Rotation-vector (exponential) coordinates of the relative rotation,
     ``E = exp(theta^)`` with ``theta = (theta_x, theta_y, theta_z)`` (``theta_z = 0`` without
     torsion) and ``A = J_l(theta)``, the left Jacobian of SO(3) (equivalently
@@ -31,7 +34,7 @@ Three models (:data:`JOINT_TYPES`):
     ``1/2 k (theta_x^2 + theta_y^2) + 1/2 k_t theta_z^2`` unchanged: the model is axisymmetric,
     a discrete Kirchhoff rod. A bend in the xz-plane has ``theta = (0, theta_y, 0)``, where
     ``E = R_y(theta_y)`` and ``J_l e_y = e_y``: the planar joint's kinematics and energy.
-``gimbal`` (the earlier spatial joint, kept as an option)
+``gimbal`` (:class:`Gimbal`, the earlier spatial joint, kept as an option)
     Revolutes about x, then y (then z with torsion): ``E = R_x R_y (R_z)``, axes ``e_x``,
     ``R_x e_y`` (, ``R_x R_y e_z``). Not axisymmetric: a bend in the 45 deg plane is not
     ``R_x(a / sqrt 2) R_y(a / sqrt 2)`` and is not stored with the same energy.
@@ -43,9 +46,14 @@ takes of them ever meet 0/0 (Newton starts at theta = 0): a and b at a regularis
 
 from __future__ import annotations
 
+import math
+import warnings
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import casadi as ca
+
+from ..errors import CatheterPrbmDeprecationWarning, ConfigError
 
 JOINT_TYPES = ("rotation-vector", "gimbal")
 
@@ -96,29 +104,84 @@ def exp_ratios(s: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     return a, b, c
 
 
+def _revolutes(coordinates: tuple[int, ...], theta: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Revolutes about the coordinate axes, in order: rotation (3, 3) and axes (3, n)."""
+    rotation = ca.SX.eye(3)
+    columns = []
+    for position, component in enumerate(coordinates):
+        unit = ca.SX.zeros(3)
+        unit[component] = 1
+        columns.append(ca.mtimes(rotation, unit))
+        rotation = ca.mtimes(rotation, rotation_about(component, theta[position]))
+    return rotation, ca.horzcat(*columns)
+
+
+# The spring energy the URDF's metadata states for revolute joints.
+_REVOLUTE_ENERGY = "spring energy 1/2 k q^2 per revolute (springStiffness)"
+# MJCF joints: (name, type, stiffness [N m/rad]) and a ball's "twist_stiffness".
+MjcfJoint = dict[str, Any]
+
+
 @dataclass(frozen=True)
 class JointModel:
-    """One PRBM joint's kinematics.
+    """The kinematics of every joint of a PRBM chain (see the module); use one of
+    :class:`Planar`, :class:`RotationVector`, :class:`Gimbal`.
 
     Parameters
     ----------
-    kind : {"planar", "rotation-vector", "gimbal"}
-        See the module.
-    coordinates : tuple of int
-        Which components are coordinates, in order (0 = x, 1 = y bending, 2 = z torsion).
+    torsion : bool
+        A third (twist) coordinate about z per joint, stiffness ``k_j G J / L`` (spatial models
+        only).
+
+    Attributes
+    ----------
+    name : str
+        ``"planar"``, ``"rotation-vector"`` or ``"gimbal"`` (the URDF metadata's and the
+        command line's name).
+    spatial : bool
+        Whether the joint bends about x and y (else about y only).
+    urdf_energy : str
+        The spring energy the URDF's metadata states.
+    urdf_exact : bool
+        Whether a URDF tool that puts each revolute's ``springStiffness`` on it simulates this
+        model (revolute chains) or another one (rotation-vector joints: URDF has no ball).
     """
 
-    kind: str
-    coordinates: tuple[int, ...]
+    torsion: bool = False
+    name: ClassVar[str] = ""
+    spatial: ClassVar[bool] = False
+    urdf_energy: ClassVar[str] = _REVOLUTE_ENERGY
+    urdf_exact: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        if self.kind not in ("planar", *JOINT_TYPES):
-            raise ValueError(f"joint kind {self.kind!r}: expected planar, {', '.join(JOINT_TYPES)}")
+        if type(self) is JointModel:
+            raise TypeError("JointModel is abstract: use Planar, RotationVector or Gimbal")
+        if not isinstance(self.torsion, bool):
+            raise ConfigError(f"torsion = {self.torsion!r}: expected True or False")
+        if self.torsion and not self.spatial:
+            raise ConfigError("torsion = True: a planar joint has no twist (use a spatial model)")
+
+    @property
+    def kind(self) -> str:
+        """The model's name (as :attr:`name`)."""
+        return self.name
+
+    @property
+    def coordinates(self) -> tuple[int, ...]:
+        """Which components are coordinates, in order (0 = x, 1 = y bending, 2 = z torsion)."""
+        if not self.spatial:
+            return (1,)
+        return (0, 1, 2) if self.torsion else (0, 1)
 
     @property
     def n_coordinates(self) -> int:
         """Coordinates per joint."""
         return len(self.coordinates)
+
+    @property
+    def structure_name(self) -> str:
+        """Short name, e.g. ``planar``, ``rotvec_xyz``, ``gimbal_xy`` (a C identifier stem)."""
+        return "planar"
 
     def rotation_and_axes(self, theta: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Relative rotation E (3, 3) and axes A (3, n_coordinates), both in the parent frame.
@@ -128,30 +191,103 @@ class JointModel:
         theta : casadi.SX
             The joint's coordinates, shape (n_coordinates,) [rad].
         """
-        if self.kind == "rotation-vector":
-            vector = self._full(theta)
-            hat = skew(vector)
-            outer = ca.mtimes(vector, vector.T)
-            a, b, c = exp_ratios(ca.dot(vector, vector))
-            # theta^2 = theta theta^T - t^2 I, 1 - b t^2 = cos t and 1 - c t^2 = a turn the
-            # formulas above into these (fewer operations):
-            cosine = 1 - b * ca.dot(vector, vector)
-            rotation = cosine * ca.SX.eye(3) + a * hat + b * outer
-            left = a * ca.SX.eye(3) + b * hat + c * outer
-            axes = ca.horzcat(*[left[:, component] for component in self.coordinates])
-            return rotation, axes
-        # planar and gimbal: revolutes about the coordinate axes, in order.
-        return self._revolutes(theta)
+        return _revolutes(self.coordinates, theta)
+
+    def pinocchio_joint(self) -> Any:
+        """The Pinocchio joint model one PRBM joint becomes, or None where Pinocchio takes the
+        URDF's revolutes as they are (planar and gimbal joints)."""
+        return None
+
+    def mjcf_joints(self, j: int, stiffness: list[float], twist_lock: float) -> list[MjcfJoint]:
+        """The MJCF joints of PRBM joint ``j`` with their springs, in MuJoCo's order:
+        ``{"name", "type": "hinge" | "ball", "stiffness"}`` [N m/rad] (and a ball's
+        ``"twist_stiffness"``).
+
+        Parameters
+        ----------
+        j : int
+            The joint's number, 1 .. n.
+        stiffness : list of float
+            The joint's spring per coordinate [N m/rad], length n_coordinates.
+        twist_lock : float
+            Multiple of the bending stiffness that stands in for a missing twist coordinate
+            where the MJCF joint can twist (balls) [unitless].
+        """
+        return [
+            {"name": f"joint_{j}_{'xyz'[c]}", "type": "hinge", "stiffness": float(value)}
+            for c, value in zip(self.coordinates, stiffness, strict=True)
+        ]
+
+    def mjcf_values(self, j: int, values: list[float]) -> dict[str, Any]:
+        """Each MJCF joint's value of PRBM joint ``j`` at its coordinates ``values`` [rad]
+        (length n_coordinates): a hinge's angle [rad] or a ball's unit quaternion (w, x, y, z)
+        of ``exp(theta^)``."""
+        return {
+            f"joint_{j}_{'xyz'[c]}": float(value)
+            for c, value in zip(self.coordinates, values, strict=True)
+        }
+
+
+@dataclass(frozen=True, repr=False)
+class Planar(JointModel):
+    """One revolute about y per joint: bending in the xz-plane only (no torsion)."""
+
+    name: ClassVar[str] = "planar"
+    spatial: ClassVar[bool] = False
+
+    def __repr__(self) -> str:
+        return "Planar()"
+
+
+@dataclass(frozen=True)
+class Gimbal(JointModel):
+    """Revolutes about x, then y (then z with torsion) per joint; not axisymmetric."""
+
+    name: ClassVar[str] = "gimbal"
+    spatial: ClassVar[bool] = True
+
+    @property
+    def structure_name(self) -> str:
+        return "gimbal_" + "".join("xyz"[a] for a in self.coordinates)
+
+
+@dataclass(frozen=True)
+class RotationVector(JointModel):
+    """Rotation-vector (exponential) coordinates of each joint's relative rotation: the
+    axisymmetric spatial joint (a discrete Kirchhoff rod), the default."""
+
+    name: ClassVar[str] = "rotation-vector"
+    spatial: ClassVar[bool] = True
+    urdf_energy: ClassVar[str] = (
+        "spring energy of joint j: 1/2 k (theta_x^2 + theta_y^2) + 1/2 k_t theta_z^2, theta the "
+        "rotation vector of R_x(q_x) R_y(q_y) R_z(q_z) = exp(theta^) of its revolutes, k and k_t "
+        "their springStiffness; springs on the revolute angles q instead give the gimbal chain"
+    )
+    urdf_exact: ClassVar[bool] = False
+
+    @property
+    def structure_name(self) -> str:
+        return "rotvec_" + "".join("xyz"[a] for a in self.coordinates)
+
+    def rotation_and_axes(self, theta: ca.SX) -> tuple[ca.SX, ca.SX]:
+        vector = self._full(theta)
+        hat = skew(vector)
+        outer = ca.mtimes(vector, vector.T)
+        a, b, c = exp_ratios(ca.dot(vector, vector))
+        # theta^2 = theta theta^T - t^2 I, 1 - b t^2 = cos t and 1 - c t^2 = a turn the
+        # formulas above into these (fewer operations):
+        cosine = 1 - b * ca.dot(vector, vector)
+        rotation = cosine * ca.SX.eye(3) + a * hat + b * outer
+        left = a * ca.SX.eye(3) + b * hat + c * outer
+        axes = ca.horzcat(*[left[:, component] for component in self.coordinates])
+        return rotation, axes
 
     def generalized_forces(self, theta: ca.SX, moment: ca.SX) -> list[ca.SX]:
-        """Rotation-vector joints: ``J_l^T m = a m - b theta x m + c theta (theta . m)``, the
-        generalized force of each coordinate under a moment ``m`` about the joint point, given
-        in the parent frame (n_coordinates SX scalars) [N m], without forming J_l (fewer
-        operations for the statics and their derivatives; revolutes take ``a_d . m`` on their
-        world axes instead).
+        """``J_l^T m = a m - b theta x m + c theta (theta . m)``, the generalized force of each
+        coordinate under a moment ``m`` about the joint point, given in the parent frame
+        (n_coordinates SX scalars) [N m], without forming J_l (fewer operations for the statics
+        and their derivatives; revolutes take ``a_d . m`` on their world axes instead).
         """
-        if self.kind != "rotation-vector":
-            raise ValueError(f"generalized_forces: for rotation-vector joints, not {self.kind}")
         vector = self._full(theta)
         a, b, c = exp_ratios(ca.dot(vector, vector))
         force = a * moment - b * ca.cross(vector, moment) + c * ca.dot(vector, moment) * vector
@@ -163,19 +299,102 @@ class JointModel:
             full[component] = theta[position]
         return ca.vertcat(*full)
 
-    def _revolutes(self, theta: ca.SX) -> tuple[ca.SX, ca.SX]:
-        rotation = ca.SX.eye(3)
-        columns = []
-        for position, component in enumerate(self.coordinates):
-            unit = ca.SX.zeros(3)
-            unit[component] = 1
-            columns.append(ca.mtimes(rotation, unit))
-            rotation = ca.mtimes(rotation, rotation_about(component, theta[position]))
-        return rotation, ca.horzcat(*columns)
+    def pinocchio_joint(self) -> Any:
+        """``pinocchio.JointModelSpherical()``: the URDF's revolutes of one joint merged into
+        a ball (configuration a unit quaternion; see :mod:`~.pinocchio_view`)."""
+        import pinocchio as pin
+
+        return pin.JointModelSpherical()
+
+    def mjcf_joints(self, j: int, stiffness: list[float], twist_lock: float) -> list[MjcfJoint]:
+        """One ball: MuJoCo's isotropic spring of the bending stiffness, and the model's twist
+        stiffness (``k G J / E I`` with torsion, else ``twist_lock`` k) for the drive's
+        correction."""
+        bend = float(stiffness[0])
+        twist = float(stiffness[2]) if self.torsion else twist_lock * bend
+        return [{"name": f"joint_{j}", "type": "ball", "stiffness": bend, "twist_stiffness": twist}]
+
+    def mjcf_values(self, j: int, values: list[float]) -> dict[str, Any]:
+        theta = [0.0, 0.0, 0.0]
+        for component, value in zip(self.coordinates, values, strict=True):
+            theta[component] = float(value)
+        t = math.sqrt(sum(v * v for v in theta))
+        half = 0.5 if t < 1e-8 else math.sin(0.5 * t) / t
+        return {f"joint_{j}": [math.cos(0.5 * t), *(half * v for v in theta)]}
+
+
+# The joint models by name (the URDF metadata's and the command line's).
+JOINT_MODELS: dict[str, type[JointModel]] = {
+    "planar": Planar,
+    "rotation-vector": RotationVector,
+    "gimbal": Gimbal,
+}
+
+
+def joint_named(name: str, torsion: bool = False) -> JointModel:
+    """The joint model called ``name`` (``"planar"``, ``"rotation-vector"``, ``"gimbal"``)."""
+    model = JOINT_MODELS.get(name)
+    if model is None:
+        raise ConfigError(f"joint model {name!r}: expected one of {', '.join(JOINT_MODELS)}")
+    return Planar() if model is Planar else model(torsion=torsion)
 
 
 def joint_model(spatial: bool, torsion: bool, joint_type: str) -> JointModel:
-    """The joint model of a chain's flags (planar when not ``spatial``)."""
+    """The joint model of the flags ``spatial``, ``torsion`` and ``joint_type`` (the spatial
+    model's name, ignored when not ``spatial``)."""
+    if torsion and not spatial:
+        raise ConfigError("torsion = True: expected spatial = True (a planar chain has no twist)")
     if not spatial:
-        return JointModel("planar", (1,))
-    return JointModel(joint_type, (0, 1, 2) if torsion else (0, 1))
+        return Planar()
+    if joint_type not in JOINT_TYPES:
+        raise ConfigError(f"joint_type = {joint_type!r}: expected one of {', '.join(JOINT_TYPES)}")
+    return joint_named(joint_type, torsion)
+
+
+def resolve_joint(
+    where: str,
+    joint: JointModel | None,
+    default: JointModel,
+    spatial: bool | None = None,
+    torsion: bool | None = None,
+    joint_type: str | None = None,
+) -> JointModel:
+    """The joint model a call asked for: ``joint``, else ``default``; or, from the deprecated
+    ``spatial`` / ``torsion`` / ``joint_type`` arguments (with a
+    :class:`CatheterPrbmDeprecationWarning`), the model they describe, the unset ones taken
+    from ``default``.
+
+    Raises
+    ------
+    ConfigError
+        ``joint`` is not a JointModel, or it is given together with a deprecated argument.
+    """
+    given = {
+        key: value
+        for key, value in (("spatial", spatial), ("torsion", torsion), ("joint_type", joint_type))
+        if value is not None
+    }
+    if joint is not None and not isinstance(joint, JointModel):
+        raise ConfigError(
+            f"{where}: joint = {joint!r}: expected a joint model (Planar(), RotationVector(...) "
+            "or Gimbal(...) of catheter_prbm.prbm.joints)"
+        )
+    if not given:
+        return default if joint is None else joint
+    if joint is not None:
+        raise ConfigError(
+            f"{where}: joint = {joint!r} and {', '.join(f'{k}=' for k in given)}: give joint only"
+        )
+    spatial_default = default.name if default.spatial else JOINT_TYPES[0]
+    result = joint_model(
+        bool(given.get("spatial", default.spatial)),
+        bool(given.get("torsion", default.torsion)),
+        str(given.get("joint_type", spatial_default)),
+    )
+    warnings.warn(
+        f"{where}: {', '.join(f'{k}=' for k in given)} is deprecated and goes in the next "
+        f"release; pass joint={result!r}",
+        CatheterPrbmDeprecationWarning,
+        stacklevel=3,
+    )
+    return result

@@ -50,7 +50,6 @@ frame and this package's version (:func:`metadata`).
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 from xml.etree import ElementTree as ET
 
@@ -106,21 +105,12 @@ def joint_springs(chain: PrbmChain) -> list[dict[str, Any]]:
     spring) and ``"twist_stiffness"``: the model's twist stiffness ``k G J / E I`` with torsion
     joints, else the lock :data:`TWIST_LOCK` k.
     """
-    stiffness = chain.physical_stiffness()
-    width = chain.joint_model.n_coordinates
+    stiffness = chain.physical_stiffness().tolist()
+    width = chain.joint.n_coordinates
     springs: list[dict[str, Any]] = []
     for j in range(1, chain.n_joints + 1):
         values = stiffness[(j - 1) * width : j * width]
-        if chain.joint_model.kind != "rotation-vector":
-            for component, value in zip(chain.joint_model.coordinates, values, strict=True):
-                name = f"joint_{j}_{'xyz'[component]}"
-                springs.append({"name": name, "type": "hinge", "stiffness": float(value)})
-            continue
-        bend = float(values[0])
-        twist = float(values[2]) if chain.torsion else TWIST_LOCK * bend
-        springs.append(
-            {"name": f"joint_{j}", "type": "ball", "stiffness": bend, "twist_stiffness": twist}
-        )
+        springs += chain.joint.mjcf_joints(j, values, TWIST_LOCK)
     return springs
 
 
@@ -144,7 +134,7 @@ def metadata(chain: PrbmChain, config: CatheterConfig, frame: str = "package") -
     return {
         "generator": f"catheter-prbm {__version__}",
         "version": METADATA_VERSION,
-        "joint_type": chain.joint_model.kind,
+        "joint_type": chain.joint.name,
         "torsion": bool(chain.torsion),
         "link_lengths": list(chain.parameters.link_lengths),
         "stiffness": list(chain.parameters.stiffness),
@@ -232,8 +222,7 @@ def chain_mjcf(
     )
     springs = joint_springs(chain)
     armature = _armature(springs)
-    model = chain.joint_model
-    per_joint = 1 if model.kind == "rotation-vector" else model.n_coordinates  # MJCF joints
+    per_joint = len(springs) // chain.n_joints  # MJCF joints per PRBM joint
     # the tube's weight: MuJoCo's, unless the statics leave it out (gravity.tube false)
     gravcomp = "0" if config.gravity.tube else "1"
     site_size = _number(_SITE_RADIUS_FACTOR * tube.outer_radius)
@@ -362,20 +351,10 @@ def joint_values(chain: PrbmChain, angles: np.ndarray) -> dict[str, Any]:
     from .pinocchio_view import PinocchioChain
 
     angles = np.asarray(angles, dtype=float).reshape(chain.n_dofs)
-    model = chain.joint_model
-    width = model.n_coordinates
+    width = chain.joint.n_coordinates
     mjcf: dict[str, Any] = {}
     for j in range(1, chain.n_joints + 1):
-        values = angles[(j - 1) * width : j * width]
-        if model.kind != "rotation-vector":
-            for component, value in zip(model.coordinates, values, strict=True):
-                mjcf[f"joint_{j}_{'xyz'[component]}"] = float(value)
-            continue
-        theta = np.zeros(3)
-        theta[list(model.coordinates)] = values
-        t = float(np.linalg.norm(theta))
-        half = 0.5 if t < 1e-8 else math.sin(0.5 * t) / t
-        mjcf[f"joint_{j}"] = [math.cos(0.5 * t), *(half * theta).tolist()]
+        mjcf.update(chain.joint.mjcf_values(j, angles[(j - 1) * width : j * width].tolist()))
     qpos = [v for value in mjcf.values() for v in (value if isinstance(value, list) else [value])]
     try:  # the URDF's revolute angles, where they express the pose exactly
         revolutes = PinocchioChain(chain).revolute_angles(angles)

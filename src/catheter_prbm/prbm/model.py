@@ -12,6 +12,7 @@ from ..config import CatheterConfig
 from ..errors import ConfigError, ConvergenceError
 from ..loads import AnyLoad, gravity_loads, tube_weight
 from .chain import PrbmChain, PrbmParameters, load_params
+from .joints import JointModel, Planar, resolve_joint
 from .statics import (
     DISTRIBUTED_WIDTH,
     LOAD_WIDTH,
@@ -189,17 +190,18 @@ class PrbmModel:
     parameters : PrbmParameters or "table-iii", optional
         Default: the default catheter's identified PRBM (with its topology), the one default
         everywhere; ``"table-iii"`` the paper's Table III.
-    spatial : bool
-        Two bending coordinates (x, y) per joint instead of one revolute (y).
-    torsion : bool
-        With ``spatial``: a twist coordinate (z) per joint.
+    spatial, torsion : bool, optional
+        Deprecated (use ``joint``).
     topology : mapping of str to int, optional
         Joints preceding each named point; default from the parameters.
     extra_points : iterable of float
         More arc lengths [m] to carry frames (for loads or reports away from coils and tip).
-    joint_type : {"rotation-vector", "gimbal"}
-        Spatial joint model (:mod:`~catheter_prbm.prbm.joints`): axisymmetric rotation-vector
-        joints (default) or the earlier gimbal of revolutes x, y (, z).
+    joint_type : {"rotation-vector", "gimbal"}, optional
+        Deprecated (use ``joint``).
+    joint : JointModel, optional
+        The joints' kinematics (:mod:`~catheter_prbm.prbm.joints`): ``Planar()`` (default:
+        bending in the xz-plane), ``RotationVector(torsion=...)`` (axisymmetric, the spatial
+        model to use) or ``Gimbal(torsion=...)`` (revolutes x, y (, z)).
 
     Thread safety: a model may be shared between threads; it holds no per-call state (the
     compiled statics give each thread its own buffers, Pinocchio its own data).
@@ -209,15 +211,18 @@ class PrbmModel:
         self,
         config: CatheterConfig,
         parameters: PrbmParameters | str | None = None,
-        spatial: bool = False,
-        torsion: bool = False,
+        spatial: bool | None = None,
+        torsion: bool | None = None,
         topology: Mapping[str, int] | None = None,
         extra_points: Iterable[float] = (),
-        joint_type: str = "rotation-vector",
+        joint_type: str | None = None,
+        *,
+        joint: JointModel | None = None,
     ) -> None:
         self.config = config
+        joint = resolve_joint("PrbmModel", joint, Planar(), spatial, torsion, joint_type)
         self.chain = PrbmChain.from_config(
-            config, parameters, spatial, torsion, topology, extra_points, joint_type
+            config, parameters, topology=topology, extra_points=extra_points, joint=joint
         )
 
     @classmethod
@@ -225,14 +230,22 @@ class PrbmModel:
         cls,
         path: str | Path,
         config: CatheterConfig,
-        spatial: bool = False,
-        torsion: bool = False,
+        spatial: bool | None = None,
+        torsion: bool | None = None,
         extra_points: Iterable[float] = (),
-        joint_type: str = "rotation-vector",
+        joint_type: str | None = None,
+        *,
+        joint: JointModel | None = None,
     ) -> PrbmModel:
-        """The model of a ``params.json`` file (see :func:`~catheter_prbm.prbm.load_params`)."""
+        """The model of a ``params.json`` file (see :func:`~catheter_prbm.prbm.load_params`);
+        the other arguments as the class's."""
+        joint = resolve_joint(
+            "PrbmModel.from_params", joint, Planar(), spatial, torsion, joint_type
+        )
         parameters, topology = load_params(path)
-        return cls(config, parameters, spatial, torsion, topology or None, extra_points, joint_type)
+        return cls(
+            config, parameters, topology=topology or None, extra_points=extra_points, joint=joint
+        )
 
     @property
     def parameters(self) -> PrbmParameters:

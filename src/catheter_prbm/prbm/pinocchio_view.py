@@ -47,7 +47,10 @@ def _spherical_model(revolutes: pin.Model, chain: PrbmChain) -> pin.Model:
                     "a rotation-vector joint needs its revolutes at one point"
                 )
         parent = model.addJoint(
-            parent, pin.JointModelSpherical(), revolutes.jointPlacements[ids[0]], f"joint_{j + 1}"
+            parent,
+            chain.joint.pinocchio_joint(),
+            revolutes.jointPlacements[ids[0]],
+            f"joint_{j + 1}",
         )
         for revolute in ids:
             merged[revolute] = parent
@@ -94,7 +97,8 @@ class PinocchioChain:
         for point in chain.points:
             if not self.urdf_model.existFrame(point.name):
                 raise ConfigError(f"URDF has no frame {point.name!r}")
-        self.spherical = chain.spatial and chain.joint_type == "rotation-vector"
+        # rotation-vector joints: the URDF's revolutes merged into a ball (JointModel)
+        self.spherical = chain.joint.pinocchio_joint() is not None
         if self.spherical:
             self.model = _spherical_model(self.urdf_model, chain)
             joints = [self.model.joints[j] for j in range(1, self.model.njoints)]
@@ -163,7 +167,7 @@ class PinocchioChain:
         if not self.chain.torsion:
             raise ConfigError(
                 "revolute_angles: a rotation-vector chain without torsion has no exact revolute "
-                "form (R_x R_y cannot express exp(theta^)); use torsion=True"
+                "form (R_x R_y cannot express exp(theta^)); use RotationVector(torsion=True)"
             )
         result = []
         for vector in self._rotation_vectors(angles):

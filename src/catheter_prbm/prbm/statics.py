@@ -32,6 +32,7 @@ from ._compile import CASADI_LOCK, ThreadBuffers, compile_buffers
 from ._driver import CONVERGED, DEFER, Driver, driver_source
 from .casadi_view import ChainKinematics
 from .chain import PrbmChain
+from .joints import RotationVector
 
 # Columns of the load array per reference point: world force [N], world moment [N m], body force
 # [N], body moment [N m] (body: components in the point's frame), magnetic dipole [A m^2] (in the
@@ -158,14 +159,14 @@ def residual_expression(
         sum_force[m] = sum_force[m] + sum_force[m + 1]
         sum_moment[m] = sum_moment[m] + sum_moment[m + 1]
     terms = []
-    joint = chain.joint_model
+    joint = chain.joint
     springs = coordinate_stiffness(chain, k, ratio)
     for j, (parent, theta, origin) in enumerate(kin.joints):
         # Loads distal to PRBM joint j (0-based) are those with joints_before >= j + 1; their
         # moment about the joint point gives the generalized forces: a_d . W for revolutes
         # (world axes), J_l^T (R_parent^T W) for rotation-vector joints (prbm.joints).
         wrench = sum_moment[j + 1] - ca.cross(origin, sum_force[j + 1])
-        if joint.kind == "rotation-vector":
+        if isinstance(joint, RotationVector):
             forces = joint.generalized_forces(theta, ca.mtimes(parent.T, wrench))
         else:
             width = joint.n_coordinates

@@ -36,21 +36,12 @@ from ..config import MAX_JOINTS, CatheterConfig
 from ..errors import ConfigError
 from .chain import PrbmChain, PrbmParameters, ReferencePoint
 from .frames import rpy, world_from_package
-from .joints import JOINT_TYPES
+from .joints import JOINT_TYPES, joint_named
 
 ROBOT_NAME = "catheter_prbm"
 META_TAG = "catheter_prbm"
 # Version 2 adds joint_type; a version-1 file (no joint_type) described gimbal joints.
 META_VERSION = "2"
-_ENERGY = {
-    "planar": "spring energy 1/2 k q^2 per revolute (springStiffness)",
-    "gimbal": "spring energy 1/2 k q^2 per revolute (springStiffness)",
-    "rotation-vector": (
-        "spring energy of joint j: 1/2 k (theta_x^2 + theta_y^2) + 1/2 k_t theta_z^2, theta the "
-        "rotation vector of R_x(q_x) R_y(q_y) R_z(q_z) = exp(theta^) of its revolutes, k and k_t "
-        "their springStiffness; springs on the revolute angles q instead give the gimbal chain"
-    ),
-}
 # What URDF tools simulate of a rotation-vector chain, said in the file (an XML comment: no
 # double hyphen) and by export-urdf. The
 # gap: tip of the default catheter's gimbal chain against its rotation-vector chain under a
@@ -290,12 +281,12 @@ def urdf_from_chain(
         length=_num(chain.length),
         bending_stiffness=_num(chain.bending_stiffness),
         torsional_stiffness=_num(chain.torsional_stiffness),
-        spatial=str(chain.spatial).lower(),
-        torsion=str(chain.torsion).lower(),
-        joint_type=chain.joint_type if chain.spatial else "planar",
+        spatial=str(chain.joint.spatial).lower(),
+        torsion=str(chain.joint.torsion).lower(),
+        joint_type=chain.joint.name,
     )
-    meta.text = _ENERGY[chain.joint_type if chain.spatial else "planar"]
-    if chain.spatial and chain.joint_type == "rotation-vector":
+    meta.text = chain.joint.urdf_energy
+    if not chain.joint.urdf_exact:
         robot.append(ET.Comment(f" {GIMBAL_NOTICE} "))
     lengths = chain.physical_link_lengths()
     stiffness = chain.physical_stiffness()
@@ -531,7 +522,8 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
     for joint in root.findall("joint"):
         attribute(joint, "name")
         children.setdefault(child_link(joint, "parent"), []).append(joint)
-    axes = (0, 1, 2) if torsion else (0, 1) if spatial else (1,)
+    joint_model = joint_named(joint_type, torsion)
+    axes = joint_model.coordinates
 
     def offset(joint: ET.Element) -> float:
         origin = joint.find("origin")
@@ -618,10 +610,8 @@ def chain_from_urdf(text: str, source: str = "URDF") -> PrbmChain:
             length=length,
             bending_stiffness=bending,
             torsional_stiffness=torsional,
-            spatial=spatial,
-            torsion=torsion,
+            joint=joint_model,
             points=tuple(ReferencePoint(n, s, b, m) for n, s, b, m in points),
-            joint_type=joint_type if spatial else "rotation-vector",
         )
     except ConfigError as error:
         raise ConfigError(f"{source}: {error}") from None
