@@ -255,7 +255,7 @@ def check(model, arrays, tolerance=1e-10):
     ``tolerance`` [rad] (and on which cases converge). Returns the floor's (angles, converged)."""
     fixed, (fx, fz, my) = problem(model, arrays)
     angles, converged = solve_batch(*fixed, fx, fz, my)
-    result = model.statics.solve_arrays(arrays, model.parameters.to_vector())
+    result = model.statics.solve_batch(arrays, model.parameters.to_vector())
     if not np.array_equal(converged, result.converged):
         raise AssertionError("floor and package disagree on which cases converge")
     difference = np.abs(angles[converged] - result.angles[converged]).max(initial=0.0)

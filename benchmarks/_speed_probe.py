@@ -57,11 +57,11 @@ def main() -> None:
         model = PrbmModel(config, parameters, True, torsion, topology)
         arrays = np.array([model.loads_array(case).ravel() for case in cases])
         p = model.parameters.to_vector()
-        model.statics.solve_arrays(arrays[:64], p)  # compile or load first
+        model.statics.solve_batch(arrays[:64], p)  # compile or load first
         times = []
         for _ in range(repeats):
             start = time.perf_counter()
-            model.statics.solve_arrays(arrays, p)
+            model.statics.solve_batch(arrays, p)
             times.append((time.perf_counter() - start) / len(cases))
         figures[f"batched spatial statics{' + torsion' if torsion else ''}"] = statistics.median(
             times

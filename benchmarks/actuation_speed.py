@@ -62,7 +62,7 @@ def main() -> None:
     arrays = catheter._base_loads + many @ catheter._per_ampere
     p = catheter.prbm.parameters.to_vector()
     batch_api = median_us(lambda: catheter.solve_batch(many), 7) / len(many)
-    batch_raw = median_us(lambda: statics.solve_arrays(arrays, p), 7) / len(many)
+    batch_raw = median_us(lambda: statics.solve_batch(arrays, p), 7) / len(many)
     mapping = {"coil1": currents[:3], "coil2": currents[3:]}
     named = median_us(lambda: catheter.solve(mapping), args.repeats)
     jacobian = median_us(lambda: catheter.actuation_jacobian(state), args.repeats // 10)

@@ -6,7 +6,7 @@ once on the earlier tree and once on this one, alternating, each in a fresh proc
 own compile cache, on the same parameters (this tree's packaged default identification) and
 the same seeded cases:
 
-- batched spatial statics per case (``PrbmStatics.solve_arrays``, random Table IV loads turned
+- batched spatial statics per case (``PrbmStatics.solve_batch``, random Table IV loads turned
   to random azimuths, without and with torsion joints);
 - one ``Catheter.solve`` under random coil currents (torsion on, the control-loop call).
 

@@ -8,7 +8,7 @@ with the paper's 1 mN lateral seed), and Table II's own 30 cases. The floor and 
 first checked to give the same angles (1e-10 rad) and the same failures on every case.
 
 Printed, each as the package's figure, the floor's, and their ratio:
-- batch of N, per case: ``PrbmStatics.solve_arrays`` vs the floor's loop over the cases;
+- batch of N, per case: ``PrbmStatics.solve_batch`` vs the floor's loop over the cases;
 - batch of Table II's 30, per case;
 - one call per case, ``PrbmModel.solve(loads)`` (load parsing, compiled Newton, stability,
   poses; continuation where the direct root is not accepted) vs one call of the floor from
@@ -39,9 +39,9 @@ def batch_ratio(model, cases, repeats: int) -> tuple[float, float, int]:
     _floor.check(model, arrays)
     fixed, loads = _floor.problem(model, arrays)
     p = model.parameters.to_vector()
-    package = median_s(lambda: model.statics.solve_arrays(arrays, p), repeats) / len(cases)
+    package = median_s(lambda: model.statics.solve_batch(arrays, p), repeats) / len(cases)
     floor = median_s(lambda: _floor.solve_batch(*fixed, *loads), repeats) / len(cases)
-    continued = int(model.statics.solve_arrays(arrays, p).continued.sum())
+    continued = int(model.statics.solve_batch(arrays, p).continued.sum())
     return package, floor, continued
 
 
@@ -67,7 +67,7 @@ def main() -> None:
     row(f"batch of Table II's {len(table)} ({continued} continued), per case", package, floor)
     arrays = np.array([model.loads_array(case) for case in cases[: args.singles]])
     fixed, (fx, fz, my) = _floor.problem(model, arrays)
-    continued = model.statics.solve_arrays(arrays, model.parameters.to_vector()).continued
+    continued = model.statics.solve_batch(arrays, model.parameters.to_vector()).continued
     times: dict[bool, list[tuple[float, float]]] = {False: [], True: []}
     posed: list[float] = []  # direct cases, angles and every point's pose read
     for i, case in enumerate(cases[: args.singles]):

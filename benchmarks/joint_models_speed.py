@@ -3,7 +3,7 @@
 Run: ``python benchmarks/joint_models_speed.py [--cases N] [--repeats R]``. For each joint
 model (with and without torsion) on the default identified parameters:
 
-- batched spatial statics per case: ``PrbmStatics.solve_arrays`` over N random load cases
+- batched spatial statics per case: ``PrbmStatics.solve_batch`` over N random load cases
   (Table IV ranges, both signs, one component per case, turned to a random azimuth);
 - the same cases, one compiled Newton pass each from the unloaded state (no continuation,
   no Python bookkeeping: the kernels alone, the steadiest of these figures);
@@ -55,9 +55,9 @@ def main() -> None:
             )
             arrays = np.array([model.loads_array(case).ravel() for case in cases])
             p = model.parameters.to_vector()
-            model.statics.solve_arrays(arrays[:64], p)  # compile / load first
+            model.statics.solve_batch(arrays[:64], p)  # compile / load first
             statics = model.statics
-            batch_work[joint_type, torsion] = partial(statics.solve_arrays, arrays, p)
+            batch_work[joint_type, torsion] = partial(statics.solve_batch, arrays, p)
             zero = np.zeros((len(cases), statics.n_dofs))
             inputs = np.hstack([np.broadcast_to(p, (len(cases), len(p))), arrays])
             pass_work[joint_type, torsion] = partial(

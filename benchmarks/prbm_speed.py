@@ -8,8 +8,8 @@ measured in this one run; compare ratios from the same run only (the machines ar
 Reported per model:
 - one call from Python on the first case only (a direct Newton case, no continuation):
   ``PrbmModel.solve`` (load parsing, compiled Newton, poses) and the bare compiled equilibrium
-  through its buffer (``PrbmStatics.solve_one``); ``floor_ratios.py`` times the whole case mix;
-- batched: ``PrbmStatics.solve_arrays`` over all cases, per case (includes stability checks
+  through its buffer (``PrbmStatics.newton_pass``); ``floor_ratios.py`` times the whole case mix;
+- batched: ``PrbmStatics.solve_batch`` over all cases, per case (includes stability checks
   and any continuation), the median of the repeats divided by the number of cases (a mean
   over the cases);
 - the rod reference on the same cases, the mean per case, and the ratio of the means rod /
@@ -71,9 +71,9 @@ def bench(label: str, model: PrbmModel, rod: RodModel, cases, repeats: int) -> N
     rod.solve(cases[0])
 
     single_api = median_s(lambda: model.solve(cases[0]), 200 * repeats)
-    single_raw = median_s(lambda: statics.solve_one(zero, p, arrays[0]), 200 * repeats)
-    batch = median_s(lambda: statics.solve_arrays(arrays, p), repeats) / len(cases)
-    result = statics.solve_arrays(arrays, p)
+    single_raw = median_s(lambda: statics.newton_pass(zero, p, arrays[0]), 200 * repeats)
+    batch = median_s(lambda: statics.solve_batch(arrays, p), repeats) / len(cases)
+    result = statics.solve_batch(arrays, p)
     rod_times = []
     worst = 0.0
     for index, case in enumerate(cases):

@@ -5,7 +5,7 @@ repetitions of the same work split over 1, 2 and 4 threads:
 
 - ``Catheter.solve`` under N random coil currents (one shared Catheter);
 - the compiled single-case kernel alone (each thread its own buffers), N calls;
-- ``PrbmStatics.solve_arrays`` on batches of 256 random spatial cases.
+- ``PrbmStatics.solve_batch`` on batches of 256 random spatial cases.
 
 The compiled kernels are called through ctypes, which releases the GIL, so they run on both
 cores; the Python around one solve (load arrays, acceptance tests, the state) holds it.
@@ -90,8 +90,7 @@ def main() -> None:
                 threads,
                 threaded(catheter.solve, currents, threads, args.repeats),
                 raw_kernel_rate(catheter, args.calls, threads, args.repeats),
-                256
-                * threaded(lambda b: statics.solve_arrays(b, p), batches, threads, args.repeats),
+                256 * threaded(lambda b: statics.solve_batch(b, p), batches, threads, args.repeats),
             )
         )
     print("per second, one shared Catheter; ratio to one thread in brackets")

@@ -115,8 +115,8 @@ def test_batch_and_derivatives_carry_the_tube_weight():
     h = 1e-6 * np.abs(f).max()
     columns = []
     for e in np.eye(3):
-        plus = statics.solve_pose(loads, model.parameters.to_vector(), distributed=f + h * e)[0]
-        minus = statics.solve_pose(loads, model.parameters.to_vector(), distributed=f - h * e)[0]
+        plus = statics.solve(loads, model.parameters.to_vector(), distributed=f + h * e)[0]
+        minus = statics.solve(loads, model.parameters.to_vector(), distributed=f - h * e)[0]
         columns.append((plus - minus) / (2 * h))
     np.testing.assert_allclose(jac, np.column_stack(columns), rtol=1e-6, atol=1e-6)
 

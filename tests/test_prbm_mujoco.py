@@ -143,7 +143,7 @@ def test_mujoco_ball_joints_match_the_rotation_vector_statics(config):
         PointLoad.at(config, "coil2", force=(-1e-3, 1e-3, 0.0), moment=(0, 0, 2e-5)),
     ]
     statics = statics_for(chain)
-    ours, *_ = statics.solve_pose(loads_array(chain, loads), parameters.to_vector())
+    ours, *_ = statics.solve(loads_array(chain, loads), parameters.to_vector())
     assert np.abs(ours).max() > 0.1
     compiled = mujoco.MjModel.from_xml_string(ball_chain_mjcf(chain))
     data = run_to_rest(compiled, chain, loads)

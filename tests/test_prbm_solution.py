@@ -28,7 +28,7 @@ def model():
 @pytest.mark.parametrize("index", range(len(CASES)))
 def test_driver_solution_equals_the_eager_one(model, index):
     """solve() without a warm start reads the driver's output lazily; a zero warm start takes
-    the eager path (solve_pose) through the same driver: the values agree bit for bit."""
+    the eager path (PrbmStatics.solve) through the same driver: the values agree bit for bit."""
     lazy = model.solve(CASES[index])
     eager = model.solve(CASES[index], warm_start=np.zeros(model.chain.n_dofs))
     assert lazy._output is not None and eager._output is None

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from catheter_prbm import ConfigError, ConvergenceError, PointLoad
+from catheter_prbm import ConfigError, ConvergenceError, PointLoad, default_config
 from catheter_prbm.prbm import LOAD_WIDTH, PrbmModel, PrbmParameters
 from catheter_prbm.prbm.joints import RotationVector, joint_model
 
@@ -187,7 +187,7 @@ def test_implicit_derivatives_match_finite_differences(config, spatial, torsion)
     p = parameters.to_vector()
 
     def angles(p_vector, load_vector):
-        return statics.solve_case(load_vector, p_vector, solution.angles)[0]
+        return statics.solve(load_vector, p_vector, solution.angles)[0]
 
     n = parameters.n_joints
     analytic = np.hstack(
@@ -308,13 +308,13 @@ def test_c_driver_gives_the_python_loop(config, spatial, torsion, kind, monkeypa
     p = model.parameters.to_vector()
     kernel = statics.kernel_for(statics.combined_loads(arrays, None, len(arrays)))
     assert kernel.driver is not None
-    driven = statics.solve_arrays(arrays, p)
+    driven = statics.solve_batch(arrays, p)
     assert driven.continued.sum() >= 5
     singles = [
         model.solve(case) if ok else None for case, ok in zip(cases, driven.converged, strict=True)
     ]
     monkeypatch.setattr(kernel, "driver", None)
-    python = statics.solve_arrays(arrays, p)
+    python = statics.solve_batch(arrays, p)
     np.testing.assert_array_equal(driven.converged, python.converged)
     np.testing.assert_array_equal(driven.continued, python.continued)
     ok = python.converged
@@ -325,3 +325,31 @@ def test_c_driver_gives_the_python_loop(config, spatial, torsion, kind, monkeypa
         np.testing.assert_allclose(singles[index].angles, solution.angles, atol=1e-12)
         for key in ("method", "continuation_steps", "load_fraction"):
             assert singles[index].diagnostics.get(key) == solution.diagnostics.get(key)
+
+
+def test_one_solve_and_one_batch_surface_and_the_deprecated_names():
+    """``solve`` returns a named CaseSolution and ``solve_batch`` a BatchResult that agree on the
+    same case; the earlier names still answer alike, with a deprecation warning."""
+    from catheter_prbm.errors import CatheterPrbmDeprecationWarning
+    from catheter_prbm.prbm.statics import CaseSolution, loads_array
+
+    config = default_config()
+    model = PrbmModel(config, joint=RotationVector(torsion=True))
+    statics, p = model.statics, model.parameters.to_vector()
+    loads = loads_array(model.chain, [PointLoad.at(config, "tip", force=(3e-3, 1e-3, -1e-3))])
+    one = statics.solve(loads, p)
+    assert isinstance(one, CaseSolution) and one.stability.stable
+    batch = statics.solve_batch(loads[None], p)
+    np.testing.assert_allclose(one.angles, batch.angles[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(one.positions, batch.positions[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(one.rotations, batch.rotations[0], rtol=0, atol=1e-12)
+    assert one.residual <= 1e-10 and one.diagnostics["method"] == "newton"
+    with pytest.warns(CatheterPrbmDeprecationWarning, match="use PrbmStatics.solve$"):
+        pose = statics.solve_pose(loads, p)
+    with pytest.warns(CatheterPrbmDeprecationWarning, match="use PrbmStatics.solve$"):
+        case = statics.solve_case(loads, p)
+    with pytest.warns(CatheterPrbmDeprecationWarning, match="use PrbmStatics.solve_batch$"):
+        arrays = statics.solve_arrays(loads[None], p)
+    np.testing.assert_array_equal(pose.angles, one.angles)
+    np.testing.assert_array_equal(case[0], one.angles)
+    np.testing.assert_array_equal(arrays.angles, batch.angles)

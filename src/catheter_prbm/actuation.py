@@ -406,7 +406,7 @@ class Catheter:
         array = self._base_loads + vector @ self._per_ampere
         if loads:
             array = array + statics.combined_loads(self.prbm.loads_array(loads, gravity=False))[0]
-        angles, residual, stability, diagnostics, positions, rotations = statics.solve_pose(
+        angles, residual, stability, diagnostics, positions, rotations = statics.solve(
             array, self._parameter_vector, warm_start, None if loads else "magnetic"
         )
         return self._state(
@@ -456,7 +456,7 @@ class Catheter:
             check_limits(row, self.coils, self._limits)
         statics = self.prbm.statics
         loads = self._base_loads + array @ self._per_ampere
-        result = statics.solve_arrays(loads, self._parameter_vector, warm_start)
+        result = statics.solve_batch(loads, self._parameter_vector, warm_start)
         if on_failure == "raise" and len(result.failed):
             raise ConvergenceError(
                 f"solve_batch: {len(result.failed)} of {len(array)} current vectors without a "

@@ -292,7 +292,7 @@ class StageProblem:
         start = None
         if warm_start is not None:
             start = np.nan_to_num(warm_start.reshape(sets * self.count, -1), nan=0.0)
-        result = self.statics.solve_arrays(loads, full, start)
+        result = self.statics.solve_batch(loads, full, start)
         shape = (sets, self.count)
         positions = result.positions.reshape(*shape, -1, 3)[:, :, self.indices]
         rotations = result.rotations.reshape(*shape, -1, 3, 3)[:, :, self.indices]

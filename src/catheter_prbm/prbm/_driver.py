@@ -25,8 +25,39 @@ import numpy as np
 
 # Status per case (out[:, 0]).
 FAILED, CONVERGED, DEFER = 0.0, 1.0, 2.0
-# Per-case outputs: status, |rho|_inf, margin, continued (0/1), continuation steps, load fraction.
+# The batch's per-case outputs (``Driver.solve``'s ``out`` columns, as ``prbm_drive`` writes
+# them): status, |rho|_inf, stability margin, continued (0/1), continuation steps, load fraction.
+BATCH_STATUS, BATCH_RESIDUAL, BATCH_MARGIN, BATCH_CONTINUED, BATCH_STEPS, BATCH_FRACTION = range(6)
 OUT_WIDTH = 6
+# One case's output (``Driver.solve_pose``, as ``prbm_solve_pose`` writes it): status,
+# |rho|_inf, stability margin, symmetric tangent (0/1), stable (0/1), continued (0/1),
+# continuation steps, load fraction, the continuation's last margin; then from POSE_ANGLES the
+# angles (n_dofs), the points' positions (3 n_points) and rotations (9 n_points, column-major
+# blocks): see pose_slices.
+(
+    POSE_STATUS,
+    POSE_RESIDUAL,
+    POSE_MARGIN,
+    POSE_SYMMETRIC,
+    POSE_STABLE,
+    POSE_CONTINUED,
+    POSE_STEPS,
+    POSE_FRACTION,
+    POSE_PATH_MARGIN,
+    POSE_ANGLES,
+) = range(10)
+
+
+def pose_slices(n_dofs: int, n_points: int) -> tuple[slice, slice, slice]:
+    """Where one case's angles, positions and rotations lie in ``Driver.solve_pose``'s output."""
+    positions = POSE_ANGLES + n_dofs
+    rotations = positions + 3 * n_points
+    return (
+        slice(POSE_ANGLES, positions),
+        slice(positions, rotations),
+        slice(rotations, rotations + 9 * n_points),
+    )
+
 
 _TEMPLATE = r"""
 /* ---- catheter-prbm: equilibrium loop (prbm/_driver.py) ---- */
@@ -186,7 +217,7 @@ CASADI_SYMBOL_EXPORT int prbm_drive(void* function, casadi_int count, casadi_int
    margin, symmetric, stable, continued, steps, load fraction, the continuation's margin, then
    the angles (ND), the points' positions (3 NPTS) and rotations (9 NPTS, as the function
    writes them). A continued root is solved once more from itself for its poses and stability,
-   as PrbmStatics.solve_pose does. */
+   as PrbmStatics.solve does. */
 CASADI_SYMBOL_EXPORT int prbm_solve_pose(void* function, const casadi_real* q0,
                                          const casadi_real* p, casadi_real* out, casadi_int* iw,
                                          casadi_real* w, int mem) {
@@ -287,7 +318,7 @@ class Driver:
             return getattr(self._local, name)
         except AttributeError:
             address, checkout, release = self._slots[name]
-            size = 9 + self.n_dofs + 12 * self.n_points
+            size = POSE_ANGLES + self.n_dofs + 12 * self.n_points
             work = _Work(self._sizes, checkout, release, self.n_dofs, self.width, size)
             setattr(self._local, name, (address, work))
             return address, work

@@ -11,6 +11,7 @@ import numpy as np
 from ..config import CatheterConfig
 from ..errors import ConfigError, ConvergenceError
 from ..loads import AnyLoad, gravity_loads, tube_weight
+from ._driver import pose_slices
 from .chain import PrbmChain, PrbmParameters, load_params
 from .joints import JointModel, Planar, resolve_joint
 from .statics import (
@@ -90,8 +91,8 @@ class PrbmSolution:
     def _from_output(
         cls, chain: PrbmChain, output: np.ndarray, n_dofs: int, n_points: int
     ) -> PrbmSolution:
-        """A solution read from the driver's ``output`` (checked already: see
-        :meth:`~.statics.PrbmStatics.solve_output`) as its attributes are first read."""
+        """A solution read from the C driver's ``output`` of one converged case (layout in
+        :mod:`._driver`) as its attributes are first read."""
         self = cls.__new__(cls)
         self._chain = chain
         self._output = output
@@ -109,7 +110,7 @@ class PrbmSolution:
         angles = self._angles
         if angles is None:
             assert self._output is not None
-            angles = self._angles = self._output[9 : 9 + self._sizes[0]]
+            angles = self._angles = self._output[pose_slices(*self._sizes)[0]]
         return angles
 
     @property
@@ -117,8 +118,9 @@ class PrbmSolution:
         positions = self._positions
         if positions is None:
             assert self._output is not None
-            nd, n = self._sizes
-            positions = self._positions = self._output[9 + nd : 9 + nd + 3 * n].reshape(n, 3)
+            n = self._sizes[1]
+            positions = self._output[pose_slices(*self._sizes)[1]].reshape(n, 3)
+            self._positions = positions
         return positions
 
     @property
@@ -126,8 +128,8 @@ class PrbmSolution:
         rotations = self._rotations
         if rotations is None:
             assert self._output is not None
-            nd, n = self._sizes
-            block = self._output[9 + nd + 3 * n :].reshape(n, 3, 3)
+            n = self._sizes[1]
+            block = self._output[pose_slices(*self._sizes)[2]].reshape(n, 3, 3)
             rotations = self._rotations = block.transpose(0, 2, 1)  # column-major blocks
         return rotations
 
@@ -326,12 +328,12 @@ class PrbmModel:
         if heavy and self.config.gravity.tube:
             combined[statics.n_point_loads :] = tube_weight(self.config, force_enabled=True)
         if warm_start is None:  # the compiled driver's output, unpacked when read
-            output = statics.solve_output(combined, self._parameter_vector, layout)
+            output = statics._solve_output(combined, self._parameter_vector, layout)
             if output is not None:
                 return PrbmSolution._from_output(
                     self.chain, output, statics.n_dofs, statics.n_points
                 )
-        angles, residual, stability, diagnostics, positions, rotations = statics.solve_pose(
+        angles, residual, stability, diagnostics, positions, rotations = statics.solve(
             combined, self._parameter_vector, warm_start, layout
         )
         return PrbmSolution(
@@ -361,7 +363,7 @@ class PrbmModel:
         arrays = np.array([self.loads_array(case, gravity) for case in cases]).reshape(
             len(cases), -1
         )
-        result = self.statics.solve_arrays(
+        result = self.statics.solve_batch(
             arrays, self.parameters.to_vector(), distributed=self.distributed(gravity)
         )
         if on_failure == "raise" and len(result.failed):

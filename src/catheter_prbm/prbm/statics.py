@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import threading
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -26,10 +27,27 @@ from typing import Any, NamedTuple
 import casadi as ca
 import numpy as np
 
-from ..errors import ConfigError, ConvergenceError
+from ..errors import CatheterPrbmDeprecationWarning, ConfigError, ConvergenceError
 from ..loads import AnyLoad, DipoleLoad, check_load_number
 from ._compile import CASADI_LOCK, ThreadBuffers, compile_buffers
-from ._driver import CONVERGED, DEFER, Driver, driver_source
+from ._driver import (
+    BATCH_CONTINUED,
+    BATCH_FRACTION,
+    BATCH_MARGIN,
+    BATCH_RESIDUAL,
+    BATCH_STATUS,
+    BATCH_STEPS,
+    CONVERGED,
+    DEFER,
+    POSE_ANGLES,
+    POSE_MARGIN,
+    POSE_RESIDUAL,
+    POSE_STABLE,
+    POSE_STATUS,
+    Driver,
+    driver_source,
+    pose_slices,
+)
 from .casadi_view import ChainKinematics
 from .chain import PrbmChain
 from .joints import RotationVector
@@ -76,6 +94,14 @@ _MAX_ROUNDS = 400
 # halved the continuation's share of a random Table IV batch).
 _BATCH = 64
 _SMALL_BATCH = 8
+
+
+def _deprecated(old: str, new: str) -> None:
+    warnings.warn(
+        f"{old} is deprecated and goes in the next release; use {new}",
+        CatheterPrbmDeprecationWarning,
+        stacklevel=3,
+    )
 
 
 def world_wrench(rotation: ca.SX, load: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -275,6 +301,35 @@ class _Root(NamedTuple):
     on_path: bool  # the root lies on the side the start's generalized forces push to
     positions: np.ndarray  # (n_points, 3) [m]
     rotations: np.ndarray  # (n_points, 3, 3)
+
+
+class CaseSolution(NamedTuple):
+    """One equilibrium (:meth:`PrbmStatics.solve`); a named tuple, so it also unpacks as
+    ``angles, residual, stability, diagnostics, positions, rotations``.
+
+    Attributes
+    ----------
+    angles : ndarray, shape (n_dofs,)
+        Joint coordinates [rad].
+    residual : float
+        |rho|_inf at the angles [unitless].
+    stability : Stability
+        The tangent stiffness test.
+    diagnostics : dict
+        How the case was solved: ``method`` (``"newton"`` or ``"continuation"``), ``residual``,
+        and for continuation ``load_fraction``, ``continuation_steps``, ``stability_margin``.
+    positions : ndarray, shape (n_points, 3)
+        Reference point positions [m].
+    rotations : ndarray, shape (n_points, 3, 3)
+        Reference frame rotations (world <- point).
+    """
+
+    angles: np.ndarray
+    residual: float
+    stability: Stability
+    diagnostics: dict[str, object]
+    positions: np.ndarray
+    rotations: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -759,7 +814,7 @@ class PrbmStatics:
 
         Returns angles (M, n_dofs), |rho|_inf (M,), stable (M,), margin (M,) and on_path (M,):
         the root lies on the side the start's generalized forces push to (see
-        :meth:`solve_pose`).
+        :meth:`solve`).
         """
         count = len(q0)
         nd = self.n_dofs
@@ -813,6 +868,17 @@ class PrbmStatics:
         warm_start: np.ndarray | None = None,
         distributed: np.ndarray | None = None,
     ) -> BatchResult:
+        """Deprecated: :meth:`solve_batch` (the same arguments and result)."""
+        _deprecated("PrbmStatics.solve_arrays", "PrbmStatics.solve_batch")
+        return self.solve_batch(loads, parameters, warm_start, distributed)
+
+    def solve_batch(
+        self,
+        loads: np.ndarray,
+        parameters: np.ndarray,
+        warm_start: np.ndarray | None = None,
+        distributed: np.ndarray | None = None,
+    ) -> BatchResult:
         """Equilibria of N cases given as arrays; never raises on a failed case.
 
         Each case is first solved by Newton from its warm start; cases that do not converge, or
@@ -842,9 +908,10 @@ class PrbmStatics:
         p = np.hstack([full, loads])
         if kernel.driver is not None:
             angles, out = kernel.driver.solve(start, p)
-            converged = out[:, 0] == CONVERGED
-            residual, margin, continued = out[:, 1].copy(), out[:, 2].copy(), out[:, 3] == 1.0
-            deferred = np.flatnonzero(out[:, 0] == DEFER)
+            converged = out[:, BATCH_STATUS] == CONVERGED
+            residual, margin = out[:, BATCH_RESIDUAL].copy(), out[:, BATCH_MARGIN].copy()
+            continued = out[:, BATCH_CONTINUED] == 1.0
+            deferred = np.flatnonzero(out[:, BATCH_STATUS] == DEFER)
         else:
             angles = np.empty((count, self.n_dofs))
             residual, margin = np.empty(count), np.empty(count)
@@ -923,8 +990,23 @@ class PrbmStatics:
         loads: np.ndarray,
         distributed: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float, np.ndarray]:
-        """One Newton solve: (angles [rad], |rho|_inf, tangent (n_dofs, n_dofs)); arguments as
-        :meth:`solve_pose`'s."""
+        """Deprecated (:meth:`solve` decides when one Newton pass is enough): one Newton pass
+        without acceptance test or continuation, (angles [rad], |rho|_inf, tangent (n_dofs,
+        n_dofs)); arguments as :meth:`solve`'s."""
+        _deprecated("PrbmStatics.solve_one", "PrbmStatics.solve")
+        return self.newton_pass(q0, parameters, loads, distributed)
+
+    def newton_pass(
+        self,
+        q0: np.ndarray,
+        parameters: np.ndarray,
+        loads: np.ndarray,
+        distributed: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, float, np.ndarray]:
+        """The compiled kernel's one Newton pass from ``q0``, without acceptance test or
+        continuation (what :meth:`solve` builds on; for benchmarks and diagnostics): angles
+        [rad] (n_dofs,), |rho|_inf and the tangent stiffness (n_dofs, n_dofs); arguments as
+        :meth:`solve`'s."""
         root = self._solve_one(
             np.asarray(q0, dtype=float),
             self._with_geometry(np.asarray(parameters, dtype=float)),
@@ -1040,10 +1122,8 @@ class PrbmStatics:
         diagnostics = {"load_fraction": factor, "continuation_steps": steps}
         return q, residual, margin, success, diagnostics
 
-    def _pose_result(
-        self, out: np.ndarray
-    ) -> tuple[np.ndarray, float, Stability, dict[str, object], np.ndarray, np.ndarray]:
-        """:meth:`solve_pose`'s result from the C driver's output (see
+    def _pose_result(self, out: np.ndarray) -> CaseSolution:
+        """:meth:`solve`'s result from the C driver's output (see
         :meth:`~._driver.Driver.solve_pose`); raises as it does."""
         return pose_output(out, self.n_dofs, self.n_points)
 
@@ -1053,19 +1133,29 @@ class PrbmStatics:
         parameters: np.ndarray,
         layout: str | None = None,
     ) -> np.ndarray | None:
+        """Deprecated: the C driver's raw output of one case (used inside the package only)."""
+        _deprecated("PrbmStatics.solve_output", "PrbmStatics.solve")
+        return self._solve_output(loads, parameters, layout)
+
+    def _solve_output(
+        self,
+        loads: np.ndarray,
+        parameters: np.ndarray,
+        layout: str | None = None,
+    ) -> np.ndarray | None:
         """One case from the unloaded state in the C driver: its output array (see
         :meth:`~._driver.Driver.solve_pose`; :func:`pose_output` unpacks it), or None where
-        :meth:`solve_pose` would take the Python path (no driver, or the driver defers).
+        :meth:`solve` would take the Python path (no driver, or the driver defers).
         ``loads`` are combined load columns (shape ``(n_loads,)``). Raises
-        :class:`ConvergenceError` as :meth:`solve_pose` does."""
+        :class:`ConvergenceError` as :meth:`solve` does."""
         kernel = self._kernel_of(loads, layout)
         if kernel.driver is None:
             return None
         out = kernel.driver.solve_pose(self._zero, self._with_geometry(parameters), loads)
-        if out[0] == DEFER:
+        if out[POSE_STATUS] == DEFER:
             return None
-        if out[0] != CONVERGED:
-            output_diagnostics(out)  # raises where solve_pose would
+        if out[POSE_STATUS] != CONVERGED:
+            output_diagnostics(out)  # raises where solve would
         return out
 
     def _kernel_of(self, loads: np.ndarray, layout: str | None) -> _Kernel:
@@ -1082,9 +1172,13 @@ class PrbmStatics:
         if kernel.driver is not None:
             p = np.concatenate([parameters, loads])[None]
             angles, out = kernel.driver.solve(self._zero[None], p, direct=False)
-            if out[0, 0] != DEFER:
-                info = {"load_fraction": out[:, 5], "continuation_steps": out[:, 4].astype(int)}
-                return angles, out[:, 1], out[:, 2], out[:, 0] == CONVERGED, info
+            if out[0, BATCH_STATUS] != DEFER:
+                info = {
+                    "load_fraction": out[:, BATCH_FRACTION],
+                    "continuation_steps": out[:, BATCH_STEPS].astype(int),
+                }
+                converged = out[:, BATCH_STATUS] == CONVERGED
+                return angles, out[:, BATCH_RESIDUAL], out[:, BATCH_MARGIN], converged, info
         return self._continuation(kernel, parameters[None], loads[None])
 
     def solve_case(
@@ -1095,9 +1189,9 @@ class PrbmStatics:
         layout: str | None = None,
         distributed: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float, Stability, dict[str, object]]:
-        """One case: angles [rad] (n_dofs,), residual, stability and diagnostics; see
-        :meth:`solve_pose`, which also returns the frame poses."""
-        return self.solve_pose(loads, parameters, warm_start, layout, distributed)[:4]
+        """Deprecated: :meth:`solve` (its first four fields)."""
+        _deprecated("PrbmStatics.solve_case", "PrbmStatics.solve")
+        return self.solve(loads, parameters, warm_start, layout, distributed)[:4]
 
     def solve_pose(
         self,
@@ -1106,7 +1200,19 @@ class PrbmStatics:
         warm_start: np.ndarray | None = None,
         layout: str | None = None,
         distributed: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, float, Stability, dict[str, object], np.ndarray, np.ndarray]:
+    ) -> CaseSolution:
+        """Deprecated: :meth:`solve` (the same arguments and result)."""
+        _deprecated("PrbmStatics.solve_pose", "PrbmStatics.solve")
+        return self.solve(loads, parameters, warm_start, layout, distributed)
+
+    def solve(
+        self,
+        loads: np.ndarray,
+        parameters: np.ndarray,
+        warm_start: np.ndarray | None = None,
+        layout: str | None = None,
+        distributed: np.ndarray | None = None,
+    ) -> CaseSolution:
         """One case, raising :class:`ConvergenceError` if no stable solution is found.
 
         Newton from the warm start (default: the unloaded state); if that root is not
@@ -1131,8 +1237,9 @@ class PrbmStatics:
 
         Returns
         -------
-        angles [rad] (n_dofs,), residual, stability, diagnostics, positions [m] (n_points, 3)
-        and rotations (n_points, 3, 3) of the reference frames.
+        CaseSolution
+            Angles [rad] (n_dofs,), residual, stability, diagnostics, positions [m]
+            (n_points, 3) and rotations (n_points, 3, 3) of the reference frames.
         """
         if not (distributed is None and type(loads) is np.ndarray and loads.shape == self._shape):
             loads = self.combined_loads(loads, distributed)[0]  # (else: combined already)
@@ -1141,7 +1248,7 @@ class PrbmStatics:
         kernel = self._kernel_of(loads, layout)
         if kernel.driver is not None:  # the whole case in C, unless it defers
             out = kernel.driver.solve_pose(q0, parameters, loads)
-            if out[0] != DEFER:
+            if out[POSE_STATUS] != DEFER:
                 return self._pose_result(out)
         root = self._solve_one(q0, parameters, loads, kernel)
         diagnostics: dict[str, object] = {"method": "newton", "residual": root.residual}
@@ -1170,7 +1277,9 @@ class PrbmStatics:
         stability = Stability(
             root.stable, root.margin, "energy" if root.symmetric else "divergence"
         )
-        return root.angles, root.residual, stability, diagnostics, root.positions, root.rotations
+        return CaseSolution(
+            root.angles, root.residual, stability, diagnostics, root.positions, root.rotations
+        )
 
     def implicit_jacobian(
         self,
@@ -1183,7 +1292,7 @@ class PrbmStatics:
         theorem, ``-(d rho / d theta)^-1 d rho / d p``, with both Jacobians of the CasADi
         residual (the same result as :meth:`derivatives`, without the rootfinder call: the fast
         path for control code), shape (n_dofs, 2 n + 1 + n_loads); arguments as
-        :meth:`solve_pose`'s.
+        :meth:`solve`'s.
         """
         call = self._shared.parameter_jacobian().call
         full = self._with_geometry(np.asarray(parameters, dtype=float))
@@ -1207,7 +1316,7 @@ class PrbmStatics:
     ) -> np.ndarray:
         """d theta / d [r, k, loads, distributed] at an equilibrium by implicit differentiation
         through the rootfinder, shape (n_dofs, 2 n + 1 + n_loads) [rad per unit input];
-        arguments as :meth:`solve_pose`'s.
+        arguments as :meth:`solve`'s.
 
         The rootfinder is started at the equilibrium itself, so it returns that root and its
         derivative -(dR/dtheta)^-1 dR/dp. All load columns are differentiated (the body-load
@@ -1257,30 +1366,32 @@ def loads_array(chain: PrbmChain, loads: Sequence[AnyLoad]) -> np.ndarray:
     return array
 
 
-def pose_output(
-    out: np.ndarray, n_dofs: int, n_points: int
-) -> tuple[np.ndarray, float, Stability, dict[str, object], np.ndarray, np.ndarray]:
-    """Angles, residual, stability, diagnostics, positions (n_points, 3) and rotations
-    (n_points, 3, 3) of one case from the C driver's output (views of ``out``); raises
-    :class:`ConvergenceError` if load continuation did not converge."""
-    nd, n = n_dofs, n_points
+def pose_output(out: np.ndarray, n_dofs: int, n_points: int) -> CaseSolution:
+    """One case from the C driver's output (arrays are views of ``out``; layout in
+    :mod:`._driver`); raises :class:`ConvergenceError` if load continuation did not
+    converge."""
     diagnostics = output_diagnostics(out)  # first: it raises
-    angles = out[9 : 9 + nd]
-    positions = out[9 + nd : 9 + nd + 3 * n].reshape(n, 3)
-    rotations = out[9 + nd + 3 * n :].reshape(n, 3, 3).transpose(0, 2, 1)
-    return angles, float(out[1]), output_stability(out), diagnostics, positions, rotations
+    angles, positions, rotations = pose_slices(n_dofs, n_points)
+    return CaseSolution(
+        out[angles],
+        float(out[POSE_RESIDUAL]),
+        output_stability(out),
+        diagnostics,
+        out[positions].reshape(n_points, 3),
+        out[rotations].reshape(n_points, 3, 3).transpose(0, 2, 1),
+    )
 
 
 def output_stability(out: np.ndarray) -> Stability:
     """The stability test of one case from the C driver's output."""
-    margin, symmetric, stable = out[2:5].tolist()
+    margin, symmetric, stable = out[POSE_MARGIN : POSE_STABLE + 1].tolist()
     return Stability(bool(stable), margin, "energy" if symmetric else "divergence")
 
 
 def output_diagnostics(out: np.ndarray) -> dict[str, object]:
     """How one case was solved, from the C driver's output; raises
     :class:`ConvergenceError` if load continuation did not converge."""
-    status, residual, _, _, _, continued, steps, fraction, path_margin = out[:9].tolist()
+    status, residual, _, _, _, continued, steps, fraction, path_margin = out[:POSE_ANGLES].tolist()
     if not continued:
         return {"method": "newton", "residual": residual}
     diagnostics: dict[str, object] = {
