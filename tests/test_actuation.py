@@ -281,3 +281,18 @@ def test_currents_for_from_previous_reaches_what_a_cold_solve_reaches(catheter):
     other = dataclasses.replace(previous, currents={"coil9": np.zeros(3)})
     with pytest.raises(ConfigError, match="this PRBM catheter"):
         catheter.currents_for(moved, previous=other)
+
+
+def test_currents_come_back_as_arrays_too():
+    """``ActuatedState.current_vector`` and ``Reach.current_vector``: the (3 n_coils,) layout
+    that ``solve`` takes, so a result feeds the next call without a dictionary."""
+    from catheter_prbm import Catheter
+
+    catheter = Catheter()
+    vector = np.array([0.1, -0.05, 0.02, 0.0, 0.08, 0.0])
+    state = catheter.solve(vector)
+    np.testing.assert_array_equal(state.current_vector, vector)
+    reach = catheter.currents_for(state.tip_position)
+    again = catheter.solve(reach.current_vector)
+    np.testing.assert_array_equal(again.tip_position, reach.state.tip_position)
+    assert reach.current_vector.shape == (3 * len(catheter.coils),)

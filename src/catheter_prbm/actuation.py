@@ -107,7 +107,8 @@ class ActuatedState:
     ----------
     model : {"prbm", "rod"}
     currents : dict of str to ndarray (3,)
-        Currents of the x, y, z coils of each coil set [A] (all coil sets, zero if not given).
+        Currents of the x, y, z coils of each coil set [A] (all coil sets, zero if not given;
+        :attr:`current_vector`: as one array).
     field : ndarray, shape (3,)
         The scanner field, world frame [T].
     positions, rotations : dict of str to ndarray
@@ -132,6 +133,12 @@ class ActuatedState:
     applied_loads: Any = dataclass_field(repr=False, default=None)  # callable -> loads
     solution: Any = dataclass_field(repr=False, default=None)
     load_columns: np.ndarray | None = dataclass_field(repr=False, default=None)  # PRBM load array
+
+    @property
+    def current_vector(self) -> np.ndarray:
+        """The currents as one array, shape (3 n_coils,) [A]: x, y, z of each coil set in
+        config order (the layout ``Catheter.solve`` and ``solve_batch`` take)."""
+        return np.concatenate([self.currents[name] for name in self.currents])
 
     @property
     def tip_position(self) -> np.ndarray:
@@ -163,7 +170,7 @@ class Reach:
     Attributes
     ----------
     currents : dict of str to ndarray (3,)
-        The currents found [A].
+        The currents found [A], by coil set (:attr:`current_vector`: as one array).
     state : ActuatedState
         Forward solve of those currents (from the unloaded state, as any solve).
     error : float
@@ -187,6 +194,12 @@ class Reach:
     direction_error: float | None
     reached: bool
     diagnostics: dict[str, object] = dataclass_field(default_factory=dict)
+
+    @property
+    def current_vector(self) -> np.ndarray:
+        """The currents found as one array, shape (3 n_coils,) [A]: x, y, z of each coil set in
+        config order (what ``Catheter.solve`` takes)."""
+        return np.concatenate([self.currents[name] for name in self.currents])
 
 
 @dataclass(frozen=True, eq=False)
