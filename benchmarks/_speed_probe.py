@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from catheter_prbm import Catheter, default_config, table_iv
-from catheter_prbm.prbm import PrbmModel
+from catheter_prbm.prbm import PrbmModel, RotationVector
 
 try:  # where the code before the axisymmetric joints kept it
     from catheter_prbm.actuation import params_from_dict  # type: ignore[attr-defined]
@@ -54,7 +54,9 @@ def main() -> None:
     currents = [rng.uniform(-0.3, 0.3, 6) for _ in range(200)]
     figures = {}
     for torsion in (False, True):
-        model = PrbmModel(config, parameters, True, torsion, topology)
+        model = PrbmModel(
+            config, parameters, topology=topology, joint=RotationVector(torsion=torsion)
+        )
         arrays = np.array([model.loads_array(case).ravel() for case in cases])
         p = model.parameters.to_vector()
         model.statics.solve_batch(arrays[:64], p)  # compile or load first

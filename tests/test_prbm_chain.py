@@ -140,7 +140,10 @@ def check_urdf_available():
 def test_check_urdf_accepts_every_layout(config, tmp_path, spatial, torsion, n):
     check_urdf_available()
     chain = PrbmChain.from_config(
-        config, PrbmParameters.hencky(n), spatial, torsion, extra_points=[0.011]
+        config,
+        PrbmParameters.hencky(n),
+        extra_points=[0.011],
+        joint=joint_model(spatial, torsion, "rotation-vector"),
     )
     path = tmp_path / "chain.urdf"
     path.write_text(urdf_from_chain(chain))

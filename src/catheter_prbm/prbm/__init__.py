@@ -1,4 +1,5 @@
-"""Pseudo-Rigid-Body Models: chain description, URDF, Pinocchio and CasADi views, statics."""
+"""Pseudo-Rigid-Body Models: chain description, joint models, URDF, Pinocchio and CasADi views,
+statics."""
 
 from .chain import (
     LENGTH_SUM_TOLERANCE,
@@ -10,20 +11,26 @@ from .chain import (
     params_to_dict,
     write_text_atomic,
 )
+from .joints import Gimbal, JointModel, Planar, RotationVector
 from .model import PrbmModel, PrbmSolution
-from .statics import LOAD_WIDTH, BatchResult, PrbmStatics, Stability, statics_for
+from .statics import LOAD_WIDTH, BatchResult, CaseSolution, PrbmStatics, Stability, statics_for
 from .urdf import chain_from_urdf, parse_urdf, read_urdf, urdf_from_chain
 
 __all__ = [
     "LENGTH_SUM_TOLERANCE",
     "LOAD_WIDTH",
     "BatchResult",
+    "CaseSolution",
+    "Gimbal",
+    "JointModel",
+    "Planar",
     "PrbmChain",
     "PrbmModel",
     "PrbmParameters",
     "PrbmSolution",
     "PrbmStatics",
     "ReferencePoint",
+    "RotationVector",
     "Stability",
     "chain_from_urdf",
     "load_params",
