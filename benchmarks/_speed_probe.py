@@ -18,7 +18,20 @@ from pathlib import Path
 import numpy as np
 
 from catheter_prbm import Catheter, default_config, table_iv
-from catheter_prbm.prbm import PrbmModel, RotationVector
+from catheter_prbm.prbm import PrbmModel
+
+try:  # joint models as types (this tree)
+    from catheter_prbm.prbm import RotationVector
+
+    def spatial_model(config, parameters, topology, torsion):  # type: ignore[no-untyped-def]
+        joint = RotationVector(torsion=torsion)
+        return PrbmModel(config, parameters, topology=topology, joint=joint)
+
+except ImportError:  # the code before them: flags
+
+    def spatial_model(config, parameters, topology, torsion):  # type: ignore[no-untyped-def]
+        return PrbmModel(config, parameters, True, torsion, topology)
+
 
 try:  # where the code before the axisymmetric joints kept it
     from catheter_prbm.actuation import params_from_dict  # type: ignore[attr-defined]
@@ -54,16 +67,16 @@ def main() -> None:
     currents = [rng.uniform(-0.3, 0.3, 6) for _ in range(200)]
     figures = {}
     for torsion in (False, True):
-        model = PrbmModel(
-            config, parameters, topology=topology, joint=RotationVector(torsion=torsion)
-        )
+        model = spatial_model(config, parameters, topology, torsion)
         arrays = np.array([model.loads_array(case).ravel() for case in cases])
         p = model.parameters.to_vector()
-        model.statics.solve_batch(arrays[:64], p)  # compile or load first
+        # the batch solve (named solve_arrays in the code before the typed results)
+        batch = getattr(model.statics, "solve_batch", None) or model.statics.solve_arrays
+        batch(arrays[:64], p)  # compile or load first
         times = []
         for _ in range(repeats):
             start = time.perf_counter()
-            model.statics.solve_batch(arrays, p)
+            batch(arrays, p)
             times.append((time.perf_counter() - start) / len(cases))
         figures[f"batched spatial statics{' + torsion' if torsion else ''}"] = statistics.median(
             times

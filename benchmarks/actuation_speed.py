@@ -55,8 +55,10 @@ def main() -> None:
     # the equilibrium with poses on this thread's buffer, set to the cold case
     kernel = statics.kernel("magnetic").single.call
     kernel.inputs[0][:] = 0.0
-    kernel.inputs[1][: statics.n_parameters] = catheter.prbm.parameters.to_vector()
-    kernel.inputs[1][statics.n_parameters :] = state.load_columns
+    # the kernel's parameters: [r, k] and the chain's geometry (L, L / E I, G J / E I, arc lengths)
+    full = statics._with_geometry(catheter.prbm.parameters.to_vector())
+    kernel.inputs[1][: full.size] = full
+    kernel.inputs[1][full.size :] = state.load_columns
     raw = median_us(kernel, args.repeats)
     many = rng.uniform(-0.5, 0.5, (1000, 6)) * limits
     arrays = catheter._base_loads + many @ catheter._per_ampere

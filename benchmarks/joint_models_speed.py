@@ -59,7 +59,10 @@ def main() -> None:
             statics = model.statics
             batch_work[joint_type, torsion] = partial(statics.solve_batch, arrays, p)
             zero = np.zeros((len(cases), statics.n_dofs))
-            inputs = np.hstack([np.broadcast_to(p, (len(cases), len(p))), arrays])
+            # the kernel's inputs: [r, k], the chain's geometry, then the combined load columns
+            full = statics._with_geometry(p)
+            loads = statics.combined_loads(arrays, None, len(cases))
+            inputs = np.hstack([np.broadcast_to(full, (len(cases), full.size)), loads])
             pass_work[joint_type, torsion] = partial(
                 statics._evaluate, statics.kernel("world"), zero, inputs
             )

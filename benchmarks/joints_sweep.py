@@ -47,6 +47,7 @@ from catheter_prbm.identify.layout import topology_of
 from catheter_prbm.identify.plan import ANGLE_WEIGHT_BEYOND
 from catheter_prbm.identify.validate import plane_references, validate_currents, validate_planes
 from catheter_prbm.loads import table_iv
+from catheter_prbm.prbm.joints import RotationVector
 
 KINDS = ("search", "apportioned", "free fit")
 # Weight of the angle errors in the free fit's objective, beside 1 on the positions: the same as
@@ -127,8 +128,8 @@ def main() -> None:
             result.parameters,
             result.topology,
             rod,
-            joint_types=("rotation-vector",),
             references=references,
+            joints=(RotationVector(),),
         ).rms("rotation-vector")
 
     bounds: dict[int, dict[str, object]] = {}

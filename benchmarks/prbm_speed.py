@@ -27,7 +27,6 @@ import numpy as np
 
 from catheter_prbm import LoadGrid, PointLoad, RodModel, default_config, table_ii, table_iv
 from catheter_prbm.prbm import PrbmModel
-from catheter_prbm.prbm.joints import joint_model
 
 
 def median_s(function: Callable[[], object], repeats: int) -> float:
@@ -101,6 +100,10 @@ def main() -> None:
     parser.add_argument("--cases", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
+    # here, not at the top: before_after.py's probe imports this module's case generator into
+    # older trees, which have no joint types
+    from catheter_prbm.prbm.joints import joint_model
+
     config = default_config()
     rod = RodModel(config)
     for label, spatial, grid, both in (

@@ -43,19 +43,22 @@ def raw_kernel_rate(catheter: Catheter, calls: int, threads: int, repeats: int) 
     """Compiled single-case calls per second, each thread on its own buffers."""
     buffers = catheter.prbm.statics.kernel("magnetic").single
     state = catheter.solve(np.full(6, 0.1))
+    # the kernel's parameters: [r, k] and the chain's geometry (L, L / E I, G J / E I, arc lengths)
+    full = catheter.prbm.statics._with_geometry(catheter.prbm.parameters.to_vector())
     samples = []
     for _ in range(repeats):
+        errors: list[BaseException] = []
 
-        def job(count: int) -> None:
-            call = buffers.call
-            call.inputs[0][:] = 0.0
-            call.inputs[1][:] = 0.0
-            call.inputs[1][: len(catheter.prbm.parameters.to_vector())] = (
-                catheter.prbm.parameters.to_vector()
-            )
-            call.inputs[1][len(catheter.prbm.parameters.to_vector()) :] = state.load_columns
-            for _ in range(count):
-                call()
+        def job(count: int, errors: list[BaseException] = errors) -> None:
+            try:
+                call = buffers.call
+                call.inputs[0][:] = 0.0
+                call.inputs[1][: full.size] = full
+                call.inputs[1][full.size :] = state.load_columns
+                for _ in range(count):
+                    call()
+            except BaseException as error:  # reported by the main thread
+                errors.append(error)
 
         workers = [threading.Thread(target=job, args=(calls // threads,)) for _ in range(threads)]
         start = time.perf_counter()
@@ -63,6 +66,8 @@ def raw_kernel_rate(catheter: Catheter, calls: int, threads: int, repeats: int) 
             worker.start()
         for worker in workers:
             worker.join()
+        if errors:
+            raise errors[0]
         samples.append(calls / (time.perf_counter() - start))
     return statistics.median(samples)
 

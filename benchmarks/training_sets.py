@@ -84,7 +84,7 @@ def main() -> None:
                 result.parameters,
                 result.topology,
                 rod,
-                joint_types=("rotation-vector",),
+                joints=(RotationVector(),),
                 references=references,
             )
             .rms("rotation-vector")
