@@ -162,3 +162,13 @@ def test_deprecated_joint_types_of_the_plane_validation():
     new = validate_planes(config, parameters, joints=(Gimbal(),), azimuths=(45.0,))
     assert list(legacy.validations) == list(new.validations) == ["gimbal"]
     assert legacy.rms("gimbal").tolist() == new.rms("gimbal").tolist()
+
+
+def test_a_joint_type_without_spatial_is_said_to_be_ignored():
+    """As before the types, a planar chain ignores joint_type; the warning says so rather than
+    only naming Planar()."""
+    with pytest.warns(CatheterPrbmDeprecationWarning, match="it was ignored"):
+        model = PrbmModel(default_config(), joint_type="gimbal")
+    assert model.chain.joint == Planar()
+    with pytest.raises(ConfigError, match=re.escape("RotationVector(torsion=True)")):
+        PrbmModel(default_config(), torsion=True)

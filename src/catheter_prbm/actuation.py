@@ -294,8 +294,8 @@ class Catheter:
         joint = resolve_joint("Catheter", joint, DEFAULT_JOINT, None, torsion, joint_type)
         if not joint.spatial:
             raise ConfigError(
-                f"joint = {joint!r}: coil torques turn the tube out of any plane; expected a "
-                "spatial joint model (RotationVector(...) or Gimbal(...))"
+                f"Catheter: joint = {joint!r}: coil torques turn the tube out of any plane; "
+                "expected a spatial joint model (RotationVector(...) or Gimbal(...))"
             )
         self.config = config or default_config()
         if parameters is None and model == "rod" and config is not None:

@@ -343,7 +343,10 @@ def joint_model(spatial: bool, torsion: bool, joint_type: str) -> JointModel:
     """The joint model of the flags ``spatial``, ``torsion`` and ``joint_type`` (the spatial
     model's name, ignored when not ``spatial``)."""
     if torsion and not spatial:
-        raise ConfigError("torsion = True: expected spatial = True (a planar chain has no twist)")
+        raise ConfigError(
+            "torsion = True: expected spatial = True (a planar chain has no twist); the joint "
+            "model with twist is RotationVector(torsion=True)"
+        )
     if not spatial:
         return Planar()
     if joint_type not in JOINT_TYPES:
@@ -391,9 +394,11 @@ def resolve_joint(
         bool(given.get("torsion", default.torsion)),
         str(given.get("joint_type", spatial_default)),
     )
+    ignored = "joint_type" in given and not result.spatial
     warnings.warn(
         f"{where}: {', '.join(f'{k}=' for k in given)} is deprecated and goes in the next "
-        f"release; pass joint={result!r}",
+        f"release; pass joint={result!r}"
+        + (" (joint_type applies to spatial chains only: it was ignored)" if ignored else ""),
         CatheterPrbmDeprecationWarning,
         stacklevel=3,
     )

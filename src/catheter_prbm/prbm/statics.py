@@ -1421,7 +1421,7 @@ def fill_loads(chain: PrbmChain, loads: Sequence[AnyLoad], array: np.ndarray) ->
             if not chain.spatial:
                 raise ConfigError(
                     f"dipole at s = {load.s:g} m: magnetic torques turn the coils out of any "
-                    "plane; use a spatial chain"
+                    "plane; use a spatial chain (joint=RotationVector())"
                 )
             array[index, DIPOLE_BODY] += load.dipole
             fields.add(load.field)
@@ -1433,7 +1433,8 @@ def fill_loads(chain: PrbmChain, loads: Sequence[AnyLoad], array: np.ndarray) ->
         if not chain.spatial and not load.planar:
             raise ConfigError(
                 f"load at s = {load.s:g} m has out-of-plane components (f_y, m_x or m_z): a "
-                "planar PRBM bends in the xz-plane only; use a spatial chain"
+                "planar PRBM bends in the xz-plane only; use a spatial chain "
+                "(joint=RotationVector())"
             )
         row = array[index]
         offset = FORCE_BODY.start if body else FORCE_WORLD.start
