@@ -353,3 +353,10 @@ def test_one_solve_and_one_batch_surface_and_the_deprecated_names():
     np.testing.assert_array_equal(pose.angles, one.angles)
     np.testing.assert_array_equal(case[0], one.angles)
     np.testing.assert_array_equal(arrays.angles, batch.angles)
+    with pytest.warns(CatheterPrbmDeprecationWarning, match="use PrbmStatics.solve$"):
+        raw = statics.solve_one(np.zeros(statics.n_dofs), p, loads)
+    np.testing.assert_array_equal(
+        raw[0], statics.newton_pass(np.zeros(statics.n_dofs), p, loads)[0]
+    )
+    with pytest.warns(CatheterPrbmDeprecationWarning, match="use PrbmStatics.solve$"):
+        statics.solve_output(statics.combined_loads(loads)[0], p)

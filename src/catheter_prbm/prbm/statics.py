@@ -861,16 +861,10 @@ class PrbmStatics:
             on_path = (alignment > 0.0) | (moved <= 1e-12)
         return angles, residual, stable, margin, on_path
 
-    def solve_arrays(
-        self,
-        loads: np.ndarray,
-        parameters: np.ndarray,
-        warm_start: np.ndarray | None = None,
-        distributed: np.ndarray | None = None,
-    ) -> BatchResult:
+    def solve_arrays(self, *args: Any, **kwargs: Any) -> BatchResult:
         """Deprecated: :meth:`solve_batch` (the same arguments and result)."""
         _deprecated("PrbmStatics.solve_arrays", "PrbmStatics.solve_batch")
-        return self.solve_batch(loads, parameters, warm_start, distributed)
+        return self.solve_batch(*args, **kwargs)
 
     def solve_batch(
         self,
@@ -983,18 +977,11 @@ class PrbmStatics:
         # R of point i is a 3x3 column-major block: transpose.
         return positions, np.swapaxes(blocks, 2, 3)
 
-    def solve_one(
-        self,
-        q0: np.ndarray,
-        parameters: np.ndarray,
-        loads: np.ndarray,
-        distributed: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, float, np.ndarray]:
-        """Deprecated (:meth:`solve` decides when one Newton pass is enough): one Newton pass
-        without acceptance test or continuation, (angles [rad], |rho|_inf, tangent (n_dofs,
-        n_dofs)); arguments as :meth:`solve`'s."""
+    def solve_one(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, float, np.ndarray]:
+        """Deprecated (:meth:`solve` decides when one Newton pass is enough): the arguments and
+        result of :meth:`newton_pass`."""
         _deprecated("PrbmStatics.solve_one", "PrbmStatics.solve")
-        return self.newton_pass(q0, parameters, loads, distributed)
+        return self.newton_pass(*args, **kwargs)
 
     def newton_pass(
         self,
@@ -1127,15 +1114,10 @@ class PrbmStatics:
         :meth:`~._driver.Driver.solve_pose`); raises as it does."""
         return pose_output(out, self.n_dofs, self.n_points)
 
-    def solve_output(
-        self,
-        loads: np.ndarray,
-        parameters: np.ndarray,
-        layout: str | None = None,
-    ) -> np.ndarray | None:
+    def solve_output(self, *args: Any, **kwargs: Any) -> np.ndarray | None:
         """Deprecated: the C driver's raw output of one case (used inside the package only)."""
         _deprecated("PrbmStatics.solve_output", "PrbmStatics.solve")
-        return self._solve_output(loads, parameters, layout)
+        return self._solve_output(*args, **kwargs)
 
     def _solve_output(
         self,
@@ -1182,28 +1164,16 @@ class PrbmStatics:
         return self._continuation(kernel, parameters[None], loads[None])
 
     def solve_case(
-        self,
-        loads: np.ndarray,
-        parameters: np.ndarray,
-        warm_start: np.ndarray | None = None,
-        layout: str | None = None,
-        distributed: np.ndarray | None = None,
+        self, *args: Any, **kwargs: Any
     ) -> tuple[np.ndarray, float, Stability, dict[str, object]]:
         """Deprecated: :meth:`solve` (its first four fields)."""
         _deprecated("PrbmStatics.solve_case", "PrbmStatics.solve")
-        return self.solve(loads, parameters, warm_start, layout, distributed)[:4]
+        return self.solve(*args, **kwargs)[:4]
 
-    def solve_pose(
-        self,
-        loads: np.ndarray,
-        parameters: np.ndarray,
-        warm_start: np.ndarray | None = None,
-        layout: str | None = None,
-        distributed: np.ndarray | None = None,
-    ) -> CaseSolution:
+    def solve_pose(self, *args: Any, **kwargs: Any) -> CaseSolution:
         """Deprecated: :meth:`solve` (the same arguments and result)."""
         _deprecated("PrbmStatics.solve_pose", "PrbmStatics.solve")
-        return self.solve(loads, parameters, warm_start, layout, distributed)
+        return self.solve(*args, **kwargs)
 
     def solve(
         self,
