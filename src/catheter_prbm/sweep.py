@@ -574,11 +574,33 @@ def check_scheduler_address(address: str) -> None:
         )
 
 
+def _unreachable(address: str) -> str | None:
+    """Why nothing can listen at a TCP-based ``address`` (a refused connection, an unknown
+    host), found in one attempt: Dask's client retries those until its timeout. None where a
+    connection is accepted, or cannot be decided here (a timeout, or the ucx protocol)."""
+    protocol, _, rest = address.rpartition("://")
+    if protocol not in ("", "tcp", "tls", "ws", "wss"):
+        return None
+    host, _, port = rest.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT):
+            return None
+    except ConnectionRefusedError:
+        return "connection refused: no scheduler listens there"
+    except socket.gaierror as error:
+        return f"unknown host {host!r}: {error.strerror}"
+    except OSError:
+        return None
+
+
 def _connect(address: str) -> Any:
     """A client of the scheduler at ``address``; a ConfigError naming it if it cannot be
     reached."""
     from distributed import Client
 
+    reason = _unreachable(address)
+    if reason is not None:
+        raise ConfigError(f"--scheduler {address!r}: cannot connect ({reason})")
     try:
         return Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
     except (OSError, ValueError, TypeError) as error:  # TimeoutError is an OSError
