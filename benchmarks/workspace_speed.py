@@ -9,20 +9,11 @@ PRBM solves of the N samples and the 12 rod solves. Goal: 4,000 samples within 2
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 from catheter_prbm import Catheter
 from catheter_prbm.workspace import current_samples, workspace
-
-
-def timed(function, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+from prbm_speed import median_s
 
 
 def main() -> None:
@@ -34,13 +25,13 @@ def main() -> None:
     start = time.perf_counter()
     workspace(catheter, args.samples)
     first = time.perf_counter() - start
-    full = timed(lambda: workspace(catheter, args.samples), args.repeats)
-    bare = timed(lambda: workspace(catheter, args.samples, rod_samples=0), args.repeats)
+    full = median_s(lambda: workspace(catheter, args.samples), args.repeats)
+    bare = median_s(lambda: workspace(catheter, args.samples, rod_samples=0), args.repeats)
     limits = [coil.max_current for coil in catheter.config.coils for _ in range(3)]
     currents = current_samples(limits, args.samples)
-    batch = timed(lambda: catheter.solve_batch(currents, on_failure="mask"), args.repeats)
+    batch = median_s(lambda: catheter.solve_batch(currents, on_failure="mask"), args.repeats)
     rod = Catheter(catheter.config, model="rod")
-    rods = timed(lambda: [rod.solve(row) for row in currents[:12]], args.repeats)
+    rods = median_s(lambda: [rod.solve(row) for row in currents[:12]], args.repeats)
     print(f"workspace of {args.samples} samples (median of {args.repeats} warm runs)")
     print(f"  first call in this process    {first:7.3f} s")
     print(f"  with 12 rod comparisons       {full:7.3f} s   (goal: 2 s)")

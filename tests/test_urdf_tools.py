@@ -77,6 +77,19 @@ def _springs(path):
     }
 
 
+def _mujoco_spec(mujoco, path, armature=None):
+    """The URDF at ``path`` as MuJoCo imports it, with fusestatic off (the tip keeps a body to
+    push on) and each revolute's spring set from the file (MuJoCo reads none from URDF)."""
+    spec = mujoco.MjSpec.from_file(str(path))
+    spec.compiler.fusestatic = False
+    springs = _springs(path)
+    for joint in spec.joints:
+        joint.stiffness = [springs[joint.name], 0.0, 0.0]
+        if armature is not None:
+            joint.armature = armature
+    return spec
+
+
 def _newton(residual, q0, tolerance=1e-13):
     """Newton with a central-difference Jacobian on a tool's static residual, to |r| <
     ``tolerance`` [N m]."""
@@ -134,14 +147,9 @@ def test_mujoco_loads_it_and_rests_at_the_statics(exported, reference):
     model, solution = reference
     compiled = mujoco.MjModel.from_xml_path(str(exported))  # loads unchanged
     assert compiled.nq == 8
-    spec = mujoco.MjSpec.from_file(str(exported))
-    spec.compiler.fusestatic = False
+    spec = _mujoco_spec(mujoco, exported, armature=1e-10)
     spec.option.gravity = [0.0, 0.0, 0.0]
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICIT
-    springs = _springs(exported)
-    for joint in spec.joints:
-        joint.stiffness = [springs[joint.name], 0.0, 0.0]
-        joint.armature = 1e-10
     compiled = spec.compile()
     data = mujoco.MjData(compiled)
     tip = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, "tip")
@@ -342,12 +350,8 @@ def test_mujoco_gravity_of_the_files_masses_gives_the_statics(exported, directio
     springs, set from the file); fusestatic off only so that the tip keeps a body."""
     mujoco = pytest.importorskip("mujoco")
     model, solution, acceleration = _gravity_statics(direction, joint_type)
-    spec = mujoco.MjSpec.from_file(str(exported))
-    spec.compiler.fusestatic = False
+    spec = _mujoco_spec(mujoco, exported)
     spec.option.gravity = acceleration.tolist()
-    springs = _springs(exported)
-    for joint in spec.joints:
-        joint.stiffness = [springs[joint.name], 0.0, 0.0]
     compiled = spec.compile()
     data = mujoco.MjData(compiled)
     order = [
@@ -641,13 +645,8 @@ def test_mujoco_rests_the_z_up_export_at_the_gimbal_statics(
     (MuJoCo reads none from URDF) and the coil torques from its bodies' orientations."""
     mujoco = pytest.importorskip("mujoco")
     case = _turned_case(gimbal_catheter, degrees)
-    spec = mujoco.MjSpec.from_file(str(exported_z_up))
-    spec.compiler.fusestatic = False
+    spec = _mujoco_spec(mujoco, exported_z_up, armature=1e-8)
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICIT
-    springs = _springs(exported_z_up)
-    for joint in spec.joints:
-        joint.stiffness = [springs[joint.name], 0.0, 0.0]
-        joint.armature = 1e-8
     compiled = spec.compile()
     np.testing.assert_allclose(compiled.opt.gravity, case["gravity"])
     data = mujoco.MjData(compiled)
