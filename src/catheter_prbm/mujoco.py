@@ -251,6 +251,7 @@ class CoilDrive:
         """
         chunk = 100
         warnings = int(data.warning[_mujoco.mjtWarning.mjWARN_BADQACC].number)
+        velocity = np.abs(np.asarray(data.qvel))  # reported if max_steps allows no chunk
         for done in range(0, int(max_steps), chunk):
             self.step(data, currents, chunk, point_loads)
             velocity = np.abs(np.asarray(data.qvel))
